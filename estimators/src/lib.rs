@@ -1,0 +1,1 @@
+//! Ball perception (placeholder until the Perception issue lands).

@@ -1,0 +1,1 @@
+//! tract-backed ONNX inference (placeholder until the Skills issue lands).

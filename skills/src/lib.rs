@@ -1,0 +1,1 @@
+//! Skill packages (placeholder until the Skills issue lands).
