@@ -1,0 +1,5 @@
+//! One module per subcommand.
+
+pub mod check;
+#[cfg(feature = "sim")]
+pub mod sim;
