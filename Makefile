@@ -56,6 +56,14 @@ test: setup
 demo: build
 	./target/release/dribble-rt sim --robot go2 --terrain course --controller stand --duration 10 --seed 1 --json
 
+# Real-time factor of physics plus sensors and cameras, Go2 standing on the course, pinned to
+# one core; the 2 ms physics step is printed beside the default 1 ms one.
+bench: build
+	@for dt in 0.001 0.002; do \
+	  taskset -c 0 ./target/release/dribble-rt sim --robot go2 --terrain course --controller stand \
+	    --duration 60 --seed 1 --physics-dt $$dt | sed "s/^/physics dt $$dt s: /"; \
+	done
+
 lint: setup
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings

@@ -1,1 +1,610 @@
-//! The MuJoCo simulated robot.
+//! The MuJoCo simulated robot: the hardware-in-the-loop bench.
+//!
+//! [`SimRobot`] implements [`Hal`] over a MuJoCo scene generated from the robot specification
+//! (or a user's MJCF with the same joint names), a terrain from the paper's Table I, and the
+//! ball. Like the robot's motor drivers, the backend computes PD torques at physics rate from the
+//! last command (`tau = tau_ff + kp (q* − q) + kd (dq* − dq)`, clamped to the actuator peak) and
+//! keeps applying the last command until another arrives. Time is virtual: it advances only in
+//! [`SimRobot::step_to`], in whole physics steps, so a seeded run is bit-reproducible.
+//!
+//! Sensor noise, detection noise, dropouts and fault draws come from independent seeded streams
+//! ([`noise::Stream`]).
+
+pub mod ball;
+pub mod cameras;
+pub mod faults;
+pub mod mjcf;
+pub mod noise;
+pub mod terrain;
+
+use crate::camera::CameraModel;
+use crate::robot::{RobotKind, RobotSpec};
+use crate::types::{
+    BallDetection, HalError, ImuSample, JOINT_COUNT, JointArray, LowCommand, LowState, RemoteInput,
+};
+use crate::Hal;
+use ball::BallParams;
+use cameras::{CameraSimParams, CameraStats, SimCameras};
+use faults::{FaultPlan, SensorNoise};
+use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
+use noise::{NoiseSource, Stream};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::Arc;
+use terrain::{Terrain, TerrainKind, TerrainParams};
+
+/// Where the ball starts.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BallPlacement {
+    /// Seeded, within 2 m of the robot: 0.5–2 m ahead, up to ±45° off its heading.
+    WithinTwoMetres,
+    /// At (x, y) in the world, m, resting on the ground.
+    At([f64; 2]),
+}
+
+/// Everything that defines a simulated run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Which robot.
+    pub robot: RobotKind,
+    /// A user MJCF scene to use instead of the generated one. It must contain the robot's 12
+    /// joints by name and a floating base (a body named `base`, or else the first free body that
+    /// is not `ball`); a body named `ball` is used as the ball if present. The user's scene
+    /// brings its own ground: `terrain` is then only used for height queries.
+    pub mjcf: Option<PathBuf>,
+    /// Which terrain.
+    pub terrain: TerrainKind,
+    /// Terrain parameters.
+    pub terrain_params: TerrainParams,
+    /// Ball parameters.
+    pub ball: BallParams,
+    /// Where the ball starts.
+    pub ball_placement: BallPlacement,
+    /// Physics step, s. Must divide the 2 ms IO period.
+    pub physics_dt_s: f64,
+    /// Seed of every random stream.
+    pub seed: u64,
+    /// Sensor noise.
+    pub sensor_noise: SensorNoise,
+    /// Camera models (front, bottom).
+    pub cameras: [CameraModel; 2],
+    /// Detection pipeline.
+    pub detections: CameraSimParams,
+    /// Scheduled faults.
+    pub faults: FaultPlan,
+    /// Robot start position on the apron, x in m (the terrain starts at x = 0).
+    pub start_x_m: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            robot: RobotKind::Go2,
+            mjcf: None,
+            terrain: TerrainKind::Flat,
+            terrain_params: TerrainParams::default(),
+            ball: BallParams::default(),
+            ball_placement: BallPlacement::WithinTwoMetres,
+            physics_dt_s: 0.001,
+            seed: 0,
+            sensor_noise: SensorNoise::default(),
+            cameras: CameraModel::head_cameras(),
+            detections: CameraSimParams::default(),
+            faults: FaultPlan::default(),
+            start_x_m: -1.0,
+        }
+    }
+}
+
+/// Ground-truth pose and velocity of a free body, world frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct BodyState {
+    /// Position, m.
+    pub position_m: [f64; 3],
+    /// Orientation (w, x, y, z).
+    pub quaternion_wxyz: [f64; 4],
+    /// Linear velocity, m/s (world frame).
+    pub linear_velocity_m_s: [f64; 3],
+    /// Angular velocity, rad/s (body frame, as MuJoCo stores free joints).
+    pub angular_velocity_rad_s: [f64; 3],
+}
+
+/// Clean state samples kept for delayed delivery: 256 physics steps (256 ms at 1 kHz).
+const HISTORY: usize = 256;
+
+/// Counters of what the simulator did, for tests and reports.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct SimStats {
+    /// Physics steps taken.
+    pub physics_steps: u64,
+    /// Commands accepted.
+    pub commands_applied: u64,
+    /// Commands dropped by fault injection.
+    pub commands_dropped: u64,
+    /// Camera counters.
+    pub cameras: CameraStats,
+}
+
+/// Addresses of one free joint in `qpos` / `qvel`.
+#[derive(Clone, Copy, Debug)]
+struct FreeBody {
+    body: usize,
+    qpos: usize,
+    qvel: usize,
+}
+
+/// The simulated robot.
+pub struct SimRobot {
+    config: SimConfig,
+    spec: &'static RobotSpec,
+    terrain: Terrain,
+    data: MjData<Arc<MjModel>>,
+    joint_qpos: [usize; JOINT_COUNT],
+    joint_qvel: [usize; JOINT_COUNT],
+    base: FreeBody,
+    ball: Option<FreeBody>,
+    ball_geom: Option<usize>,
+    foot_geoms: [Option<usize>; 4],
+    dt_ns: u64,
+    time_ns: u64,
+    command: LowCommand,
+    applied_torque_nm: JointArray,
+    previous_base_velocity_m_s: [f64; 3],
+    history: heapless::Deque<LowState, HISTORY>,
+    frozen_state: Option<LowState>,
+    cameras: SimCameras,
+    sensor_noise: NoiseSource,
+    fault_noise: NoiseSource,
+    stats: SimStats,
+}
+
+fn file_error(path: &str, message: impl Into<String>) -> HalError {
+    HalError::File { path: path.to_string(), message: message.into() }
+}
+
+impl SimRobot {
+    /// Build the scene and place the robot (default pose) and the ball.
+    pub fn new(config: SimConfig) -> Result<Self, HalError> {
+        let spec = config.robot.spec();
+        let dt_ns = (config.physics_dt_s * 1e9).round() as u64;
+        if dt_ns == 0 || 2_000_000 % dt_ns != 0 {
+            return Err(HalError::Simulator(format!(
+                "physics_dt_s = {} must divide the 2 ms IO period",
+                config.physics_dt_s
+            )));
+        }
+        let terrain = Terrain::build(config.terrain, config.terrain_params);
+        let start_z = terrain.height_at(config.start_x_m, 0.0) + standing_height_m(spec) + 0.01;
+        let base_start = [config.start_x_m, 0.0, start_z];
+        let ball_start = ball_start_m(&config, &terrain);
+        let (model, origin) = match &config.mjcf {
+            None => {
+                let xml = mjcf::scene(spec, &terrain, &config.ball, config.physics_dt_s, base_start, ball_start);
+                let model = MjModel::from_xml_string(&xml)
+                    .map_err(|e| HalError::Simulator(format!("generated scene failed to load: {e:?}")))?;
+                (model, "generated scene".to_string())
+            }
+            Some(path) => {
+                let shown = path.display().to_string();
+                if !path.is_file() {
+                    return Err(file_error(&shown, "MJCF file not found"));
+                }
+                let model = MjModel::from_xml(path).map_err(|e| file_error(&shown, format!("MJCF failed to load: {e:?}")))?;
+                (model, shown)
+            }
+        };
+        let model = Arc::new(model);
+        let mut joint_qpos = [0; JOINT_COUNT];
+        let mut joint_qvel = [0; JOINT_COUNT];
+        let mut missing = Vec::new();
+        for (i, name) in spec.joint_names.iter().enumerate() {
+            match model.name_to_id(MjtObjBase::mjOBJ_JOINT, name) {
+                Some(id) => {
+                    joint_qpos[i] = model.jnt_qposadr()[id] as usize;
+                    joint_qvel[i] = model.jnt_dofadr()[id] as usize;
+                }
+                None => missing.push(*name),
+            }
+        }
+        if !missing.is_empty() {
+            return Err(file_error(&origin, format!("missing joints: {}", missing.join(", "))));
+        }
+        let free_of_body = |body: usize| -> Option<FreeBody> {
+            let joint = (0..model.ffi().njnt as usize).find(|&j| {
+                model.jnt_bodyid()[j] as usize == body
+                    && model.jnt_type()[j] == mujoco_rs::prelude::MjtJoint::mjJNT_FREE
+            })?;
+            Some(FreeBody { body, qpos: model.jnt_qposadr()[joint] as usize, qvel: model.jnt_dofadr()[joint] as usize })
+        };
+        let ball_body = model.name_to_id(MjtObjBase::mjOBJ_BODY, mjcf::BALL_BODY);
+        let ball = ball_body.and_then(free_of_body);
+        let base = model
+            .name_to_id(MjtObjBase::mjOBJ_BODY, mjcf::BASE_BODY)
+            .and_then(free_of_body)
+            .or_else(|| {
+                (1..model.ffi().nbody as usize)
+                    .filter(|&b| Some(b) != ball_body)
+                    .find_map(free_of_body)
+            })
+            .ok_or_else(|| file_error(&origin, "no floating base: need a body named 'base' with a free joint"))?;
+        let ball_geom = ball.and_then(|b| (0..model.ffi().ngeom as usize).find(|&g| model.geom_bodyid()[g] as usize == b.body));
+        let foot_geoms = core::array::from_fn(|leg| {
+            model.name_to_id(MjtObjBase::mjOBJ_GEOM, &format!("{}_foot", crate::robot::LEG_NAMES[leg]))
+        });
+        let mut data = MjData::new(model.clone());
+        // Start in the default pose, at rest.
+        {
+            let qpos = data.qpos_mut();
+            if config.mjcf.is_some() {
+                qpos[base.qpos..base.qpos + 3].copy_from_slice(&base_start);
+                qpos[base.qpos + 3..base.qpos + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+                if let Some(b) = ball {
+                    qpos[b.qpos..b.qpos + 3].copy_from_slice(&ball_start);
+                }
+            }
+            for i in 0..JOINT_COUNT {
+                qpos[joint_qpos[i]] = spec.default_position_rad[i];
+            }
+        }
+        if config.mjcf.is_some() {
+            // User models may carry their own actuators; this backend drives joints with
+            // generalised forces, so theirs are switched off.
+            // SAFETY: writing a plain option flag of a model this struct owns before any step.
+            unsafe {
+                let m = Arc::as_ptr(&model) as *mut MjModel;
+                (*m).ffi_mut().opt.disableflags |= mujoco_rs::mujoco_c::mjtDisableBit::mjDSBL_ACTUATION as i32;
+                (*m).ffi_mut().opt.timestep = config.physics_dt_s;
+            }
+        }
+        data.forward();
+        let cameras = SimCameras::new(config.cameras, config.detections, config.seed);
+        let mut robot = Self {
+            spec,
+            terrain,
+            joint_qpos,
+            joint_qvel,
+            base,
+            ball,
+            ball_geom,
+            foot_geoms,
+            dt_ns,
+            time_ns: 0,
+            command: LowCommand::PASSIVE,
+            applied_torque_nm: [0.0; JOINT_COUNT],
+            previous_base_velocity_m_s: [0.0; 3],
+            history: heapless::Deque::new(),
+            frozen_state: None,
+            cameras,
+            sensor_noise: NoiseSource::new(config.seed, Stream::Sensors),
+            fault_noise: NoiseSource::new(config.seed, Stream::Faults),
+            stats: SimStats::default(),
+            data,
+            config,
+        };
+        robot.record_state();
+        Ok(robot)
+    }
+
+    /// The configuration this run was built from.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The terrain.
+    pub fn terrain(&self) -> &Terrain {
+        &self.terrain
+    }
+
+    /// Physics step, ns.
+    pub fn physics_dt_ns(&self) -> u64 {
+        self.dt_ns
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> SimStats {
+        SimStats { cameras: self.cameras.stats(), ..self.stats }
+    }
+
+    /// Advance physics to `t_ns` (whole steps; a time already passed is a no-op).
+    pub fn step_to(&mut self, t_ns: u64) {
+        while self.time_ns + self.dt_ns <= t_ns {
+            self.physics_step();
+        }
+    }
+
+    fn physics_step(&mut self) {
+        let t_s = self.time_ns as f64 * 1e-9;
+        let q: JointArray = core::array::from_fn(|i| self.data.qpos()[self.joint_qpos[i]]);
+        let dq: JointArray = core::array::from_fn(|i| self.data.qvel()[self.joint_qvel[i]]);
+        let raw = self.command.torque_at(&q, &dq);
+        let peak = &self.spec.actuator_peak_torque_nm;
+        self.applied_torque_nm = core::array::from_fn(|i| raw[i].clamp(-peak[i], peak[i]));
+        let ball_force = self.ball.map(|b| {
+            let v = &self.data.qvel()[b.qvel..b.qvel + 3];
+            self.config.ball.resistance_force_n([v[0], v[1], v[2]], self.ball_touches_ground())
+        });
+        {
+            let qfrc = self.data.qfrc_applied_mut();
+            for i in 0..JOINT_COUNT {
+                qfrc[self.joint_qvel[i]] = self.applied_torque_nm[i];
+            }
+        }
+        let push = self.config.faults.push_force_n(t_s);
+        let base_body = self.base.body;
+        let ball_body = self.ball.map(|b| b.body);
+        {
+            let xfrc = self.data.xfrc_applied_mut();
+            xfrc[base_body] = [push[0], push[1], push[2], 0.0, 0.0, 0.0];
+            if let (Some(body), Some(f)) = (ball_body, ball_force) {
+                xfrc[body] = [f[0], f[1], f[2], 0.0, 0.0, 0.0];
+            }
+        }
+        let v = &self.data.qvel()[self.base.qvel..self.base.qvel + 3];
+        self.previous_base_velocity_m_s = [v[0], v[1], v[2]];
+        self.data.step();
+        self.time_ns += self.dt_ns;
+        self.stats.physics_steps += 1;
+        if let Some(ball) = self.ball_state() {
+            let in_base = self.world_to_base(ball.position_m);
+            self.cameras.capture(self.time_ns, in_base, self.config.ball.radius_m);
+        }
+        self.record_state();
+    }
+
+    fn ball_touches_ground(&self) -> bool {
+        let Some(ball_geom) = self.ball_geom else { return false };
+        self.data.contact().iter().any(|c| {
+            let other = if c.geom[0] as usize == ball_geom {
+                c.geom[1]
+            } else if c.geom[1] as usize == ball_geom {
+                c.geom[0]
+            } else {
+                return false;
+            };
+            // Terrain geoms belong to the world body.
+            other >= 0 && self.data.model().geom_bodyid()[other as usize] == 0
+        })
+    }
+
+    fn foot_contacts(&self) -> Option<[bool; 4]> {
+        if self.foot_geoms.iter().any(Option::is_none) {
+            return None;
+        }
+        let mut touching = [false; 4];
+        for c in self.data.contact() {
+            for (leg, foot) in self.foot_geoms.iter().enumerate() {
+                if foot.is_some_and(|f| c.geom[0] as usize == f || c.geom[1] as usize == f) {
+                    touching[leg] = true;
+                }
+            }
+        }
+        Some(touching)
+    }
+
+    /// Sample the clean state after a step into the history.
+    fn record_state(&mut self) {
+        let base = self.base_state();
+        let dt_s = self.dt_ns as f64 * 1e-9;
+        let accel_world: [f64; 3] = core::array::from_fn(|k| {
+            (base.linear_velocity_m_s[k] - self.previous_base_velocity_m_s[k]) / dt_s + if k == 2 { 9.81 } else { 0.0 }
+        });
+        let imu = ImuSample {
+            quaternion_wxyz: base.quaternion_wxyz,
+            gyro_rad_s: base.angular_velocity_rad_s,
+            accel_m_s2: rotate_inverse(base.quaternion_wxyz, accel_world),
+        };
+        let state = LowState {
+            stamp_ns: self.time_ns,
+            joint_position_rad: core::array::from_fn(|i| self.data.qpos()[self.joint_qpos[i]]),
+            joint_velocity_rad_s: core::array::from_fn(|i| self.data.qvel()[self.joint_qvel[i]]),
+            joint_torque_estimate_nm: self.applied_torque_nm,
+            imu,
+            foot_contact: self.foot_contacts(),
+        };
+        if self.history.is_full() {
+            self.history.pop_front();
+        }
+        let _ = self.history.push_back(state);
+    }
+
+    /// Ground truth of the robot's base.
+    pub fn base_state(&self) -> BodyState {
+        self.body_state(self.base)
+    }
+
+    /// Ground truth of the ball, if the scene has one.
+    pub fn ball_state(&self) -> Option<BodyState> {
+        self.ball.map(|b| self.body_state(b))
+    }
+
+    fn body_state(&self, body: FreeBody) -> BodyState {
+        let qpos = self.data.qpos();
+        let qvel = self.data.qvel();
+        let p = body.qpos;
+        let v = body.qvel;
+        BodyState {
+            position_m: [qpos[p], qpos[p + 1], qpos[p + 2]],
+            quaternion_wxyz: [qpos[p + 3], qpos[p + 4], qpos[p + 5], qpos[p + 6]],
+            linear_velocity_m_s: [qvel[v], qvel[v + 1], qvel[v + 2]],
+            angular_velocity_rad_s: [qvel[v + 3], qvel[v + 4], qvel[v + 5]],
+        }
+    }
+
+    /// A world point in the robot's base frame.
+    pub fn world_to_base(&self, p_world: [f64; 3]) -> [f64; 3] {
+        let base = self.base_state();
+        let d = core::array::from_fn(|k| p_world[k] - base.position_m[k]);
+        rotate_inverse(base.quaternion_wxyz, d)
+    }
+
+    /// Height of the base above the terrain beneath it, m.
+    pub fn base_height_m(&self) -> f64 {
+        let p = self.base_state().position_m;
+        p[2] - self.terrain.height_at(p[0], p[1])
+    }
+
+    /// Put the ball at `position_m` (world) with `velocity_m_s`, rolling without slipping.
+    pub fn set_ball(&mut self, position_m: [f64; 3], velocity_m_s: [f64; 3]) {
+        let Some(b) = self.ball else { return };
+        let r = self.config.ball.radius_m;
+        {
+            let qpos = self.data.qpos_mut();
+            qpos[b.qpos..b.qpos + 3].copy_from_slice(&position_m);
+            qpos[b.qpos + 3..b.qpos + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+        }
+        let qvel = self.data.qvel_mut();
+        qvel[b.qvel..b.qvel + 3].copy_from_slice(&velocity_m_s);
+        // Rolling on the ground: omega = z × v / r.
+        qvel[b.qvel + 3..b.qvel + 6].copy_from_slice(&[-velocity_m_s[1] / r, velocity_m_s[0] / r, 0.0]);
+        self.data.forward();
+    }
+
+    /// The ray-cast height of the collision surface under (x, y), m: the geometry as MuJoCo
+    /// sees it, used to check the built terrain.
+    pub fn ray_height_m(&mut self, x_m: f64, y_m: f64) -> Option<f64> {
+        let top = 10.0;
+        // Terrain geoms are in group 1 (see `mjcf`): the ray sees nothing else.
+        let mut groups = [0u8; mujoco_rs::mujoco_c::mjNGROUP as usize];
+        groups[mjcf::TERRAIN_GROUP] = 1;
+        let (geom, distance) = self.data.ray(&[x_m, y_m, top], &[0.0, 0.0, -1.0], Some(&groups), true, None, None);
+        geom.map(|_| top - distance)
+    }
+
+    fn noisy(&mut self, mut state: LowState) -> LowState {
+        let n = self.config.sensor_noise;
+        for i in 0..JOINT_COUNT {
+            state.joint_position_rad[i] += self.sensor_noise.gaussian(n.joint_position_rad);
+            state.joint_velocity_rad_s[i] += self.sensor_noise.gaussian(n.joint_velocity_rad_s);
+        }
+        let small = [
+            self.sensor_noise.gaussian(n.attitude_rad),
+            self.sensor_noise.gaussian(n.attitude_rad),
+            self.sensor_noise.gaussian(n.attitude_rad),
+        ];
+        state.imu.quaternion_wxyz = perturb(state.imu.quaternion_wxyz, small);
+        for k in 0..3 {
+            state.imu.gyro_rad_s[k] += self.sensor_noise.gaussian(n.gyro_rad_s);
+            state.imu.accel_m_s2[k] += self.sensor_noise.gaussian(n.accel_m_s2);
+        }
+        state
+    }
+}
+
+/// Base height at which the default pose's lowest foot touches flat ground.
+fn standing_height_m(spec: &RobotSpec) -> f64 {
+    (0..4)
+        .map(|leg| {
+            let thigh = spec.default_position_rad[leg * 3 + 1];
+            let calf = spec.default_position_rad[leg * 3 + 2];
+            spec.thigh_length_m * thigh.cos() + spec.calf_length_m * (thigh + calf).cos()
+        })
+        .fold(0.0, f64::max)
+        + spec.foot_radius_m
+}
+
+fn ball_start_m(config: &SimConfig, terrain: &Terrain) -> [f64; 3] {
+    let [x, y] = match config.ball_placement {
+        BallPlacement::At(xy) => xy,
+        BallPlacement::WithinTwoMetres => {
+            let mut placement = NoiseSource::new(config.seed, Stream::Placement);
+            let distance = placement.uniform_in(0.5, 2.0);
+            let bearing = placement.uniform_in(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
+            [config.start_x_m + distance * bearing.cos(), distance * bearing.sin()]
+        }
+    };
+    // Dropped from just above the highest the ground can be there, so it never starts inside it.
+    let clearance = if terrain.tile_at(x).is_some_and(|t| t.kind == TerrainKind::Rough) {
+        terrain.params.rough_elevation_range_m
+    } else {
+        0.0
+    };
+    [x, y, terrain.height_at(x, y) + config.ball.radius_m + clearance + 0.002]
+}
+
+/// v rotated by the inverse of unit quaternion q (world → body).
+pub fn rotate_inverse(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    rotate([q[0], -q[1], -q[2], -q[3]], v)
+}
+
+/// v rotated by unit quaternion q (body → world).
+pub fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    // t = 2 q_vec × v; v' = v + w t + q_vec × t
+    let t = [2.0 * (y * v[2] - z * v[1]), 2.0 * (z * v[0] - x * v[2]), 2.0 * (x * v[1] - y * v[0])];
+    [
+        v[0] + w * t[0] + (y * t[2] - z * t[1]),
+        v[1] + w * t[1] + (z * t[0] - x * t[2]),
+        v[2] + w * t[2] + (x * t[1] - y * t[0]),
+    ]
+}
+
+/// q rotated by the small rotation vector `delta` (body frame), renormalised.
+fn perturb(q: [f64; 4], delta: [f64; 3]) -> [f64; 4] {
+    let d = [1.0, 0.5 * delta[0], 0.5 * delta[1], 0.5 * delta[2]];
+    let [w1, x1, y1, z1] = q;
+    let [w2, x2, y2, z2] = d;
+    let r = [
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ];
+    let n = r.iter().map(|c| c * c).sum::<f64>().sqrt();
+    r.map(|c| c / n)
+}
+
+impl Hal for SimRobot {
+    fn spec(&self) -> &RobotSpec {
+        self.spec
+    }
+
+    fn now_ns(&self) -> u64 {
+        self.time_ns
+    }
+
+    fn read_state(&mut self) -> Result<LowState, HalError> {
+        let t_s = self.time_ns as f64 * 1e-9;
+        let delay_ns = (self.config.faults.state_delay_s * 1e9).round() as u64;
+        let wanted_ns = self.time_ns.saturating_sub(delay_ns);
+        let sample = self
+            .history
+            .iter()
+            .rev()
+            .find(|s| s.stamp_ns <= wanted_ns)
+            .or(self.history.front())
+            .copied()
+            .ok_or(HalError::NoState)?;
+        let in_loss = self.config.faults.state_loss.is_some_and(|w| w.contains(t_s));
+        let clean = if in_loss {
+            *self.frozen_state.get_or_insert(sample)
+        } else {
+            self.frozen_state = None;
+            sample
+        };
+        Ok(self.noisy(clean))
+    }
+
+    fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError> {
+        let t_s = self.time_ns as f64 * 1e-9;
+        let faults = &self.config.faults;
+        let dropped = faults.command_loss.is_some_and(|w| w.contains(t_s))
+            || (faults.command_loss_probability > 0.0 && self.fault_noise.bernoulli(faults.command_loss_probability));
+        if dropped {
+            self.stats.commands_dropped += 1;
+        } else {
+            self.command = *command;
+            self.stats.commands_applied += 1;
+        }
+        Ok(())
+    }
+
+    fn poll_detection(&mut self) -> Option<BallDetection> {
+        self.cameras.poll(self.time_ns)
+    }
+
+    fn poll_remote(&mut self) -> Option<RemoteInput> {
+        None
+    }
+}
