@@ -6,6 +6,11 @@
 //! robot's MJCF is generated from this data, so the simulator and the safety limits can never
 //! disagree about the robot.
 
+#![allow(
+    clippy::approx_constant,
+    reason = "joint limits are the URDF's own four-decimal figures, kept as published"
+)]
+
 use crate::types::{JOINT_COUNT, JointArray};
 use serde::{Deserialize, Serialize};
 

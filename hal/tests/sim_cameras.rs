@@ -12,7 +12,11 @@ const R: f64 = 0.0889;
 /// The equidistant projection written out independently of `CameraModel`.
 fn expected_pixel(camera: &CameraModel, ball_base: [f64; 3]) -> [f64; 2] {
     let t = camera.mount.position_m;
-    let d = [ball_base[0] - t[0], ball_base[1] - t[1], ball_base[2] - t[2]];
+    let d = [
+        ball_base[0] - t[0],
+        ball_base[1] - t[1],
+        ball_base[2] - t[2],
+    ];
     let (s, c) = camera.mount.pitch_down_rad.sin_cos();
     // Optical axes in the base frame.
     let z_axis = [c, 0.0, -s];
@@ -28,7 +32,13 @@ fn expected_pixel(camera: &CameraModel, ball_base: [f64; 3]) -> [f64; 2] {
 }
 
 fn noiseless() -> CameraSimParams {
-    CameraSimParams { keep_probability: 1.0, center_sigma_px: 0.0, diameter_sigma_rel: 0.0, latency_s: 0.0, ..CameraSimParams::default() }
+    CameraSimParams {
+        keep_probability: 1.0,
+        center_sigma_px: 0.0,
+        diameter_sigma_rel: 0.0,
+        latency_s: 0.0,
+        ..CameraSimParams::default()
+    }
 }
 
 #[test]
@@ -51,12 +61,22 @@ fn ball_in_the_real_scene_projects_to_the_formulas_pixel() {
             let ball_base = robot.world_to_base(robot.ball_state().unwrap().position_m);
             let camera = cameras[detection.camera as usize];
             let expected = expected_pixel(&camera, ball_base);
-            let error = ((detection.center_px[0] - expected[0]).powi(2) + (detection.center_px[1] - expected[1]).powi(2)).sqrt();
-            assert!(error < 0.5, "{:?}: {:?} vs {expected:?} ({error} px)", detection.camera, detection.center_px);
+            let error = ((detection.center_px[0] - expected[0]).powi(2)
+                + (detection.center_px[1] - expected[1]).powi(2))
+            .sqrt();
+            assert!(
+                error < 0.5,
+                "{:?}: {:?} vs {expected:?} ({error} px)",
+                detection.camera,
+                detection.center_px
+            );
             seen[detection.camera as usize] += 1;
         }
     }
-    assert!(seen[CameraId::Bottom as usize] >= 8, "the bottom fisheye sees a ball 0.7 m ahead: {seen:?}");
+    assert!(
+        seen[CameraId::Bottom as usize] >= 8,
+        "the bottom fisheye sees a ball 0.7 m ahead: {seen:?}"
+    );
 }
 
 #[test]
@@ -68,7 +88,9 @@ fn projection_matches_the_formula_across_the_field_of_view() {
                 let ball = [0.3 + 0.05 * f64::from(i), -1.5 + 0.05 * f64::from(j), -0.3];
                 if let Some(d) = ideal_detection(&camera, 0, ball, R) {
                     let e = expected_pixel(&camera, ball);
-                    assert!((d.center_px[0] - e[0]).abs() < 0.5 && (d.center_px[1] - e[1]).abs() < 0.5);
+                    assert!(
+                        (d.center_px[0] - e[0]).abs() < 0.5 && (d.center_px[1] - e[1]).abs() < 0.5
+                    );
                     checked += 1;
                 }
             }
@@ -92,7 +114,11 @@ fn keep_rate_over_ten_thousand_frames_is_seventy_percent() {
     let models = CameraModel::head_cameras();
     let mut cameras = SimCameras::new(models, CameraSimParams::default(), 5);
     let ball = [0.8, 0.0, -0.25]; // seen by both cameras
-    assert!(models.iter().all(|m| ideal_detection(m, 0, ball, R).is_some()));
+    assert!(
+        models
+            .iter()
+            .all(|m| ideal_detection(m, 0, ball, R).is_some())
+    );
     let period_ns = 1_000_000_000 / 30;
     let mut t = 0;
     while cameras.stats().frames_visible < 10_000 {
@@ -102,14 +128,21 @@ fn keep_rate_over_ten_thousand_frames_is_seventy_percent() {
     }
     let stats = cameras.stats();
     let rate = stats.detections as f64 / stats.frames_visible as f64;
-    assert!((rate - 0.7).abs() <= 0.02, "keep rate {rate} over {} frames", stats.frames_visible);
+    assert!(
+        (rate - 0.7).abs() <= 0.02,
+        "keep rate {rate} over {} frames",
+        stats.frames_visible
+    );
     assert_eq!(stats.overflowed, 0);
 }
 
 #[test]
 fn detections_arrive_after_their_latency() {
     let models = CameraModel::head_cameras();
-    let params = CameraSimParams { keep_probability: 1.0, ..CameraSimParams::default() };
+    let params = CameraSimParams {
+        keep_probability: 1.0,
+        ..CameraSimParams::default()
+    };
     let mut cameras = SimCameras::new(models, params, 1);
     cameras.capture(0, [0.8, 0.0, -0.25], R);
     assert!(cameras.poll(39_999_999).is_none(), "not before 40 ms");

@@ -7,7 +7,11 @@ use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot};
 use dribble_hal::{Hal, HalError, LowCommand, RobotKind};
 
 fn sim(terrain: TerrainKind) -> SimRobot {
-    SimRobot::new(SimConfig { terrain, ..SimConfig::default() }).expect("scene builds")
+    SimRobot::new(SimConfig {
+        terrain,
+        ..SimConfig::default()
+    })
+    .expect("scene builds")
 }
 
 /// Least-squares slope of ray-cast heights along the centre line of a tile.
@@ -15,13 +19,20 @@ fn measured_slope(robot: &mut SimRobot, x0: f64, x1: f64) -> f64 {
     let samples: Vec<(f64, f64)> = (0..=40)
         .map(|k| {
             let x = x0 + (x1 - x0) * f64::from(k) / 40.0;
-            (x, robot.ray_height_m(x, 1.0).expect("ground under the ramp"))
+            (
+                x,
+                robot.ray_height_m(x, 1.0).expect("ground under the ramp"),
+            )
         })
         .collect();
     let n = samples.len() as f64;
-    let (sx, sz) = samples.iter().fold((0.0, 0.0), |(a, b), (x, z)| (a + x, b + z));
+    let (sx, sz) = samples
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, z)| (a + x, b + z));
     let (mx, mz) = (sx / n, sz / n);
-    let (num, den) = samples.iter().fold((0.0, 0.0), |(a, b), (x, z)| (a + (x - mx) * (z - mz), b + (x - mx) * (x - mx)));
+    let (num, den) = samples.iter().fold((0.0, 0.0), |(a, b), (x, z)| {
+        (a + (x - mx) * (z - mz), b + (x - mx) * (x - mx))
+    });
     num / den
 }
 
@@ -78,8 +89,14 @@ fn rough_terrain_spans_a_tenth_of_a_metre() {
     for i in 1..40 {
         for j in 1..40 {
             let (x, y) = (0.25 * f64::from(i), 0.25 * f64::from(j) - 5.0);
-            let (h, analytic) = (robot.ray_height_m(x, y).unwrap(), robot.terrain().height_at(x, y));
-            assert!((h - analytic).abs() < 1e-3, "({x}, {y}): ray {h} vs analytic {analytic}");
+            let (h, analytic) = (
+                robot.ray_height_m(x, y).unwrap(),
+                robot.terrain().height_at(x, y),
+            );
+            assert!(
+                (h - analytic).abs() < 1e-3,
+                "({x}, {y}): ray {h} vs analytic {analytic}"
+            );
         }
     }
 }
@@ -90,7 +107,13 @@ fn course_chains_the_five_terrains() {
     let kinds: Vec<TerrainKind> = robot.terrain().tiles.iter().map(|t| t.kind).collect();
     assert_eq!(
         kinds,
-        [TerrainKind::Stairs, TerrainKind::RampDown, TerrainKind::Rough, TerrainKind::RampUp, TerrainKind::Flat]
+        [
+            TerrainKind::Stairs,
+            TerrainKind::RampDown,
+            TerrainKind::Rough,
+            TerrainKind::RampUp,
+            TerrainKind::Flat
+        ]
     );
     assert_eq!(robot.terrain().end_x_m(), 50.0);
     // Heights join: each tile starts where the previous one ended.
@@ -116,19 +139,30 @@ fn ball_at_rest_on_the_downhill_ramp_rolls_downhill() {
     let start = robot.ball_state().unwrap().position_m;
     robot.step_to(3_000_000_000);
     let end = robot.ball_state().unwrap();
-    assert!(end.position_m[0] > start[0] + 1.0, "ball moved downhill along +x: {start:?} -> {:?}", end.position_m);
+    assert!(
+        end.position_m[0] > start[0] + 1.0,
+        "ball moved downhill along +x: {start:?} -> {:?}",
+        end.position_m
+    );
     assert!(end.position_m[2] < start[2] - 0.1, "and lost height");
     // Net acceleration along the slope: 0.6 g (sin a − c_rr cos a) for a rolling shell.
     let a = (0.1f64).atan();
     let expected = 0.6 * 9.81 * (a.sin() - 0.05 * a.cos());
-    let travelled = ((end.position_m[0] - start[0]).powi(2) + (end.position_m[2] - start[2]).powi(2)).sqrt();
+    let travelled =
+        ((end.position_m[0] - start[0]).powi(2) + (end.position_m[2] - start[2]).powi(2)).sqrt();
     let predicted = 0.5 * expected * 9.0;
-    assert!((travelled - predicted).abs() / predicted < 0.15, "travelled {travelled} m, predicted {predicted} m");
+    assert!(
+        (travelled - predicted).abs() / predicted < 0.15,
+        "travelled {travelled} m, predicted {predicted} m"
+    );
 }
 
 #[test]
 fn ball_rolled_on_flat_stops_after_the_rolling_resistance_distance() {
-    let params = BallParams { drag_coefficient_kg_m: 0.0, ..BallParams::default() };
+    let params = BallParams {
+        drag_coefficient_kg_m: 0.0,
+        ..BallParams::default()
+    };
     let mut robot = ball_world(TerrainKind::Flat, params);
     robot.step_to(200_000_000);
     let p = robot.ball_state().unwrap().position_m;
@@ -139,13 +173,26 @@ fn ball_rolled_on_flat_stops_after_the_rolling_resistance_distance() {
     // 1 m/s with c_rr = 0.05: v^2 / (1.2 c_rr g) = 1.699 m.
     let expected = params.rolling_stop_distance_m(1.0);
     assert!((expected - 1.699).abs() < 1e-3);
-    assert!((distance - expected).abs() / expected < 0.05, "stopped after {distance} m, expected {expected} m");
-    let speed = end.linear_velocity_m_s.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(
+        (distance - expected).abs() / expected < 0.05,
+        "stopped after {distance} m, expected {expected} m"
+    );
+    let speed = end
+        .linear_velocity_m_s
+        .iter()
+        .map(|v| v * v)
+        .sum::<f64>()
+        .sqrt();
     assert!(speed < 0.01, "ball came to rest: {speed} m/s");
 }
 
 fn trajectory(seed: u64) -> Vec<u64> {
-    let mut robot = SimRobot::new(SimConfig { terrain: TerrainKind::Rough, seed, ..SimConfig::default() }).unwrap();
+    let mut robot = SimRobot::new(SimConfig {
+        terrain: TerrainKind::Rough,
+        seed,
+        ..SimConfig::default()
+    })
+    .unwrap();
     let command = LowCommand::hold(robot.spec().default_position_rad, 20.0, 0.5);
     let mut bits = Vec::new();
     for k in 1..=500u64 {
@@ -173,7 +220,11 @@ fn same_seed_is_bit_identical_and_another_seed_changes_the_noise() {
 
 #[test]
 fn go1_scene_builds_with_its_own_masses() {
-    let robot = SimRobot::new(SimConfig { robot: RobotKind::Go1, ..SimConfig::default() }).unwrap();
+    let robot = SimRobot::new(SimConfig {
+        robot: RobotKind::Go1,
+        ..SimConfig::default()
+    })
+    .unwrap();
     assert_eq!(robot.spec().kind, RobotKind::Go1);
 }
 
@@ -192,14 +243,20 @@ fn bad_mjcf_files_give_errors_naming_file_and_joints() {
     std::fs::create_dir_all(&dir).unwrap();
     let missing = dir.join("nope.xml");
     expect_file_error(
-        SimRobot::new(SimConfig { mjcf: Some(missing), ..SimConfig::default() }),
+        SimRobot::new(SimConfig {
+            mjcf: Some(missing),
+            ..SimConfig::default()
+        }),
         "nope.xml",
         &["not found"],
     );
     let malformed = dir.join("malformed.xml");
     std::fs::write(&malformed, "<mujoco><worldbody><body></mujoco>").unwrap();
     expect_file_error(
-        SimRobot::new(SimConfig { mjcf: Some(malformed), ..SimConfig::default() }),
+        SimRobot::new(SimConfig {
+            mjcf: Some(malformed),
+            ..SimConfig::default()
+        }),
         "malformed.xml",
         &["failed to load"],
     );
@@ -213,7 +270,10 @@ fn bad_mjcf_files_give_errors_naming_file_and_joints() {
     )
     .unwrap();
     expect_file_error(
-        SimRobot::new(SimConfig { mjcf: Some(partial), ..SimConfig::default() }),
+        SimRobot::new(SimConfig {
+            mjcf: Some(partial),
+            ..SimConfig::default()
+        }),
         "partial.xml",
         &["missing joints", "FR_thigh_joint", "RL_calf_joint"],
     );

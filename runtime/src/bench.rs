@@ -61,14 +61,19 @@ pub struct BenchSummary {
 const SETTLE_NS: u64 = 500_000_000;
 
 /// Run `controller` for `duration_s` on a simulator built from `config`.
-pub fn run_builtin(config: SimConfig, controller: BuiltinController, duration_s: f64) -> Result<BenchSummary, HalError> {
+pub fn run_builtin(
+    config: SimConfig,
+    controller: BuiltinController,
+    duration_s: f64,
+) -> Result<BenchSummary, HalError> {
     let seed = config.seed;
     let mut robot = SimRobot::new(config)?;
     let command = match controller {
         BuiltinController::Passive => LowCommand::PASSIVE,
-        BuiltinController::Stand { kp_nm_rad, kd_nm_s_rad } => {
-            LowCommand::hold(robot.spec().default_position_rad, kp_nm_rad, kd_nm_s_rad)
-        }
+        BuiltinController::Stand {
+            kp_nm_rad,
+            kd_nm_s_rad,
+        } => LowCommand::hold(robot.spec().default_position_rad, kp_nm_rad, kd_nm_s_rad),
     };
     let end_ns = (duration_s * 1e9).round() as u64;
     let started = Instant::now();

@@ -3,13 +3,33 @@
 use std::process::Command;
 
 fn dribble_rt(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_dribble-rt")).args(args).output().expect("binary runs")
+    Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .args(args)
+        .output()
+        .expect("binary runs")
 }
 
 #[test]
 fn sim_prints_a_json_summary() {
-    let out = dribble_rt(&["sim", "--robot", "go2", "--terrain", "course", "--controller", "stand", "--duration", "1", "--seed", "4", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = dribble_rt(&[
+        "sim",
+        "--robot",
+        "go2",
+        "--terrain",
+        "course",
+        "--controller",
+        "stand",
+        "--duration",
+        "1",
+        "--seed",
+        "4",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
     for key in [
         "min_base_height_m",
@@ -40,9 +60,18 @@ fn an_mjcf_missing_joints_fails_cleanly_naming_them() {
     .unwrap();
     let out = dribble_rt(&["sim", "--mjcf", path.to_str().unwrap(), "--duration", "0.1"]);
     std::fs::remove_file(&path).unwrap();
-    assert_eq!(out.status.code(), Some(1), "non-zero exit, not a panic (101)");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "non-zero exit, not a panic (101)"
+    );
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains(path.to_str().unwrap()) && stderr.contains("FR_hip_joint") && stderr.contains("RL_calf_joint"), "{stderr}");
+    assert!(
+        stderr.contains(path.to_str().unwrap())
+            && stderr.contains("FR_hip_joint")
+            && stderr.contains("RL_calf_joint"),
+        "{stderr}"
+    );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 

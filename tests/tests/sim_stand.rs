@@ -6,11 +6,26 @@ use dribble_hal::sim::SimConfig;
 use dribble_runtime::bench::{BenchSummary, BuiltinController, run_builtin};
 
 fn run(robot: RobotKind, controller: BuiltinController) -> BenchSummary {
-    run_builtin(SimConfig { robot, seed: 3, ..SimConfig::default() }, controller, 10.0).expect("runs")
+    run_builtin(
+        SimConfig {
+            robot,
+            seed: 3,
+            ..SimConfig::default()
+        },
+        controller,
+        10.0,
+    )
+    .expect("runs")
 }
 
-const SOFT: BuiltinController = BuiltinController::Stand { kp_nm_rad: 20.0, kd_nm_s_rad: 0.5 };
-const STIFF: BuiltinController = BuiltinController::Stand { kp_nm_rad: 40.0, kd_nm_s_rad: 1.0 };
+const SOFT: BuiltinController = BuiltinController::Stand {
+    kp_nm_rad: 20.0,
+    kd_nm_s_rad: 0.5,
+};
+const STIFF: BuiltinController = BuiltinController::Stand {
+    kp_nm_rad: 40.0,
+    kd_nm_s_rad: 1.0,
+};
 
 fn check_stand(robot: RobotKind) {
     let soft = run(robot, SOFT);
@@ -20,13 +35,27 @@ fn check_stand(robot: RobotKind) {
         soft.min_base_height_m,
         soft.max_base_height_m
     );
-    assert!(soft.max_abs_roll_rad < 0.1 && soft.max_abs_pitch_rad < 0.1, "{robot} kp 20 stays level: {soft:?}");
+    assert!(
+        soft.max_abs_roll_rad < 0.1 && soft.max_abs_pitch_rad < 0.1,
+        "{robot} kp 20 stays level: {soft:?}"
+    );
     let stiff = run(robot, STIFF);
-    assert!(stiff.min_base_height_m >= 0.26, "{robot} kp 40: {}", stiff.min_base_height_m);
-    assert!(stiff.final_base_height_m > soft.final_base_height_m + 0.02, "stiffer PD sags less");
+    assert!(
+        stiff.min_base_height_m >= 0.26,
+        "{robot} kp 40: {}",
+        stiff.min_base_height_m
+    );
+    assert!(
+        stiff.final_base_height_m > soft.final_base_height_m + 0.02,
+        "stiffer PD sags less"
+    );
     assert!(stiff.max_abs_roll_rad < 0.1 && stiff.max_abs_pitch_rad < 0.1);
     let passive = run(robot, BuiltinController::Passive);
-    assert!(passive.final_base_height_m < 0.15, "{robot} passive collapses: {}", passive.final_base_height_m);
+    assert!(
+        passive.final_base_height_m < 0.15,
+        "{robot} passive collapses: {}",
+        passive.final_base_height_m
+    );
     eprintln!(
         "{robot}: kp20 {:.3} m, kp40 {:.3} m, passive {:.3} m",
         soft.final_base_height_m, stiff.final_base_height_m, passive.final_base_height_m

@@ -30,6 +30,7 @@ impl Default for BallParams {
     fn default() -> Self {
         Self {
             radius_m: 0.0889,
+            #[allow(clippy::approx_constant, reason = "DribbleBot's ball mass, not 1/π")]
             mass_kg: 0.318,
             rolling_resistance: 0.05,
             drag_coefficient_kg_m: 0.5 * 1.2 * 0.47 * std::f64::consts::PI * 0.0889 * 0.0889,

@@ -119,7 +119,8 @@ impl SimCameras {
             let mut detection = clean;
             detection.center_px[0] += self.noise.gaussian(self.params.center_sigma_px);
             detection.center_px[1] += self.noise.gaussian(self.params.center_sigma_px);
-            detection.diameter_px *= (1.0 + self.noise.gaussian(self.params.diameter_sigma_rel)).max(0.1);
+            detection.diameter_px *=
+                (1.0 + self.noise.gaussian(self.params.diameter_sigma_rel)).max(0.1);
             detection.confidence = self.noise.uniform_in(0.55, 0.98);
             let deliver_ns = now_ns + (self.params.latency_s * 1e9).round() as u64;
             if self.in_flight.is_full() {
@@ -135,7 +136,9 @@ impl SimCameras {
     /// The oldest detection delivered by `now_ns`.
     pub fn poll(&mut self, now_ns: u64) -> Option<BallDetection> {
         match self.in_flight.front() {
-            Some((deliver_ns, _)) if *deliver_ns <= now_ns => self.in_flight.pop_front().map(|(_, d)| d),
+            Some((deliver_ns, _)) if *deliver_ns <= now_ns => {
+                self.in_flight.pop_front().map(|(_, d)| d)
+            }
             _ => None,
         }
     }

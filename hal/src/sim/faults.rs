@@ -53,7 +53,9 @@ impl FaultPlan {
         self.pushes
             .iter()
             .filter(|p| t_s >= p.at_s && t_s < p.at_s + p.duration_s)
-            .fold([0.0; 3], |acc, p| core::array::from_fn(|k| acc[k] + p.force_n[k]))
+            .fold([0.0; 3], |acc, p| {
+                core::array::from_fn(|k| acc[k] + p.force_n[k])
+            })
     }
 }
 

@@ -49,7 +49,10 @@ fn write_inertial(out: &mut String, indent: &str, i: &Inertial) {
 /// The robot's `<body>` tree, legs in SDK order (so `qpos[7..19]` is SDK order too).
 pub fn write_robot(out: &mut String, spec: &RobotSpec, base_pos_m: [f64; 3]) {
     let [bx, by, bz] = base_pos_m;
-    let _ = writeln!(out, "    <body name=\"{BASE_BODY}\" pos=\"{bx} {by} {bz}\">");
+    let _ = writeln!(
+        out,
+        "    <body name=\"{BASE_BODY}\" pos=\"{bx} {by} {bz}\">"
+    );
     out.push_str("      <freejoint name=\"floating_base\"/>\n");
     write_inertial(out, "      ", &spec.base);
     let [lx, ly, lz] = spec.base_box_m;
@@ -73,21 +76,48 @@ pub fn write_robot(out: &mut String, spec: &RobotSpec, base_pos_m: [f64; 3]) {
         let rear = origin[0] < 0.0;
         let side = if right { -1.0 } else { 1.0 };
         let [hx, hy, hz] = *origin;
-        let j = |part: &str| spec.joint_names[leg * 3 + match part { "hip" => 0, "thigh" => 1, _ => 2 }];
-        let range = |k: usize| (spec.position_min_rad[leg * 3 + k], spec.position_max_rad[leg * 3 + k]);
-        let _ = writeln!(out, "      <body name=\"{name}_hip\" pos=\"{hx} {hy} {hz}\">");
+        let j = |part: &str| {
+            spec.joint_names[leg * 3
+                + match part {
+                    "hip" => 0,
+                    "thigh" => 1,
+                    _ => 2,
+                }]
+        };
+        let range = |k: usize| {
+            (
+                spec.position_min_rad[leg * 3 + k],
+                spec.position_max_rad[leg * 3 + k],
+            )
+        };
+        let _ = writeln!(
+            out,
+            "      <body name=\"{name}_hip\" pos=\"{hx} {hy} {hz}\">"
+        );
         write_inertial(out, "        ", &mirrored(&spec.hip, right, rear));
         let (lo, hi) = range(0);
-        let _ = writeln!(out, "        <joint name=\"{}\" class=\"leg\" axis=\"1 0 0\" range=\"{lo} {hi}\"/>", j("hip"));
+        let _ = writeln!(
+            out,
+            "        <joint name=\"{}\" class=\"leg\" axis=\"1 0 0\" range=\"{lo} {hi}\"/>",
+            j("hip")
+        );
         let _ = writeln!(
             out,
             "        <geom class=\"robot\" type=\"cylinder\" size=\"0.046 0.02\" pos=\"0 {} 0\" quat=\"0.707107 0.707107 0 0\"/>",
             side * 0.08
         );
-        let _ = writeln!(out, "        <body name=\"{name}_thigh\" pos=\"0 {} 0\">", side * spec.thigh_offset_y_m);
+        let _ = writeln!(
+            out,
+            "        <body name=\"{name}_thigh\" pos=\"0 {} 0\">",
+            side * spec.thigh_offset_y_m
+        );
         write_inertial(out, "          ", &mirrored(&spec.thigh, right, false));
         let (lo, hi) = range(1);
-        let _ = writeln!(out, "          <joint name=\"{}\" class=\"leg\" axis=\"0 1 0\" range=\"{lo} {hi}\"/>", j("thigh"));
+        let _ = writeln!(
+            out,
+            "          <joint name=\"{}\" class=\"leg\" axis=\"0 1 0\" range=\"{lo} {hi}\"/>",
+            j("thigh")
+        );
         let tl = spec.thigh_length_m;
         let _ = writeln!(
             out,
@@ -95,10 +125,18 @@ pub fn write_robot(out: &mut String, spec: &RobotSpec, base_pos_m: [f64; 3]) {
             0.5 * tl,
             -0.5 * tl
         );
-        let _ = writeln!(out, "          <body name=\"{name}_calf\" pos=\"0 0 {}\">", -tl);
+        let _ = writeln!(
+            out,
+            "          <body name=\"{name}_calf\" pos=\"0 0 {}\">",
+            -tl
+        );
         write_inertial(out, "            ", &mirrored(&spec.calf, right, false));
         let (lo, hi) = range(2);
-        let _ = writeln!(out, "            <joint name=\"{}\" class=\"leg\" axis=\"0 1 0\" range=\"{lo} {hi}\"/>", j("calf"));
+        let _ = writeln!(
+            out,
+            "            <joint name=\"{}\" class=\"leg\" axis=\"0 1 0\" range=\"{lo} {hi}\"/>",
+            j("calf")
+        );
         let cl = spec.calf_length_m;
         let _ = writeln!(
             out,
@@ -167,7 +205,12 @@ pub fn scene(
     ball_pos_m: [f64; 3],
 ) -> String {
     let mut out = String::with_capacity(64 * 1024);
-    let _ = writeln!(out, "<mujoco model=\"dribble_{}_{}\">", spec.kind.name(), terrain.kind.name());
+    let _ = writeln!(
+        out,
+        "<mujoco model=\"dribble_{}_{}\">",
+        spec.kind.name(),
+        terrain.kind.name()
+    );
     // Joint ranges are in radians (MJCF's default unit is degrees).
     out.push_str("  <compiler angle=\"radian\" autolimits=\"true\"/>\n");
     let _ = writeln!(

@@ -17,12 +17,12 @@ pub mod mjcf;
 pub mod noise;
 pub mod terrain;
 
+use crate::Hal;
 use crate::camera::CameraModel;
 use crate::robot::{RobotKind, RobotSpec};
 use crate::types::{
     BallDetection, HalError, ImuSample, JOINT_COUNT, JointArray, LowCommand, LowState, RemoteInput,
 };
-use crate::Hal;
 use ball::BallParams;
 use cameras::{CameraSimParams, CameraStats, SimCameras};
 use faults::{FaultPlan, SensorNoise};
@@ -161,7 +161,10 @@ pub struct SimRobot {
 }
 
 fn file_error(path: &str, message: impl Into<String>) -> HalError {
-    HalError::File { path: path.to_string(), message: message.into() }
+    HalError::File {
+        path: path.to_string(),
+        message: message.into(),
+    }
 }
 
 impl SimRobot {
@@ -181,9 +184,17 @@ impl SimRobot {
         let ball_start = ball_start_m(&config, &terrain);
         let (model, origin) = match &config.mjcf {
             None => {
-                let xml = mjcf::scene(spec, &terrain, &config.ball, config.physics_dt_s, base_start, ball_start);
-                let model = MjModel::from_xml_string(&xml)
-                    .map_err(|e| HalError::Simulator(format!("generated scene failed to load: {e:?}")))?;
+                let xml = mjcf::scene(
+                    spec,
+                    &terrain,
+                    &config.ball,
+                    config.physics_dt_s,
+                    base_start,
+                    ball_start,
+                );
+                let model = MjModel::from_xml_string(&xml).map_err(|e| {
+                    HalError::Simulator(format!("generated scene failed to load: {e:?}"))
+                })?;
                 (model, "generated scene".to_string())
             }
             Some(path) => {
@@ -191,7 +202,8 @@ impl SimRobot {
                 if !path.is_file() {
                     return Err(file_error(&shown, "MJCF file not found"));
                 }
-                let model = MjModel::from_xml(path).map_err(|e| file_error(&shown, format!("MJCF failed to load: {e:?}")))?;
+                let model = MjModel::from_xml(path)
+                    .map_err(|e| file_error(&shown, format!("MJCF failed to load: {e:?}")))?;
                 (model, shown)
             }
         };
@@ -209,14 +221,21 @@ impl SimRobot {
             }
         }
         if !missing.is_empty() {
-            return Err(file_error(&origin, format!("missing joints: {}", missing.join(", "))));
+            return Err(file_error(
+                &origin,
+                format!("missing joints: {}", missing.join(", ")),
+            ));
         }
         let free_of_body = |body: usize| -> Option<FreeBody> {
             let joint = (0..model.ffi().njnt as usize).find(|&j| {
                 model.jnt_bodyid()[j] as usize == body
                     && model.jnt_type()[j] == mujoco_rs::prelude::MjtJoint::mjJNT_FREE
             })?;
-            Some(FreeBody { body, qpos: model.jnt_qposadr()[joint] as usize, qvel: model.jnt_dofadr()[joint] as usize })
+            Some(FreeBody {
+                body,
+                qpos: model.jnt_qposadr()[joint] as usize,
+                qvel: model.jnt_dofadr()[joint] as usize,
+            })
         };
         let ball_body = model.name_to_id(MjtObjBase::mjOBJ_BODY, mjcf::BALL_BODY);
         let ball = ball_body.and_then(free_of_body);
@@ -228,10 +247,20 @@ impl SimRobot {
                     .filter(|&b| Some(b) != ball_body)
                     .find_map(free_of_body)
             })
-            .ok_or_else(|| file_error(&origin, "no floating base: need a body named 'base' with a free joint"))?;
-        let ball_geom = ball.and_then(|b| (0..model.ffi().ngeom as usize).find(|&g| model.geom_bodyid()[g] as usize == b.body));
+            .ok_or_else(|| {
+                file_error(
+                    &origin,
+                    "no floating base: need a body named 'base' with a free joint",
+                )
+            })?;
+        let ball_geom = ball.and_then(|b| {
+            (0..model.ffi().ngeom as usize).find(|&g| model.geom_bodyid()[g] as usize == b.body)
+        });
         let foot_geoms = core::array::from_fn(|leg| {
-            model.name_to_id(MjtObjBase::mjOBJ_GEOM, &format!("{}_foot", crate::robot::LEG_NAMES[leg]))
+            model.name_to_id(
+                MjtObjBase::mjOBJ_GEOM,
+                &format!("{}_foot", crate::robot::LEG_NAMES[leg]),
+            )
         });
         let mut data = MjData::new(model.clone());
         // Start in the default pose, at rest.
@@ -254,7 +283,8 @@ impl SimRobot {
             // SAFETY: writing a plain option flag of a model this struct owns before any step.
             unsafe {
                 let m = Arc::as_ptr(&model) as *mut MjModel;
-                (*m).ffi_mut().opt.disableflags |= mujoco_rs::mujoco_c::mjtDisableBit::mjDSBL_ACTUATION as i32;
+                (*m).ffi_mut().opt.disableflags |=
+                    mujoco_rs::mujoco_c::mjtDisableBit::mjDSBL_ACTUATION as i32;
                 (*m).ffi_mut().opt.timestep = config.physics_dt_s;
             }
         }
@@ -304,7 +334,10 @@ impl SimRobot {
 
     /// Counters so far.
     pub fn stats(&self) -> SimStats {
-        SimStats { cameras: self.cameras.stats(), ..self.stats }
+        SimStats {
+            cameras: self.cameras.stats(),
+            ..self.stats
+        }
     }
 
     /// Advance physics to `t_ns` (whole steps; a time already passed is a no-op).
@@ -323,7 +356,9 @@ impl SimRobot {
         self.applied_torque_nm = core::array::from_fn(|i| raw[i].clamp(-peak[i], peak[i]));
         let ball_force = self.ball.map(|b| {
             let v = &self.data.qvel()[b.qvel..b.qvel + 3];
-            self.config.ball.resistance_force_n([v[0], v[1], v[2]], self.ball_touches_ground())
+            self.config
+                .ball
+                .resistance_force_n([v[0], v[1], v[2]], self.ball_touches_ground())
         });
         {
             let qfrc = self.data.qfrc_applied_mut();
@@ -348,13 +383,16 @@ impl SimRobot {
         self.stats.physics_steps += 1;
         if let Some(ball) = self.ball_state() {
             let in_base = self.world_to_base(ball.position_m);
-            self.cameras.capture(self.time_ns, in_base, self.config.ball.radius_m);
+            self.cameras
+                .capture(self.time_ns, in_base, self.config.ball.radius_m);
         }
         self.record_state();
     }
 
     fn ball_touches_ground(&self) -> bool {
-        let Some(ball_geom) = self.ball_geom else { return false };
+        let Some(ball_geom) = self.ball_geom else {
+            return false;
+        };
         self.data.contact().iter().any(|c| {
             let other = if c.geom[0] as usize == ball_geom {
                 c.geom[1]
@@ -388,7 +426,8 @@ impl SimRobot {
         let base = self.base_state();
         let dt_s = self.dt_ns as f64 * 1e-9;
         let accel_world: [f64; 3] = core::array::from_fn(|k| {
-            (base.linear_velocity_m_s[k] - self.previous_base_velocity_m_s[k]) / dt_s + if k == 2 { 9.81 } else { 0.0 }
+            (base.linear_velocity_m_s[k] - self.previous_base_velocity_m_s[k]) / dt_s
+                + if k == 2 { 9.81 } else { 0.0 }
         });
         let imu = ImuSample {
             quaternion_wxyz: base.quaternion_wxyz,
@@ -457,7 +496,11 @@ impl SimRobot {
         let qvel = self.data.qvel_mut();
         qvel[b.qvel..b.qvel + 3].copy_from_slice(&velocity_m_s);
         // Rolling on the ground: omega = z × v / r.
-        qvel[b.qvel + 3..b.qvel + 6].copy_from_slice(&[-velocity_m_s[1] / r, velocity_m_s[0] / r, 0.0]);
+        qvel[b.qvel + 3..b.qvel + 6].copy_from_slice(&[
+            -velocity_m_s[1] / r,
+            velocity_m_s[0] / r,
+            0.0,
+        ]);
         self.data.forward();
     }
 
@@ -468,7 +511,14 @@ impl SimRobot {
         // Terrain geoms are in group 1 (see `mjcf`): the ray sees nothing else.
         let mut groups = [0u8; mujoco_rs::mujoco_c::mjNGROUP as usize];
         groups[mjcf::TERRAIN_GROUP] = 1;
-        let (geom, distance) = self.data.ray(&[x_m, y_m, top], &[0.0, 0.0, -1.0], Some(&groups), true, None, None);
+        let (geom, distance) = self.data.ray(
+            &[x_m, y_m, top],
+            &[0.0, 0.0, -1.0],
+            Some(&groups),
+            true,
+            None,
+            None,
+        );
         geom.map(|_| top - distance)
     }
 
@@ -510,17 +560,28 @@ fn ball_start_m(config: &SimConfig, terrain: &Terrain) -> [f64; 3] {
         BallPlacement::WithinTwoMetres => {
             let mut placement = NoiseSource::new(config.seed, Stream::Placement);
             let distance = placement.uniform_in(0.5, 2.0);
-            let bearing = placement.uniform_in(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
-            [config.start_x_m + distance * bearing.cos(), distance * bearing.sin()]
+            let bearing =
+                placement.uniform_in(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
+            [
+                config.start_x_m + distance * bearing.cos(),
+                distance * bearing.sin(),
+            ]
         }
     };
     // Dropped from just above the highest the ground can be there, so it never starts inside it.
-    let clearance = if terrain.tile_at(x).is_some_and(|t| t.kind == TerrainKind::Rough) {
+    let clearance = if terrain
+        .tile_at(x)
+        .is_some_and(|t| t.kind == TerrainKind::Rough)
+    {
         terrain.params.rough_elevation_range_m
     } else {
         0.0
     };
-    [x, y, terrain.height_at(x, y) + config.ball.radius_m + clearance + 0.002]
+    [
+        x,
+        y,
+        terrain.height_at(x, y) + config.ball.radius_m + clearance + 0.002,
+    ]
 }
 
 /// v rotated by the inverse of unit quaternion q (world → body).
@@ -532,7 +593,11 @@ pub fn rotate_inverse(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
 pub fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
     let [w, x, y, z] = q;
     // t = 2 q_vec × v; v' = v + w t + q_vec × t
-    let t = [2.0 * (y * v[2] - z * v[1]), 2.0 * (z * v[0] - x * v[2]), 2.0 * (x * v[1] - y * v[0])];
+    let t = [
+        2.0 * (y * v[2] - z * v[1]),
+        2.0 * (z * v[0] - x * v[2]),
+        2.0 * (x * v[1] - y * v[0]),
+    ];
     [
         v[0] + w * t[0] + (y * t[2] - z * t[1]),
         v[1] + w * t[1] + (z * t[0] - x * t[2]),
@@ -576,7 +641,11 @@ impl Hal for SimRobot {
             .or(self.history.front())
             .copied()
             .ok_or(HalError::NoState)?;
-        let in_loss = self.config.faults.state_loss.is_some_and(|w| w.contains(t_s));
+        let in_loss = self
+            .config
+            .faults
+            .state_loss
+            .is_some_and(|w| w.contains(t_s));
         let clean = if in_loss {
             *self.frozen_state.get_or_insert(sample)
         } else {
@@ -590,7 +659,8 @@ impl Hal for SimRobot {
         let t_s = self.time_ns as f64 * 1e-9;
         let faults = &self.config.faults;
         let dropped = faults.command_loss.is_some_and(|w| w.contains(t_s))
-            || (faults.command_loss_probability > 0.0 && self.fault_noise.bernoulli(faults.command_loss_probability));
+            || (faults.command_loss_probability > 0.0
+                && self.fault_noise.bernoulli(faults.command_loss_probability));
         if dropped {
             self.stats.commands_dropped += 1;
         } else {

@@ -191,9 +191,17 @@ impl Terrain {
         let raw: Vec<f64> = (0..rough_points * rough_points)
             .map(|_| (splitmix64(&mut state) >> 11) as f64 / (1u64 << 53) as f64)
             .collect();
-        let (lo, hi) = raw.iter().fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+        let (lo, hi) = raw
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
         let rough_elevation = raw.iter().map(|v| (v - lo) / (hi - lo)).collect();
-        Self { kind, params, tiles, rough_elevation, rough_points }
+        Self {
+            kind,
+            params,
+            tiles,
+            rough_elevation,
+            rough_points,
+        }
     }
 
     /// Where the terrain ends along x: the boundary a trial must reach, m.
@@ -222,7 +230,11 @@ impl Terrain {
     pub fn height_at(&self, x_m: f64, y_m: f64) -> f64 {
         let p = &self.params;
         let Some(tile) = self.tile_at(x_m) else {
-            return if x_m < 0.0 { self.start_height_m() } else { self.tiles.last().map_or(0.0, |t| t.z_end_m) };
+            return if x_m < 0.0 {
+                self.start_height_m()
+            } else {
+                self.tiles.last().map_or(0.0, |t| t.z_end_m)
+            };
         };
         let u = x_m - tile.x_start_m;
         match tile.kind {
@@ -230,12 +242,17 @@ impl Terrain {
             TerrainKind::RampUp | TerrainKind::RampDown => {
                 tile.z_start_m + (tile.z_end_m - tile.z_start_m) * u / p.tile_size_m
             }
-            TerrainKind::Stairs => tile.z_start_m - p.stair_height_m * (u / p.stair_tread_m).floor(),
+            TerrainKind::Stairs => {
+                tile.z_start_m - p.stair_height_m * (u / p.stair_tread_m).floor()
+            }
             TerrainKind::Rough => {
                 let n = self.rough_points;
                 let gx = (u / p.rough_cell_m).clamp(0.0, (n - 1) as f64);
                 let gy = ((0.5 * p.tile_size_m - y_m) / p.rough_cell_m).clamp(0.0, (n - 1) as f64);
-                let (ix, iy) = ((gx.floor() as usize).min(n - 2), (gy.floor() as usize).min(n - 2));
+                let (ix, iy) = (
+                    (gx.floor() as usize).min(n - 2),
+                    (gy.floor() as usize).min(n - 2),
+                );
                 let (fx, fy) = (gx - ix as f64, gy - iy as f64);
                 let e = |cx: usize, cy: usize| self.rough_elevation[cy * n + cx];
                 let h = e(ix, iy) * (1.0 - fx) * (1.0 - fy)
@@ -323,7 +340,12 @@ impl Terrain {
                         half_angle.cos(),
                         half_angle.sin()
                     );
-                    flat_box(out, x0, x1, tile.z_start_m.min(tile.z_end_m) - 2.0 * thickness);
+                    flat_box(
+                        out,
+                        x0,
+                        x1,
+                        tile.z_start_m.min(tile.z_end_m) - 2.0 * thickness,
+                    );
                 }
                 TerrainKind::Rough => {
                     let _ = writeln!(
@@ -337,7 +359,12 @@ impl Terrain {
             }
         }
         let end = self.end_x_m();
-        flat_box(out, end, end + p.apron_m, self.tiles.last().map_or(0.0, |t| t.z_end_m));
+        flat_box(
+            out,
+            end,
+            end + p.apron_m,
+            self.tiles.last().map_or(0.0, |t| t.z_end_m),
+        );
         let _ = writeln!(
             out,
             "    <geom name=\"catch_floor\" class=\"terrain\" type=\"plane\" pos=\"0 0 {}\" size=\"200 200 0.1\"/>",

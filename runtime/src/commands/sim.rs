@@ -47,8 +47,9 @@ fn parse_robot(name: &str) -> Result<RobotKind, String> {
 }
 
 fn parse_terrain(name: &str) -> Result<TerrainKind, String> {
-    TerrainKind::from_name(name)
-        .ok_or_else(|| format!("unknown terrain '{name}' (flat, ramp_up, ramp_down, rough, stairs, course)"))
+    TerrainKind::from_name(name).ok_or_else(|| {
+        format!("unknown terrain '{name}' (flat, ramp_up, ramp_down, rough, stairs, course)")
+    })
 }
 
 /// Run the simulation and print the summary.
@@ -63,7 +64,10 @@ pub fn run(args: SimArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     };
     let controller = match args.controller.as_str() {
         "passive" => BuiltinController::Passive,
-        _ => BuiltinController::Stand { kp_nm_rad: args.kp, kd_nm_s_rad: args.kd },
+        _ => BuiltinController::Stand {
+            kp_nm_rad: args.kp,
+            kd_nm_s_rad: args.kd,
+        },
     };
     let summary = run_builtin(config, controller, args.duration)?;
     if args.json {
