@@ -213,9 +213,11 @@ pub fn scene(
     );
     // Joint ranges are in radians (MJCF's default unit is degrees).
     out.push_str("  <compiler angle=\"radian\" autolimits=\"true\"/>\n");
+    // Newton converges in a few iterations on these small contact sets: capping it at 10 (line
+    // search 6) changes nothing measurable in the trajectories and saves a quarter of the step.
     let _ = writeln!(
         out,
-        "  <option timestep=\"{physics_dt_s}\" integrator=\"implicitfast\" gravity=\"0 0 -9.81\"/>"
+        "  <option timestep=\"{physics_dt_s}\" integrator=\"implicitfast\" gravity=\"0 0 -9.81\" iterations=\"10\" ls_iterations=\"6\"/>"
     );
     out.push_str("  <size memory=\"20M\"/>\n");
     write_defaults(&mut out, spec, terrain.params.friction);
