@@ -11,6 +11,8 @@
 //! This crate knows nothing of skills, observations or ONNX.
 
 pub mod camera;
+pub mod can;
+pub mod lcm;
 pub mod robot;
 pub mod types;
 
@@ -49,4 +51,15 @@ pub trait Hal {
 
     /// The latest remote-controller input, if a new one arrived since the last call.
     fn poll_remote(&mut self) -> Option<RemoteInput>;
+}
+
+/// A robot model a bridge or simulated motor controllers can drive: the seam between the
+/// protocol emulators and a physics model (the MuJoCo sim, or a trivial model in tests).
+pub trait SimulatedRobot {
+    /// The current measured state.
+    fn state(&self) -> LowState;
+    /// Apply `command` from now on (the motor drivers' PD law runs inside the model).
+    fn apply(&mut self, command: &LowCommand);
+    /// Advance the model to time `t_ns` (monotonic, ns since the model started).
+    fn step_to(&mut self, t_ns: u64);
 }

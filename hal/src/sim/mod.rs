@@ -17,12 +17,12 @@ pub mod mjcf;
 pub mod noise;
 pub mod terrain;
 
-use crate::Hal;
 use crate::camera::CameraModel;
 use crate::robot::{RobotKind, RobotSpec};
 use crate::types::{
     BallDetection, HalError, ImuSample, JOINT_COUNT, JointArray, LowCommand, LowState, RemoteInput,
 };
+use crate::{Hal, SimulatedRobot};
 use ball::BallParams;
 use cameras::{CameraSimParams, CameraStats, SimCameras};
 use faults::{FaultPlan, SensorNoise};
@@ -676,5 +676,27 @@ impl Hal for SimRobot {
 
     fn poll_remote(&mut self) -> Option<RemoteInput> {
         None
+    }
+}
+
+/// The protocol emulators (the LCM bridge, the simulated CAN motor controllers) drive the
+/// MuJoCo robot through this seam. They see the clean measured state (the emulated robot's
+/// own sensors add no noise) and their commands pass through the same fault injection as
+/// [`Hal::write_command`].
+impl SimulatedRobot for SimRobot {
+    fn state(&self) -> LowState {
+        self.history
+            .back()
+            .copied()
+            .unwrap_or(LowState::zeroed(self.time_ns))
+    }
+
+    fn apply(&mut self, command: &LowCommand) {
+        // The sim's write path cannot fail.
+        let _ = self.write_command(command);
+    }
+
+    fn step_to(&mut self, t_ns: u64) {
+        SimRobot::step_to(self, t_ns);
     }
 }

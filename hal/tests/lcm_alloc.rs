@@ -1,0 +1,187 @@
+//! The real-time paths allocate nothing: a counting global allocator (per thread, so other
+//! threads such as the LCM receive thread and the bridge are not counted) around encode /
+//! decode, fragmentation and reassembly, `LcmHal` and `CanHal` calls.
+
+mod lcm_support;
+
+use dribble_hal::can::sim::{ManualClock, SimulatedFirmware, SimulatedMotorBench};
+use dribble_hal::can::{CanHal, CanHalConfig, Direction, MitRanges, MotorConfig, latest_imu};
+use dribble_hal::lcm::datagram::{FragmentPolicy, publish_datagrams};
+use dribble_hal::lcm::{
+    BridgeEmulator, LcmChannels, LcmHal, LcmHalConfig, LcmMessage, PdTauTargets, Reassembler,
+    ReassemblyConfig, StateEstimator,
+};
+use dribble_hal::robot::GO2;
+use dribble_hal::{Hal, ImuSample, LowCommand};
+use lcm_support::FirstOrderRobot;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+struct Counting;
+
+// SAFETY: delegates to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn allocations(f: impl FnOnce()) -> u64 {
+    let before = ALLOCATIONS.with(Cell::get);
+    f();
+    ALLOCATIONS.with(Cell::get) - before
+}
+
+#[test]
+fn codec_fragmentation_and_reassembly_do_not_allocate() {
+    let mut r = Reassembler::new(ReassemblyConfig::default());
+    let mut scratch = vec![0u8; 65_507];
+    let mut datagrams = vec![vec![0u8; 200]; 8];
+    let mut lens = [0usize; 8];
+    let from = SocketAddr::from(([127, 0, 0, 1], 9));
+    let n = allocations(|| {
+        let m = PdTauTargets {
+            kp_nm_rad: [20.0; 12],
+            ..PdTauTargets::default()
+        };
+        let mut buf = [0u8; PdTauTargets::ENCODED_LEN];
+        for seq in 0..100u32 {
+            m.encode(&mut buf).unwrap();
+            assert_eq!(PdTauTargets::decode(&buf).unwrap(), m);
+            assert!(StateEstimator::decode(&buf).is_err());
+            let mut k = 0;
+            let count = publish_datagrams(
+                FragmentPolicy {
+                    max_datagram_len: 200,
+                },
+                seq,
+                "pd_plustau_targets",
+                &buf,
+                &mut scratch,
+                |d| {
+                    datagrams[k][..d.len()].copy_from_slice(d);
+                    lens[k] = d.len();
+                    k += 1;
+                    Ok::<(), std::io::Error>(())
+                },
+            )
+            .unwrap();
+            assert_eq!(count, 4);
+            let mut delivered = 0;
+            for i in (0..count).rev() {
+                if let Some(msg) = r.push(from, &datagrams[i][..lens[i]]).unwrap() {
+                    assert_eq!(msg.payload, &buf[..]);
+                    delivered += 1;
+                }
+            }
+            assert_eq!(delivered, 1);
+        }
+    });
+    assert_eq!(n, 0, "allocations on the codec path");
+}
+
+#[test]
+fn lcm_hal_real_time_calls_do_not_allocate() {
+    let ports: Vec<u16> = (0..2)
+        .map(|_| {
+            UdpSocket::bind("127.0.0.1:0")
+                .unwrap()
+                .local_addr()
+                .unwrap()
+                .port()
+        })
+        .collect();
+    let url = |t: u16, b: u16| {
+        format!("udp://127.0.0.1:{t}?bind=127.0.0.1:{b}")
+            .parse()
+            .unwrap()
+    };
+    let mut hal = LcmHal::connect(&GO2, LcmHalConfig::new(url(ports[1], ports[0]))).unwrap();
+    let bridge = BridgeEmulator::new(
+        FirstOrderRobot::new(GO2.crouch_position_rad),
+        &url(ports[0], ports[1]),
+        LcmChannels::default(),
+    )
+    .unwrap()
+    .spawn()
+    .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while hal.read_state().is_err() {
+        assert!(Instant::now() < deadline, "no state from the bridge");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let command = LowCommand::hold(GO2.default_position_rad, 20.0, 0.5);
+    let mut states = 0;
+    let n = allocations(|| {
+        for _ in 0..200 {
+            if hal.read_state().is_ok() {
+                states += 1;
+            }
+            hal.write_command(&command).unwrap();
+            let _ = hal.poll_remote();
+            let _ = hal.poll_detection();
+            let _ = hal.now_ns();
+            std::thread::sleep(Duration::from_micros(500));
+        }
+    });
+    assert_eq!(states, 200);
+    assert_eq!(n, 0, "allocations in LcmHal's real-time calls");
+    drop(bridge);
+}
+
+#[test]
+fn can_hal_real_time_calls_do_not_allocate() {
+    let motors: [MotorConfig; 12] = core::array::from_fn(|j| MotorConfig {
+        bus: j / 6,
+        can_id: (j % 6) as u16 + 1,
+        direction: Direction::Forward,
+        zero_offset_rad: 0.0,
+        gear_ratio: 1.0,
+        ranges: MitRanges::MINI_CHEETAH,
+    });
+    let (mut bench, ports) = SimulatedMotorBench::new(
+        FirstOrderRobot::new(GO2.crouch_position_rad),
+        motors,
+        SimulatedFirmware::Classic,
+    );
+    let (mut imu, source) = latest_imu();
+    let clock = ManualClock::new();
+    let mut hal = CanHal::new(
+        &GO2,
+        CanHalConfig::new(motors),
+        ports,
+        source,
+        clock.clone(),
+    )
+    .unwrap();
+    hal.enter_motor_mode().unwrap();
+    let command = LowCommand::hold(GO2.default_position_rad, 20.0, 0.5);
+    let n = allocations(|| {
+        for i in 1..=500u64 {
+            clock.set_ns(i * 2_000_000);
+            imu.publish(Some((ImuSample::LEVEL, i * 2_000_000)));
+            bench.step_to(i * 2_000_000);
+            assert!(hal.read_state().is_ok());
+            hal.write_command(&command).unwrap();
+        }
+    });
+    assert_eq!(n, 0, "allocations in CanHal or the simulated controllers");
+}
