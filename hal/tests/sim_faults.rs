@@ -44,7 +44,7 @@ fn state_loss_freezes_the_stamp_for_the_window() {
         stamps.push((robot.now_ns(), robot.read_state().unwrap().stamp_ns));
     }
     for (now, stamp) in stamps {
-        if now >= 200 * MS && now < 300 * MS {
+        if (200 * MS..300 * MS).contains(&now) {
             assert_eq!(stamp, 200 * MS, "frozen at the window's start (now {now})");
         } else {
             assert_eq!(stamp, now, "fresh outside the window");
