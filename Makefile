@@ -14,7 +14,7 @@ STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)
 CARGO_CONFIG := .cargo/config.toml
 CARGO        ?= cargo
 
-.PHONY: all setup build test demo bench eval check lint clean
+.PHONY: all setup build test demo bench fuzz check-can lint clean
 
 all: build
 
@@ -63,6 +63,15 @@ bench: build
 	  taskset -c 0 ./target/release/dribble-rt sim --robot go2 --terrain course --controller stand \
 	    --duration 60 --seed 1 --physics-dt $$dt | sed "s/^/physics dt $$dt s: /"; \
 	done
+	$(CARGO) bench -p dribble-estimators
+
+# One million inputs per parser (LCM datagrams, reassembly, LCM types, log files, MIT frames).
+fuzz: setup
+	$(CARGO) test -p dribble-hal --no-default-features --release --test lcm_fuzz --test can_fuzz -- --ignored --nocapture
+
+# The SocketCAN transport builds (the kernel here has no CAN; tests use the in-memory bus).
+check-can: setup
+	$(CARGO) check -p dribble-hal --features socketcan
 
 lint: setup
 	$(CARGO) fmt --all -- --check
