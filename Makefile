@@ -54,6 +54,7 @@ test: setup
 	$(CARGO) test --workspace --no-fail-fast
 
 demo: build
+	./target/release/dribble-rt check skills/packages
 	./target/release/dribble-rt sim --robot go2 --terrain course --controller stand --duration 10 --seed 1 --json
 
 # Real-time factor of physics plus sensors and cameras, Go2 standing on the course, pinned to
@@ -64,6 +65,8 @@ bench: build
 	    --duration 60 --seed 1 --physics-dt $$dt | sed "s/^/physics dt $$dt s: /"; \
 	done
 	$(CARGO) bench -p dribble-estimators
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check "onnxruntime==$(ORT_VER)"
+	$(CARGO) bench -p dribble-skills --features ort-bench --bench skill_inference
 
 # One million inputs per parser (LCM datagrams, reassembly, LCM types, log files, MIT frames).
 fuzz: setup

@@ -1,7 +1,15 @@
-//! The dribble-rt runtime.
-//!
-//! For now: fixed built-in controllers on the simulated robot ([`bench`]), used by
-//! `dribble-rt sim` and the foundation tests.
+//! The dribble-rt runtime: the scheduler and its clocks ([`schedule`]), real-time set-up
+//! ([`realtime`]), the PD stage ([`pd`]) and the supervisor ([`supervisor`]), telemetry logs
+//! ([`telemetry`]), and fixed built-in controllers on the simulated robot ([`bench`]) used by
+//! `dribble-rt sim`.
 
 #[cfg(feature = "sim")]
 pub mod bench;
+
+#[cfg(test)]
+mod alloc_probe;
+pub mod pd;
+pub mod realtime;
+pub mod schedule;
+pub mod supervisor;
+pub mod telemetry;

@@ -100,9 +100,12 @@ fn assert_fails_with(dir: &Path, needle: &str) {
     assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
 }
 
+/// A bad-package case: its name, how to break a copy of the bundled set, what the error says.
+type BadCase = (&'static str, Box<dyn FnOnce(&Path)>, &'static str);
+
 #[test]
 fn each_bad_package_fails_with_its_problem_named() {
-    let cases: Vec<(&str, Box<dyn FnOnce(&Path)>, &str)> = vec![
+    let cases: Vec<BadCase> = vec![
         (
             "truncated",
             Box::new(|d: &Path| {

@@ -1,0 +1,123 @@
+//! Real-time hygiene for the wall-clock mode: lock memory, SCHED_FIFO priorities in rate order,
+//! CPU pinning (DESIGN.md §4).
+//!
+//! Each helper says what it did: on a development machine without `CAP_SYS_NICE` /
+//! `CAP_IPC_LOCK` the runtime still runs, so "not permitted" is a warning for the operator,
+//! never an error.
+
+use std::fmt;
+
+/// What a hygiene step achieved.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Hygiene {
+    /// Applied as asked.
+    Applied,
+    /// Not applied; the message says what and why (errno text), for a start-up warning.
+    Warning(String),
+}
+
+impl Hygiene {
+    /// Whether the step was applied.
+    pub fn applied(&self) -> bool {
+        matches!(self, Hygiene::Applied)
+    }
+
+    fn from_rc(rc: libc::c_int, what: &str) -> Self {
+        if rc == 0 {
+            Hygiene::Applied
+        } else {
+            Hygiene::Warning(format!(
+                "{what} not applied: {} (running without it)",
+                std::io::Error::last_os_error()
+            ))
+        }
+    }
+}
+
+impl fmt::Display for Hygiene {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Hygiene::Applied => f.write_str("applied"),
+            Hygiene::Warning(message) => f.write_str(message),
+        }
+    }
+}
+
+/// Lock current and future pages in RAM (`mlockall(MCL_CURRENT | MCL_FUTURE)`) so no page
+/// fault stalls a real-time thread.
+pub fn lock_memory() -> Hygiene {
+    // SAFETY: mlockall has no memory-safety preconditions.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    Hygiene::from_rc(rc, "mlockall")
+}
+
+/// Highest SCHED_FIFO priority the runtime uses (the IO/safety task). PREEMPT_RT runs threaded
+/// interrupt handlers at 50; staying below keeps the NIC and CAN interrupts ahead of the runtime.
+pub const TOP_FIFO_PRIORITY: i32 = 49;
+
+/// SCHED_FIFO priority for the task at rate-monotonic `rank` (0 = shortest period): one step
+/// down per rank from [`TOP_FIFO_PRIORITY`], never below 1.
+pub fn fifo_priority_for_rank(rank: usize) -> i32 {
+    (TOP_FIFO_PRIORITY - rank as i32).max(1)
+}
+
+/// Put the calling thread under SCHED_FIFO at `priority` (1..=99).
+pub fn set_current_thread_fifo(priority: i32) -> Hygiene {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    Hygiene::from_rc(rc, &format!("SCHED_FIFO priority {priority}"))
+}
+
+/// Pin the calling thread to CPU `cpu`.
+pub fn pin_current_thread(cpu: usize) -> Hygiene {
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return Hygiene::Warning(format!("CPU pinning to {cpu} not applied: no such CPU"));
+    }
+    // SAFETY: an all-zero cpu_set_t is the empty set; CPU_SET writes within its bounds (cpu is
+    // checked above); pid 0 is the calling thread.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    Hygiene::from_rc(rc, &format!("CPU pinning to {cpu}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn priorities_follow_rate_order() {
+        assert_eq!(
+            (0..5).map(fifo_priority_for_rank).collect::<Vec<_>>(),
+            [49, 48, 47, 46, 45]
+        );
+        assert_eq!(fifo_priority_for_rank(200), 1);
+    }
+
+    #[test]
+    fn hygiene_steps_apply_or_warn_without_failing() {
+        // In a thread, so a granted SCHED_FIFO or pinning does not leak into other tests.
+        std::thread::spawn(|| {
+            for outcome in [set_current_thread_fifo(10), pin_current_thread(0)] {
+                if let Hygiene::Warning(message) = &outcome {
+                    assert!(message.contains("not applied"), "{message}");
+                }
+            }
+            let bad = pin_current_thread(usize::MAX);
+            assert_eq!(
+                bad,
+                Hygiene::Warning(format!(
+                    "CPU pinning to {} not applied: no such CPU",
+                    usize::MAX
+                ))
+            );
+        })
+        .join()
+        .unwrap();
+    }
+}
