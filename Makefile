@@ -55,7 +55,7 @@ test: setup
 
 demo: build
 	./target/release/dribble-rt check skills/packages
-	./target/release/dribble-rt sim --robot go2 --terrain course --controller stand --duration 10 --seed 1 --json
+	./target/release/dribble-rt run --robot go2 --terrain course --duration 30 --seed 1
 
 # Real-time factor of physics plus sensors and cameras, Go2 standing on the course, pinned to
 # one core; the 2 ms physics step is printed beside the default 1 ms one.

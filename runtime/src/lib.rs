@@ -5,6 +5,8 @@
 
 #[cfg(feature = "sim")]
 pub mod bench;
+#[cfg(feature = "sim")]
+pub mod daemon;
 
 #[cfg(test)]
 mod alloc_probe;

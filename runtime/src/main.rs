@@ -18,6 +18,9 @@ enum Command {
     /// Run a built-in controller on the simulated robot and print a summary.
     #[cfg(feature = "sim")]
     Sim(commands::sim::SimArgs),
+    /// Run the daemon on the simulated robot in virtual time.
+    #[cfg(feature = "sim")]
+    Run(commands::run::RunArgs),
     /// Validate a directory of skill packages without running the robot.
     Check(commands::check::CheckArgs),
 }
@@ -27,6 +30,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         #[cfg(feature = "sim")]
         Command::Sim(args) => commands::sim::run(args),
+        #[cfg(feature = "sim")]
+        Command::Run(args) => commands::run::run(args),
         Command::Check(args) => commands::check::run(args),
     };
     match result {

@@ -2,4 +2,6 @@
 
 pub mod check;
 #[cfg(feature = "sim")]
+pub mod run;
+#[cfg(feature = "sim")]
 pub mod sim;

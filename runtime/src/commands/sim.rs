@@ -42,11 +42,13 @@ pub struct SimArgs {
     pub json: bool,
 }
 
-fn parse_robot(name: &str) -> Result<RobotKind, String> {
+/// Parse `go2` / `go1` for clap.
+pub fn parse_robot(name: &str) -> Result<RobotKind, String> {
     RobotKind::from_name(name).ok_or_else(|| format!("unknown robot '{name}' (go2, go1)"))
 }
 
-fn parse_terrain(name: &str) -> Result<TerrainKind, String> {
+/// Parse a terrain name for clap.
+pub fn parse_terrain(name: &str) -> Result<TerrainKind, String> {
     TerrainKind::from_name(name).ok_or_else(|| {
         format!("unknown terrain '{name}' (flat, ramp_up, ramp_down, rough, stairs, course)")
     })
