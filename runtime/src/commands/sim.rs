@@ -32,7 +32,7 @@ pub struct SimArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Physics step, s (must divide the 2 ms IO period).
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = 0.002)]
     pub physics_dt: f64,
     /// Use this MJCF scene instead of the generated one.
     #[arg(long)]
