@@ -295,3 +295,56 @@ pub fn format_table(rows: &[(&str, TrackingErrors)]) -> String {
     }
     out
 }
+
+/// The perception issue's targets for a fused tracker, checked against a baseline (normally
+/// hold-last-value): position RMSE ≤ 4 cm within [`NEAR_RANGE_M`] and ≤ 10 cm beyond it;
+/// velocity RMSE ≤ 0.15 m/s within [`NEAR_RANGE_M`] and once settled ([`VELOCITY_SETTLE_S`]
+/// after acquisition — over all periods the first half second after acquiring a ball 3 m away
+/// dominates, and velocity is not observable from a few detections there, for any estimator);
+/// better than the baseline in position and velocity; coverage above 95 %. Returns one line per
+/// missed target, so the synthetic and the simulator scenario tests assert exactly the same.
+pub fn missed_targets(fused: &TrackingErrors, baseline: &TrackingErrors) -> Vec<String> {
+    let checks = [
+        (
+            "position within 1.5 m ≤ 0.04 m",
+            fused.position_near.rmse(),
+            fused.position_near.rmse() <= 0.04,
+        ),
+        (
+            "position 1.5–3 m ≤ 0.10 m",
+            fused.position_far.rmse(),
+            fused.position_far.rmse() <= 0.10,
+        ),
+        (
+            "velocity within 1.5 m ≤ 0.15 m/s",
+            fused.velocity_near.rmse(),
+            fused.velocity_near.rmse() <= 0.15,
+        ),
+        (
+            "velocity settled ≤ 0.15 m/s",
+            fused.velocity_settled.rmse(),
+            fused.velocity_settled.rmse() <= 0.15,
+        ),
+        (
+            "position within 1.5 m below the baseline",
+            fused.position_near.rmse(),
+            fused.position_near.rmse() < baseline.position_near.rmse(),
+        ),
+        (
+            "position 1.5–3 m below the baseline",
+            fused.position_far.rmse(),
+            fused.position_far.rmse() < baseline.position_far.rmse(),
+        ),
+        (
+            "velocity below the baseline",
+            fused.velocity().rmse(),
+            fused.velocity().rmse() < baseline.velocity().rmse(),
+        ),
+        ("coverage > 0.95", fused.coverage(), fused.coverage() > 0.95),
+    ];
+    checks
+        .iter()
+        .filter(|(_, _, met)| !met)
+        .map(|(target, value, _)| format!("{target}: got {value}"))
+        .collect()
+}

@@ -9,7 +9,7 @@ mod common;
 
 use common::{CameraSim, Draws, PERIOD_NS, SyntheticScene};
 use dribble_estimators::evaluation::{
-    BallTracker, HoldLastValue, TrackingErrors, format_table, run_scene,
+    BallTracker, HoldLastValue, TrackingErrors, format_table, missed_targets, run_scene,
 };
 use dribble_estimators::{BallEstimator, BallEstimatorConfig, RangeModels};
 
@@ -85,33 +85,9 @@ fn main_scenario_meets_the_targets() {
     }
     let rows: Vec<(&str, TrackingErrors)> = names.iter().copied().zip(totals).collect();
     println!("{}", format_table(&rows));
-    let fused = &totals[0];
+    let missed = missed_targets(&totals[0], &totals[3]);
     assert!(
-        fused.position_near.rmse() <= 0.04,
-        "near {}",
-        fused.position_near.rmse()
+        missed.is_empty(),
+        "fused tracker misses targets: {missed:#?}"
     );
-    assert!(
-        fused.position_far.rmse() <= 0.10,
-        "far {}",
-        fused.position_far.rmse()
-    );
-    // Velocity: within 1.5 m and once settled (0.5 s after acquisition). Over all periods the
-    // first half second after acquiring a ball 3 m away dominates (see the crate docs).
-    assert!(
-        fused.velocity_near.rmse() <= 0.15,
-        "velocity near {}",
-        fused.velocity_near.rmse()
-    );
-    assert!(
-        fused.velocity_settled.rmse() <= 0.15,
-        "velocity settled {}",
-        fused.velocity_settled.rmse()
-    );
-    // The filter beats holding the last raw value everywhere.
-    let hold = &totals[3];
-    assert!(fused.position_near.rmse() < hold.position_near.rmse());
-    assert!(fused.position_far.rmse() < hold.position_far.rmse());
-    assert!(fused.velocity().rmse() < hold.velocity().rmse());
-    assert!(fused.coverage() > 0.95, "coverage {}", fused.coverage());
 }

@@ -36,7 +36,8 @@
 //! acquisition goes from 2.29 / 6.30 cm to 2.37 / 6.45 cm (near / far).
 
 use dribble_estimators::evaluation::{
-    BallScene, BallTracker, HoldLastValue, SceneTruth, TrackingErrors, format_table, run_scene,
+    BallScene, BallTracker, HoldLastValue, SceneTruth, TrackingErrors, format_table,
+    missed_targets, run_scene,
 };
 use dribble_estimators::{
     BallEstimate, BallEstimator, BallEstimatorConfig, RangeModels, RobotMotion,
@@ -582,38 +583,11 @@ fn main_scenario_in_the_simulator_meets_the_targets() {
     for count in run.bench.per_camera {
         assert!(count > 1000, "{:?}", run.bench.per_camera);
     }
-    let fused = &run.errors[0];
+    let missed = missed_targets(&run.errors[0], &run.errors[3]);
     assert!(
-        fused.position_near.rmse() <= 0.04,
-        "near {}",
-        fused.position_near.rmse()
+        missed.is_empty(),
+        "fused tracker misses targets: {missed:#?}"
     );
-    assert!(
-        fused.position_far.rmse() <= 0.10,
-        "far {}",
-        fused.position_far.rmse()
-    );
-    // Velocity on the subsets the estimator's own scenario test asserts: within 1.5 m and once
-    // settled (0.5 s after acquisition). Over all periods the first half second after
-    // acquiring a ball 3 m away dominates: one detection there is ±11 cm or worse, and velocity
-    // is not observable from a few of them (see the dribble-estimators crate docs), for any
-    // estimator.
-    assert!(
-        fused.velocity_near.rmse() <= 0.15,
-        "velocity near {}",
-        fused.velocity_near.rmse()
-    );
-    assert!(
-        fused.velocity_settled.rmse() <= 0.15,
-        "velocity settled {}",
-        fused.velocity_settled.rmse()
-    );
-    // The filter beats holding the last raw value everywhere.
-    let hold = &run.errors[3];
-    assert!(fused.position_near.rmse() < hold.position_near.rmse());
-    assert!(fused.position_far.rmse() < hold.position_far.rmse());
-    assert!(fused.velocity().rmse() < hold.velocity().rmse());
-    assert!(fused.coverage() > 0.95, "coverage {}", fused.coverage());
 }
 
 #[test]
