@@ -113,8 +113,9 @@ pub struct DaemonConfig {
     pub sim: SimConfig,
     /// Directory of skill packages (the high-level actor and the low-level skills it names).
     pub skills_dir: PathBuf,
-    /// Where the telemetry log is written.
-    pub telemetry_path: PathBuf,
+    /// Where the telemetry log is written (`None`: records are encoded and discarded, e.g. for
+    /// evaluation trials, so the loop does the same work either way).
+    pub telemetry_path: Option<PathBuf>,
     /// Simulated duration, s.
     pub duration_s: f64,
     /// Time in Passive before the stand-up is requested, s.
@@ -145,7 +146,7 @@ impl DaemonConfig {
     pub fn new(
         sim: SimConfig,
         skills_dir: PathBuf,
-        telemetry_path: PathBuf,
+        telemetry_path: Option<PathBuf>,
         duration_s: f64,
     ) -> Self {
         Self {
@@ -321,7 +322,7 @@ pub struct RunSummary {
     pub ball_detections: u64,
     /// Fraction of estimator jobs whose estimate had `ball_seen`.
     pub ball_seen_fraction: f64,
-    /// The telemetry log.
+    /// The telemetry log (empty when none was written).
     pub telemetry_path: String,
     /// Telemetry records written.
     pub telemetry_records_written: u64,
@@ -601,8 +602,34 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
     Ok([io_ns, estimator_ns, skill_ns, high_level_ns, telemetry_ns])
 }
 
+/// What an observer of a sim run sees after every IO period (the evaluation bench's view of a
+/// trial): the time, the supervisor's mode, the active low-level skill and the simulator itself
+/// (ground truth, read-only).
+pub struct PeriodView<'a> {
+    /// Virtual time, ns since start.
+    pub now_ns: u64,
+    /// The supervisor's mode after this period.
+    pub mode: Mode,
+    /// The low-level skill driving the robot (index in the high-level actor's order), `None`
+    /// while a native skill does (passive, stand-up, damping).
+    pub active_skill: Option<usize>,
+    /// The ball estimate visible to the skills at this time.
+    pub ball_estimate: &'a BallEstimate,
+    /// The simulated robot and world.
+    pub robot: &'a SimRobot,
+}
+
 /// Run the daemon on the simulated robot in virtual time (see the module docs) and summarise.
 pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
+    run_sim_observed(config, &mut |_| std::ops::ControlFlow::Continue(()))
+}
+
+/// [`run_sim`], calling `observer` after every IO period; the run ends early (summarised as
+/// far as it went) when the observer returns `Break`.
+pub fn run_sim_observed(
+    config: DaemonConfig,
+    observer: &mut dyn FnMut(&PeriodView<'_>) -> std::ops::ControlFlow<()>,
+) -> Result<RunSummary, DaemonError> {
     if !(config.duration_s.is_finite() && config.duration_s > 0.0) {
         return Err(DaemonError::Config {
             field: "duration_s",
@@ -656,13 +683,13 @@ pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
     );
     let mut sup = Supervisor::new(&spec, config.supervisor);
     let mut estimator = BallEstimator::new(config.ball_estimator)?;
-    let (mut tx, writer) = create_log(
-        &config.telemetry_path,
-        LogHeader {
-            tick_ns: BASE_TICK_NS,
-        },
-        config.telemetry_capacity,
-    )?;
+    let header = LogHeader {
+        tick_ns: BASE_TICK_NS,
+    };
+    let (mut tx, writer) = match &config.telemetry_path {
+        Some(path) => create_log(path, header, config.telemetry_capacity)?,
+        None => spawn_writer(std::io::sink(), header, config.telemetry_capacity)?,
+    };
 
     let skill_count = skills.low.len();
     let initial_gains = skills.low[0]
@@ -719,7 +746,9 @@ pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
     let passive_ns = (config.passive_s * 1e9).round() as u64;
     let ticks = ((config.duration_s * 1e9).round() as u64).div_ceil(BASE_TICK_NS);
     let started = Instant::now();
+    let mut ticks_run = 0u64;
     for _ in 0..ticks {
+        ticks_run += 1;
         let tick = sched.next_tick(&mut clock);
         let now_ns = tick.tick_ns;
         if !stand_up_requested && now_ns >= passive_ns && sup.mode() == Mode::Passive {
@@ -949,9 +978,20 @@ pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
         let p = hal.base_state().position_m;
         path_length_m += ((p[0] - last_xy[0]).powi(2) + (p[1] - last_xy[1]).powi(2)).sqrt();
         last_xy = [p[0], p[1]];
-        if sup.mode() == Mode::Running {
+        let mode = sup.mode();
+        if mode == Mode::Running {
             let h = hal.base_height_m();
             min_running_height = Some(min_running_height.map_or(h, |m: f64| m.min(h)));
+        }
+        let view = PeriodView {
+            now_ns,
+            mode,
+            active_skill: (mode == Mode::Running && skill_was_running).then_some(active),
+            ball_estimate: &ball_cell.read(now_ns),
+            robot: &hal,
+        };
+        if observer(&view).is_break() {
+            break;
         }
     }
     let wall_s = started.elapsed().as_secs_f64();
@@ -964,7 +1004,7 @@ pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
     let hal = robot.borrow();
     let end = hal.base_state().position_m;
     let name = |i: usize| skills.low[i].name().to_string();
-    let simulated_s = (ticks * BASE_TICK_NS) as f64 / 1e9;
+    let simulated_s = (ticks_run * BASE_TICK_NS) as f64 / 1e9;
     Ok(RunSummary {
         robot: spec.kind.name().to_string(),
         terrain,
@@ -1033,7 +1073,10 @@ pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
         } else {
             seen as f64 / estimates as f64
         },
-        telemetry_path: config.telemetry_path.display().to_string(),
+        telemetry_path: config
+            .telemetry_path
+            .as_ref()
+            .map_or(String::new(), |p| p.display().to_string()),
         telemetry_records_written: written,
         telemetry_records_dropped: dropped,
         wall_s,

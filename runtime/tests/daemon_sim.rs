@@ -23,7 +23,7 @@ fn config(terrain: TerrainKind, seed: u64, duration_s: f64, log: PathBuf) -> Dae
         seed,
         ..SimConfig::default()
     };
-    let mut config = DaemonConfig::new(sim, packages(), log, duration_s);
+    let mut config = DaemonConfig::new(sim, packages(), Some(log), duration_s);
     // Enough for a max on a warm model; the default 300 is for the real start-up.
     config.measure_calls = 100;
     // Tests run in parallel on a shared host, where a preemption during the start-up

@@ -53,7 +53,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         seed: args.seed,
         ..SimConfig::default()
     };
-    let mut config = DaemonConfig::new(sim, args.skills, args.telemetry, args.duration);
+    let mut config = DaemonConfig::new(sim, args.skills, Some(args.telemetry), args.duration);
     config.force = args.force;
     let summary = run_sim(config)?;
     if args.json {
