@@ -1,15 +1,14 @@
-//! The `dribble-rt run` daemon loop on the simulated robot, in virtual time (DESIGN.md §3, §4,
-//! §6, §10).
+//! The `dribble-rt run` daemon loop (DESIGN.md §3, §4, §6, §10), on any backend.
 //!
-//! [`run_sim`] loads the skill packages, measures every task's execution time on the real
-//! models, runs the response-time analysis (refusing to start when a deadline cannot be met,
-//! unless [`DaemonConfig::force`]), and then runs the five tasks of
-//! [`dribble_tasks`] on one [`Scheduler`] driven by a [`VirtualClock`] that steps MuJoCo in
-//! lock-step:
+//! [`run`] loads the skill packages, measures every task's execution time on the real models,
+//! runs the response-time analysis (refusing to start when a deadline cannot be met, unless
+//! [`DaemonConfig::force`]), builds the backend the configuration names ([`crate::plant`]: the
+//! simulator, the LCM bridge, the CAN buses, each with its clock) and runs the five tasks of
+//! [`dribble_tasks`] on one [`Scheduler`]:
 //!
 //! | task | period | job |
 //! |---|---|---|
-//! | `io` | 2 ms | read the state, supervisor step (modes, faults, PD bounds), write the command; publish the state snapshot; queue one telemetry record |
+//! | `io` | 2 ms | read the state, operator requests, supervisor step (modes, faults, PD bounds), write the command; publish the state snapshot; queue one telemetry record |
 //! | `estimator` | 20 ms | take the ball detections that arrived, step the ball Kalman filter; publish the ball estimate |
 //! | `skill` | 20 ms | arbitration, then the active low-level skill (observation → ONNX → decode); publish joint targets and gains |
 //! | `high_level` | 100 ms | the high-level actor (with its context estimator): skill index and 5-d command |
@@ -23,22 +22,12 @@
 //! `t − 20 ms`, and the high-level decision released at or before `t − 100 ms`; its own
 //! targets reach the motors from `t + 20 ms`. With the virtual clock no time passes while a
 //! job runs, so no job misses and a seeded run is byte-reproducible (the telemetry log
-//! records virtual timing only; wall-clock execution times go into the [`RunSummary`]).
-//!
-//! # Ownership of the simulator
-//!
-//! The virtual clock's callback must step physics while the IO and estimator jobs read and
-//! write the same robot, so the [`SimRobot`] lives in an `Rc<RefCell<_>>`: the clock holds one
-//! handle (borrowed only inside `sleep_until`, between ticks) and the jobs the other (borrowed
-//! only for the duration of one HAL call). Single-threaded, so a borrow can never overlap.
-//!
-//! # Body velocity and base height (sim only)
-//!
-//! The ball estimator needs the body's planar velocity and the base height, and skills that
-//! observe `base_linear_velocity` need the body velocity. On the robot these come from a state
-//! estimator (leg odometry fused with the IMU), which does not exist yet; here the IO task
-//! takes them from the simulator's ground truth ([`SimRobot::base_state`],
-//! [`SimRobot::base_height_m`]) together with the state it reads.
+//! records virtual timing only; wall-clock execution times go into the [`RunSummary`]). On
+//! the wall clock a job that finishes after its deadline publishes nothing (the previous
+//! output stays visible), the miss is counted, and whole periods the loop slept through are
+//! skipped and counted as misses; the supervisor damps after
+//! [`SupervisorConfig::miss_limit`](crate::supervisor::SupervisorConfig::miss_limit)
+//! consecutive misses of the IO, estimator or skill task.
 //!
 //! # Arbitration
 //!
@@ -50,47 +39,47 @@
 //! declares (`[command] dims`: 0–1 for the dribbling skills, 2–4 for the locomotion skills).
 //! Gains are the active skill's; the supervisor ramps them on a switch.
 //!
-//! **Known gap: inactive skills' histories.** The skills crate exposes no observation update
-//! without inference (`Skill::step` always runs the models and the plan is not mutably
-//! reachable), so inactive skills are not stepped; instead a skill is [`Skill::reset`] when it
-//! becomes active (its history refilled by its manifest's reset rule, its gait clock restarted)
-//! rather than starting from a stale history. A `Skill::observe(&Signals)` in the skills crate
-//! would close this gap at the cost of one plan step per inactive skill and period.
+//! **Known gap: inactive skills' histories.** Inactive skills are not stepped; a skill is
+//! [`Skill::reset`] when it becomes active (its history refilled by its manifest's reset rule,
+//! its gait clock restarted) rather than starting from a stale history.
 //!
 //! # Modes
 //!
-//! Passive for [`DaemonConfig::passive_s`], then the supervisor's stand-up, then Running once
-//! the stand-up is complete, until [`DaemonConfig::duration_s`]. A fault sends the supervisor
-//! to Damping, where the run stays. The skill task runs only in Running (the active skill is
-//! reset on entry); the high level runs in StandUp and Running so a decision is ready when
-//! Running starts; the estimator always runs.
+//! Passive for [`DaemonConfig::passive_s`] (or until an operator asks), then the supervisor's
+//! stand-up, then Running once the stand-up is complete. A fault sends the supervisor to
+//! Damping, where the run stays until an operator asks for Passive. A stop request (SIGINT,
+//! SIGTERM) damps, keeps the loop running for [`DaemonConfig::stop_damping_s`] so the robot
+//! sinks under damping and the logs catch up, and ends the run. The skill task runs only in
+//! Running (the active skill is reset on entry); the high level runs in StandUp and Running so
+//! a decision is ready when Running starts; the estimator always runs.
+
+pub use crate::config::DaemonConfig;
+pub use crate::plant::{GroundTruth, PeriodView};
 
 use crate::pd::Gains;
+use crate::plant::{BackendError, LoopView, Observer, Plant, build_backend};
 use crate::schedule::{
-    BASE_TICK_NS, Clock, JobOutcome, LetCell, MAX_TASKS, RtaTable, ScheduleError, Scheduler,
-    TaskSpec, VirtualClock, dribble_tasks, response_time_analysis,
+    BASE_TICK_NS, Clock, JitterHistogram, JitterSummary, JobOutcome, LetCell, MAX_TASKS,
+    RtaTable, ScheduleError, Scheduler, TaskSpec, dribble_tasks, response_time_analysis,
 };
 use crate::supervisor::{
-    Cause, CycleInput, Mode, OperatorSource, SkillOutput as Target, Supervisor, SupervisorConfig,
+    Cause, CycleInput, Mode, OperatorSource, SkillOutput as Target, Supervisor,
 };
 use crate::telemetry::{
-    LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError, TelemetryRecord, create_log,
-    spawn_writer,
+    LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError, TelemetryRecord,
+    TelemetrySender, create_log, spawn_writer,
 };
-use dribble_estimators::{
-    BallEstimate, BallEstimator, BallEstimatorConfig, ConfigError, RobotMotion,
-};
+use dribble_estimators::{BallEstimate, BallEstimator, ConfigError, RobotMotion};
+use dribble_hal::sim::SimRobot;
 use dribble_hal::sim::cameras::ideal_detection;
-use dribble_hal::sim::{SimConfig, SimRobot, rotate_inverse};
 use dribble_hal::{Hal, HalError, JOINT_COUNT, LowState, RobotSpec};
 use dribble_skills::{
     HighLevelDecision, MAX_SKILLS, Registry, RegistryError, Signals, Skill, SkillKind, SkillOutput,
     StepError,
 };
 use serde::Serialize;
-use std::cell::RefCell;
+use std::ops::ControlFlow;
 use std::path::PathBuf;
-use std::rc::Rc;
 use std::time::Instant;
 
 /// Telemetry `skill` byte when no low-level skill drives the robot (native stand-up, passive,
@@ -105,66 +94,6 @@ const WARM_UP_CALLS: usize = 20;
 
 /// Skill switches kept in [`RunSummary::switch_log`] (the total is counted beyond it).
 pub const SWITCH_LOG_LEN: usize = 64;
-
-/// Everything a daemon run on the simulated robot is configured with.
-#[derive(Clone, Debug)]
-pub struct DaemonConfig {
-    /// The simulated robot, terrain, ball and seed.
-    pub sim: SimConfig,
-    /// Directory of skill packages (the high-level actor and the low-level skills it names).
-    pub skills_dir: PathBuf,
-    /// Where the telemetry log is written (`None`: records are encoded and discarded, e.g. for
-    /// evaluation trials, so the loop does the same work either way).
-    pub telemetry_path: Option<PathBuf>,
-    /// Simulated duration, s.
-    pub duration_s: f64,
-    /// Time in Passive before the stand-up is requested, s.
-    pub passive_s: f64,
-    /// Operator command: vx, vy (m/s), yaw rate (rad/s); the paper's terrain protocol holds
-    /// (1.0, 0.0).
-    pub user_command: [f32; 3],
-    /// Start even when the response-time analysis says a deadline can be missed.
-    pub force: bool,
-    /// Timed calls per task when measuring execution times at start-up.
-    pub measure_calls: usize,
-    /// Factor applied to the measured execution times before the analysis (1.0: the measured
-    /// maxima as they are). A few hundred calls at start-up do not see every cache miss or
-    /// interrupt, so an operator may demand headroom, e.g. 2.0.
-    pub wcet_margin: f64,
-    /// Records the telemetry channel holds before it drops (counted).
-    pub telemetry_capacity: usize,
-    /// Supervisor thresholds and timings.
-    pub supervisor: SupervisorConfig,
-    /// Ball estimator configuration.
-    pub ball_estimator: BallEstimatorConfig,
-}
-
-impl DaemonConfig {
-    /// The demo configuration: 0.5 s passive, user command (1.0, 0.0), 300 timed calls per
-    /// task, an 8192-record telemetry queue (16 s of IO periods: the writer may stall that long
-    /// before anything is lost), default supervisor and estimator.
-    pub fn new(
-        sim: SimConfig,
-        skills_dir: PathBuf,
-        telemetry_path: Option<PathBuf>,
-        duration_s: f64,
-    ) -> Self {
-        Self {
-            sim,
-            skills_dir,
-            telemetry_path,
-            duration_s,
-            passive_s: 0.5,
-            user_command: [1.0, 0.0, 0.0],
-            force: false,
-            measure_calls: 300,
-            wcet_margin: 1.0,
-            telemetry_capacity: 8192,
-            supervisor: SupervisorConfig::default(),
-            ball_estimator: BallEstimatorConfig::default(),
-        }
-    }
-}
 
 /// Why the daemon could not start or run.
 #[derive(Debug, thiserror::Error)]
@@ -191,6 +120,9 @@ pub enum DaemonError {
     /// The simulator failed.
     #[error(transparent)]
     Hal(#[from] HalError),
+    /// The backend could not be built.
+    #[error(transparent)]
+    Backend(#[from] BackendError),
     /// The ball estimator configuration is invalid.
     #[error(transparent)]
     Estimator(#[from] ConfigError),
@@ -238,6 +170,17 @@ pub struct TaskMisses {
     pub releases: u64,
     /// Jobs that missed their deadline (skipped releases included).
     pub misses: u64,
+    /// Releases lost in periods the loop slept through (overruns).
+    pub skipped_releases: u64,
+}
+
+/// Start lateness of one task's jobs (job start − release): the period jitter a task sees.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TaskJitter {
+    /// Task name.
+    pub task: &'static str,
+    /// p50 / p99 / max, ns.
+    pub jitter: JitterSummary,
 }
 
 /// One supervisor transition, for the summary.
@@ -278,11 +221,15 @@ pub struct SkillSwitch {
 pub struct RunSummary {
     /// Robot name.
     pub robot: String,
-    /// Terrain name.
+    /// The backend (`sim`, `lcm`, `can`).
+    pub hal: String,
+    /// Terrain name (of the simulator, when one is behind the backend).
     pub terrain: String,
     /// Seed.
     pub seed: u64,
-    /// Simulated time, s.
+    /// Whether the loop ran on the virtual clock (otherwise the wall clock).
+    pub virtual_time: bool,
+    /// Time run on the daemon's clock, s.
     pub simulated_s: f64,
     /// The response-time analysis with the start-up measurements, as printed.
     pub rta_table: String,
@@ -290,7 +237,7 @@ pub struct RunSummary {
     pub schedulable: bool,
     /// Execution times measured at start-up (max over the timed calls, times the margin), ns.
     pub startup_wcet: Vec<TaskTime>,
-    /// Supervisor transitions with causes, oldest first.
+    /// Supervisor transitions with causes, oldest first (time since the loop started).
     pub transitions: Vec<TransitionEntry>,
     /// The mode at the end.
     pub final_mode: String,
@@ -302,22 +249,20 @@ pub struct RunSummary {
     pub switch_log: Vec<SkillSwitch>,
     /// Skill or high-level steps that failed (non-finite output or inference error).
     pub step_errors: u64,
-    /// Deadline misses per task, in virtual time.
+    /// Operator mode requests the supervisor refused.
+    pub operator_refusals: u64,
+    /// Deadline misses per task, on the daemon's clock.
     pub deadline_misses: Vec<TaskMisses>,
+    /// Ticks the loop slept through (overruns), all skipped.
+    pub skipped_ticks: u64,
+    /// Wake-up lateness of the loop (0 on the virtual clock).
+    pub loop_jitter: JitterSummary,
+    /// Start lateness per task.
+    pub start_lateness: Vec<TaskJitter>,
     /// Longest wall-clock execution per task during the run, ns.
     pub max_execution_wall: Vec<TaskTime>,
-    /// Base height above the terrain at the end, m.
-    pub final_base_height_m: f64,
-    /// Lowest base height above the terrain while Running, m (`None` if never Running).
-    pub min_base_height_running_m: Option<f64>,
-    /// Planar distance between the base's start and end positions, m.
-    pub distance_travelled_m: f64,
-    /// Planar path length of the base, m.
-    pub path_length_m: f64,
-    /// Final base position (world), m.
-    pub final_base_position_m: [f64; 3],
-    /// Final ball position (world), m.
-    pub final_ball_position_m: Option<[f64; 3]>,
+    /// Where the simulated robot ended up (sim-backed backends only).
+    pub ground_truth: Option<GroundTruth>,
     /// Ball detections handed to the estimator.
     pub ball_detections: u64,
     /// Fraction of estimator jobs whose estimate had `ball_seen`.
@@ -330,22 +275,17 @@ pub struct RunSummary {
     pub telemetry_records_dropped: u64,
     /// Wall time of the loop, s.
     pub wall_s: f64,
-    /// Simulated seconds per wall second.
+    /// Daemon-clock seconds per wall second.
     pub real_time_factor: f64,
 }
 
 /// What the IO task publishes each period: the state it read, the mode after its supervisor
-/// step, and the sim's ground truth of what a state estimator would provide.
+/// step, and the body motion beyond the HAL (see [`crate::plant`]).
 #[derive(Clone, Copy, Debug)]
 struct IoSnapshot {
     state: LowState,
     mode: Mode,
-    /// Body linear velocity in the base frame, m/s (sim truth).
-    body_velocity_base_m_s: [f64; 3],
-    /// Body planar velocity in the heading frame (x forward, y left), m/s (sim truth).
-    body_velocity_heading_m_s: [f64; 2],
-    /// Base height above the terrain, m (sim truth).
-    base_height_m: f64,
+    motion: crate::plant::BodyMotion,
 }
 
 /// What the skill task publishes: the targets for the supervisor and what telemetry shows.
@@ -375,21 +315,6 @@ fn cause_text(cause: &Cause) -> String {
     }
 }
 
-/// The sim's ground truth of body velocity (base frame, heading frame) and base height.
-fn sim_truth(robot: &SimRobot) -> ([f64; 3], [f64; 2], f64) {
-    let base = robot.base_state();
-    let v = base.linear_velocity_m_s;
-    let in_base = rotate_inverse(base.quaternion_wxyz, v);
-    let [_, _, yaw] = dribble_hal::ImuSample {
-        quaternion_wxyz: base.quaternion_wxyz,
-        ..dribble_hal::ImuSample::LEVEL
-    }
-    .roll_pitch_yaw();
-    let (s, c) = yaw.sin_cos();
-    let heading = [c * v[0] + s * v[1], -s * v[0] + c * v[1]];
-    (in_base, heading, robot.base_height_m())
-}
-
 /// Fill the signals every policy reads from the IO snapshot, the ball estimate and the user
 /// command (one function for the skill and the high-level task).
 fn fill_signals(
@@ -399,7 +324,7 @@ fn fill_signals(
     user_command: [f32; 3],
 ) {
     signals.update_from_low_state(&io.state);
-    signals.base_linear_velocity_m_s = io.body_velocity_base_m_s.map(|v| v as f32);
+    signals.base_linear_velocity_m_s = io.motion.velocity_base_m_s.map(|v| v as f32);
     signals.ball_position_m = ball.position_base_m.map(|v| v as f32);
     signals.ball_velocity_m_s = ball.velocity_base_m_s.map(|v| v as f32);
     signals.user_command = user_command;
@@ -584,13 +509,7 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
         .map_or(0, |h| h.seed);
     skills.high_level.reseed(seed);
 
-    let (mut tx, writer) = spawn_writer(
-        std::io::sink(),
-        LogHeader {
-            tick_ns: BASE_TICK_NS,
-        },
-        128,
-    )?;
+    let (mut tx, writer) = spawn_writer(std::io::sink(), LogHeader::default(), 128)?;
     let per_job = (crate::schedule::HIGH_LEVEL_PERIOD_NS / BASE_TICK_NS) as usize;
     let telemetry_ns = max_ns(calls, || -> Result<(), DaemonError> {
         for k in 0..per_job {
@@ -602,54 +521,125 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
     Ok([io_ns, estimator_ns, skill_ns, high_level_ns, telemetry_ns])
 }
 
-/// What an observer of a sim run sees after every IO period (the evaluation bench's view of a
-/// trial): the time, the supervisor's mode, the active low-level skill and the simulator itself
-/// (ground truth, read-only).
-pub struct PeriodView<'a> {
-    /// Virtual time, ns since start.
-    pub now_ns: u64,
-    /// The supervisor's mode after this period.
-    pub mode: Mode,
-    /// The low-level skill driving the robot (index in the high-level actor's order), `None`
-    /// while a native skill does (passive, stand-up, damping).
-    pub active_skill: Option<usize>,
-    /// The ball estimate visible to the skills at this time.
-    pub ball_estimate: &'a BallEstimate,
-    /// The simulated robot and world.
-    pub robot: &'a SimRobot,
+/// A wall-clock or virtual-time lateness histogram per task: job start − release.
+struct TaskLateness {
+    per_task: Vec<JitterHistogram>,
 }
 
-/// Run the daemon on the simulated robot in virtual time (see the module docs) and summarise.
+/// How a run is steered from outside the loop: a stop request (SIGINT / SIGTERM), operator
+/// requests (the control socket) and a status consumer. Each is polled once per IO period and
+/// must not block or allocate.
+#[derive(Default)]
+pub struct RunControl<'a> {
+    /// `true` starts the stop sequence (Damping, then exit after
+    /// [`DaemonConfig::stop_damping_s`]).
+    pub stop_requested: Option<&'a dyn Fn() -> bool>,
+    /// The next operator request, if any.
+    pub operator: Option<&'a mut dyn FnMut() -> Option<OperatorRequest>>,
+    /// Takes the loop's status every IO period (the control socket's `status`).
+    pub status: Option<&'a mut dyn FnMut(&LoopStatus)>,
+}
+
+/// An operator request reaching the IO task.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum OperatorRequest {
+    /// Change mode (Damping is the e-stop).
+    Mode(Mode),
+    /// New user command: vx, vy (m/s), yaw rate (rad/s).
+    UserCommand([f32; 3]),
+}
+
+/// The loop's state as the operator sees it, every IO period (fixed size, no allocation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopStatus {
+    /// The daemon's time, ns since the loop started.
+    pub now_ns: u64,
+    /// The supervisor's mode.
+    pub mode: Mode,
+    /// Code of the last fault (0: none).
+    pub fault: u8,
+    /// The active low-level skill (index in the high-level actor's order), 255 for a native
+    /// skill.
+    pub skill: u8,
+    /// The user command in force.
+    pub user_command: [f32; 3],
+    /// Per task (in [`dribble_tasks`] order): releases.
+    pub releases: [u64; MAX_TASKS],
+    /// Per task: misses.
+    pub misses: [u64; MAX_TASKS],
+    /// Skill switches so far.
+    pub skill_switches: u64,
+    /// Telemetry records dropped so far.
+    pub telemetry_dropped: u64,
+}
+
+/// Run the daemon on the simulated robot (see the module docs) and summarise.
 pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
-    run_sim_observed(config, &mut |_| std::ops::ControlFlow::Continue(()))
+    run(&config, None, RunControl::default())
 }
 
 /// [`run_sim`], calling `observer` after every IO period; the run ends early (summarised as
 /// far as it went) when the observer returns `Break`.
 pub fn run_sim_observed(
     config: DaemonConfig,
-    observer: &mut dyn FnMut(&PeriodView<'_>) -> std::ops::ControlFlow<()>,
+    observer: &mut dyn FnMut(&PeriodView<'_>) -> ControlFlow<()>,
 ) -> Result<RunSummary, DaemonError> {
-    if !(config.duration_s.is_finite() && config.duration_s > 0.0) {
-        return Err(DaemonError::Config {
-            field: "duration_s",
-            message: format!("must be finite and > 0, got {}", config.duration_s),
-        });
+    run(&config, Some(observer), RunControl::default())
+}
+
+fn check_config(config: &DaemonConfig) -> Result<(), DaemonError> {
+    let bad = |field: &'static str, message: String| Err(DaemonError::Config { field, message });
+    if let Some(d) = config.duration_s
+        && !(d.is_finite() && d > 0.0)
+    {
+        return bad("duration_s", format!("must be finite and > 0, got {d}"));
     }
-    if !(config.passive_s.is_finite() && config.passive_s >= 0.0) {
-        return Err(DaemonError::Config {
-            field: "passive_s",
-            message: format!("must be finite and ≥ 0, got {}", config.passive_s),
-        });
+    if let Some(p) = config.passive_s
+        && !(p.is_finite() && p >= 0.0)
+    {
+        return bad("passive_s", format!("must be finite and ≥ 0, got {p}"));
     }
     if !(config.wcet_margin.is_finite() && config.wcet_margin >= 1.0) {
-        return Err(DaemonError::Config {
-            field: "wcet_margin",
-            message: format!("must be finite and ≥ 1, got {}", config.wcet_margin),
-        });
+        return bad(
+            "wcet_margin",
+            format!("must be finite and ≥ 1, got {}", config.wcet_margin),
+        );
     }
-    let mut skills = load_skills(&config)?;
-    let wcet = measure_wcets(&config, &mut skills)?
+    if !(config.stop_damping_s.is_finite() && config.stop_damping_s >= 0.0) {
+        return bad(
+            "stop_damping_s",
+            format!("must be finite and ≥ 0, got {}", config.stop_damping_s),
+        );
+    }
+    if config.user_command.iter().any(|v| !v.is_finite()) {
+        return bad("user_command", "must be finite".into());
+    }
+    if let Some(stall) = &config.stall {
+        if !TASK_NAMES.contains(&stall.task.as_str()) {
+            return bad(
+                "stall.task",
+                format!("'{}' is not one of {TASK_NAMES:?}", stall.task),
+            );
+        }
+        if !(stall.at_s.is_finite() && stall.duration_s.is_finite() && stall.duration_s >= 0.0) {
+            return bad("stall", "at_s and duration_s must be finite, duration ≥ 0".into());
+        }
+    }
+    Ok(())
+}
+
+/// The task names of [`dribble_tasks`], in order.
+const TASK_NAMES: [&str; 5] = ["io", "estimator", "skill", "high_level", "telemetry"];
+
+/// Run the daemon with the backend `config` names (see the module docs).
+pub fn run(
+    config: &DaemonConfig,
+    observer: Option<Observer<'_>>,
+    control: RunControl<'_>,
+) -> Result<RunSummary, DaemonError> {
+    check_config(config)?;
+    let mut skills = load_skills(config)?;
+    let wcet = measure_wcets(config, &mut skills)?
         .map(|ns| (ns as f64 * config.wcet_margin).ceil() as u64);
     let tasks = dribble_tasks(wcet[0], wcet[1], wcet[2], wcet[3], wcet[4]);
     let table: RtaTable = response_time_analysis(&tasks);
@@ -666,13 +656,72 @@ pub fn run_sim_observed(
             ns: t.wcet_ns,
         })
         .collect();
+    // The log records what determines the run, not where its log went, so a replay writing
+    // elsewhere produces the same bytes.
+    let recorded = DaemonConfig {
+        telemetry_path: None,
+        ..config.clone()
+    };
+    let config_json = serde_json::to_string(&recorded).map_err(|e| DaemonError::Config {
+        field: "config",
+        message: format!("cannot be recorded: {e}"),
+    })?;
+    let header = LogHeader {
+        tick_ns: BASE_TICK_NS,
+        run_description: config_json,
+    };
+    let (tx, writer) = match &config.telemetry_path {
+        Some(path) => create_log(path, header, config.telemetry_capacity)?,
+        None => spawn_writer(std::io::sink(), header, config.telemetry_capacity)?,
+    };
+    let mut backend = build_backend(config, observer)?;
+    let mut lateness = TaskLateness {
+        per_task: (0..tasks.len()).map(|_| JitterHistogram::new()).collect(),
+    };
+    let outcome = run_loop(
+        config,
+        &tasks,
+        &mut skills,
+        backend.plant.as_mut(),
+        backend.clock.as_mut(),
+        tx,
+        &mut lateness,
+        control,
+    );
+    let ground_truth = backend.plant.finish();
+    let (mut summary, tx) = outcome?;
+    let written = writer.finish(tx)?;
+    summary.telemetry_records_written = written;
+    summary.rta_table = table.to_string();
+    summary.schedulable = schedulable;
+    summary.startup_wcet = startup_wcet;
+    summary.ground_truth = ground_truth;
+    summary.virtual_time = backend.virtual_time;
+    summary.start_lateness = tasks
+        .iter()
+        .zip(&lateness.per_task)
+        .map(|(t, h)| TaskJitter {
+            task: t.name,
+            jitter: h.summary(),
+        })
+        .collect();
+    Ok(summary)
+}
 
-    let robot = Rc::new(RefCell::new(SimRobot::new(config.sim.clone())?));
-    let spec: RobotSpec = robot.borrow().spec().clone();
-    let terrain = robot.borrow().terrain().kind.name().to_string();
-    let clock_robot = Rc::clone(&robot);
-    let mut clock = VirtualClock::new(0, move |_, to_ns| clock_robot.borrow_mut().step_to(to_ns));
-    let mut sched = Scheduler::new(&tasks, BASE_TICK_NS)?;
+/// The five tasks on one scheduler until the duration, a stop request or the plant ends it.
+#[allow(clippy::too_many_arguments)]
+fn run_loop(
+    config: &DaemonConfig,
+    tasks: &[TaskSpec],
+    skills: &mut SkillSet,
+    plant: &mut dyn Plant,
+    clock: &mut dyn Clock,
+    mut tx: TelemetrySender,
+    lateness: &mut TaskLateness,
+    mut control: RunControl<'_>,
+) -> Result<(RunSummary, TelemetrySender), DaemonError> {
+    let spec: RobotSpec = plant.spec().clone();
+    let mut sched = Scheduler::new(tasks, BASE_TICK_NS)?;
     let index = |name| sched.task_index(name).unwrap_or(0);
     let (io_task, est_task, skill_task, hl_task, tel_task) = (
         index("io"),
@@ -683,13 +732,6 @@ pub fn run_sim_observed(
     );
     let mut sup = Supervisor::new(&spec, config.supervisor);
     let mut estimator = BallEstimator::new(config.ball_estimator)?;
-    let header = LogHeader {
-        tick_ns: BASE_TICK_NS,
-    };
-    let (mut tx, writer) = match &config.telemetry_path {
-        Some(path) => create_log(path, header, config.telemetry_capacity)?,
-        None => spawn_writer(std::io::sink(), header, config.telemetry_capacity)?,
-    };
 
     let skill_count = skills.low.len();
     let initial_gains = skills.low[0]
@@ -725,6 +767,7 @@ pub fn run_sim_observed(
 
     let mut skill_signals = Signals::ZERO;
     let mut hl_signals = Signals::ZERO;
+    let mut user_command = config.user_command;
     let mut active = 0usize;
     let mut skill_was_running = false;
     let mut usage = [0u64; MAX_SKILLS];
@@ -737,21 +780,55 @@ pub fn run_sim_observed(
     let mut detections = 0u64;
     let (mut estimates, mut seen) = (0u64, 0u64);
     let mut stand_up_requested = false;
+    let mut operator_refusals = 0u64;
+    let mut stop_at_ns: Option<u64> = None;
+    let stall_task = config
+        .stall
+        .as_ref()
+        .and_then(|s| sched.task_index(&s.task).map(|t| (t, s)));
+    let mut stall_pending = stall_task.map(|(t, s)| {
+        (
+            t,
+            (s.at_s * 1e9).round() as u64,
+            (s.duration_s * 1e9).round() as u64,
+        )
+    });
 
-    let start_position = robot.borrow().base_state().position_m;
-    let mut last_xy = [start_position[0], start_position[1]];
-    let mut path_length_m = 0.0;
-    let mut min_running_height: Option<f64> = None;
-
-    let passive_ns = (config.passive_s * 1e9).round() as u64;
-    let ticks = ((config.duration_s * 1e9).round() as u64).div_ceil(BASE_TICK_NS);
+    let passive_ns = config.passive_s.map(|s| (s * 1e9).round() as u64);
+    let total_ticks = config
+        .duration_s
+        .map(|d| ((d * 1e9).round() as u64).div_ceil(BASE_TICK_NS));
+    let stop_damping_ns = (config.stop_damping_s * 1e9).round() as u64;
     let started = Instant::now();
-    let mut ticks_run = 0u64;
-    for _ in 0..ticks {
-        ticks_run += 1;
-        let tick = sched.next_tick(&mut clock);
+    let mut origin_ns: Option<u64> = None;
+    let mut last_tick_ns = 0u64;
+    loop {
+        let tick = sched.next_tick(clock);
+        let origin = *origin_ns.get_or_insert(tick.tick_ns);
         let now_ns = tick.tick_ns;
-        if !stand_up_requested && now_ns >= passive_ns && sup.mode() == Mode::Passive {
+        let elapsed_ns = now_ns - origin;
+        if stop_at_ns.is_none() && control.stop_requested.is_some_and(|stop| stop()) {
+            let _ = sup.request(now_ns, Mode::Damping, OperatorSource::Signal);
+            stop_at_ns = Some(now_ns + stop_damping_ns);
+        }
+        while let Some(request) = control.operator.as_mut().and_then(|next| next()) {
+            match request {
+                OperatorRequest::Mode(mode) => {
+                    if sup
+                        .request(now_ns, mode, OperatorSource::ControlSocket)
+                        .is_err()
+                    {
+                        operator_refusals += 1;
+                    }
+                }
+                OperatorRequest::UserCommand(c) => user_command = c,
+            }
+        }
+        if !stand_up_requested
+            && stop_at_ns.is_none()
+            && passive_ns.is_some_and(|p| elapsed_ns >= p)
+            && sup.mode() == Mode::Passive
+        {
             // Refused only before the first state; asked again next tick then.
             stand_up_requested = sup
                 .request(now_ns, Mode::StandUp, OperatorSource::Runtime)
@@ -762,12 +839,19 @@ pub fn run_sim_observed(
         }
         for r in &tick.releases {
             let wall = Instant::now();
-            let virtual_start_ns = clock.now_ns();
+            let job_start_ns = clock.now_ns();
+            lateness.per_task[r.task].record(job_start_ns.saturating_sub(r.release_ns));
+            if let Some((task, at_ns, stall_ns)) = stall_pending
+                && task == r.task
+                && r.release_ns - origin >= at_ns
+            {
+                // The injected stall: time passes (the simulator keeps moving) inside the job.
+                clock.sleep_until(clock.now_ns() + stall_ns);
+                stall_pending = None;
+            }
             if r.task == io_task {
-                let (state, truth) = {
-                    let mut hal = robot.borrow_mut();
-                    (hal.read_state().ok(), sim_truth(&hal))
-                };
+                let state = plant.read_state().ok();
+                let motion = plant.body_motion();
                 let visible = skill_cell.read(r.release_ns);
                 let consecutive_misses = [io_task, est_task, skill_task]
                     .iter()
@@ -780,11 +864,12 @@ pub fn run_sim_observed(
                     skill: &visible.target,
                     consecutive_misses,
                 });
-                // The sim's write cannot fail; on hardware a failed write is a stale command,
-                // which the robot's own watchdog and the next period handle.
-                let _ = robot.borrow_mut().write_command(&command);
+                // A failed write is a stale command on the robot, which its own watchdog and
+                // the next period handle; the supervisor sees the link through the state.
+                let _ = plant.write_command(&command);
                 let mode = sup.mode();
-                if sched.complete(r, virtual_start_ns, clock.now_ns()) == JobOutcome::Published
+                let io_end_ns = clock.now_ns();
+                if sched.complete(r, job_start_ns, io_end_ns) == JobOutcome::Published
                     && let Some(state) = state
                 {
                     io_cell.publish(
@@ -792,9 +877,7 @@ pub fn run_sim_observed(
                         Some(IoSnapshot {
                             state,
                             mode,
-                            body_velocity_base_m_s: truth.0,
-                            body_velocity_heading_m_s: truth.1,
-                            base_height_m: truth.2,
+                            motion,
                         }),
                     );
                 }
@@ -804,7 +887,7 @@ pub fn run_sim_observed(
                     .sum();
                 let record = TelemetryRecord {
                     tick: tick.index,
-                    stamp_ns: tick.tick_ns,
+                    stamp_ns: elapsed_ns,
                     mode: mode as u8,
                     fault: sup.last_fault().map_or(0, |f| f.code()),
                     skill: if running { visible.skill } else { NATIVE_SKILL },
@@ -819,7 +902,7 @@ pub fn run_sim_observed(
                     command,
                     timing: RecordTiming {
                         wake_lateness_ns: tick.woke_ns - tick.tick_ns,
-                        io_execution_ns: clock.now_ns() - virtual_start_ns,
+                        io_execution_ns: io_end_ns - job_start_ns,
                         deadline_misses: misses as u32,
                         skipped_ticks: sched.skipped_ticks() as u32,
                     },
@@ -829,24 +912,35 @@ pub fn run_sim_observed(
                     ring_overflow += 1;
                 }
                 let _ = ring.push_back(record);
+                let status = LoopStatus {
+                    now_ns: elapsed_ns,
+                    mode,
+                    fault: record.fault,
+                    skill: record.skill,
+                    user_command,
+                    releases: core::array::from_fn(|t| sched.stats(t).releases),
+                    misses: core::array::from_fn(|t| sched.stats(t).misses),
+                    skill_switches: switches,
+                    telemetry_dropped: tx.dropped() + ring_overflow,
+                };
+                if let Some(consume) = control.status.as_mut() {
+                    consume(&status);
+                }
             } else if r.task == est_task {
                 let snapshot = io_cell.read(r.release_ns);
-                {
-                    let mut hal = robot.borrow_mut();
-                    while let Some(d) = hal.poll_detection() {
-                        estimator.push_detection(&d);
-                        detections += 1;
-                    }
+                while let Some(d) = plant.poll_detection() {
+                    estimator.push_detection(&d);
+                    detections += 1;
                 }
                 let estimate = snapshot.map(|io| {
                     let motion = RobotMotion::from_imu(
                         io.state.imu,
-                        io.body_velocity_heading_m_s,
-                        Some(io.base_height_m),
+                        io.motion.velocity_heading_m_s,
+                        io.motion.base_height_m,
                     );
                     estimator.step(r.release_ns, &motion)
                 });
-                if sched.complete(r, virtual_start_ns, clock.now_ns()) == JobOutcome::Published
+                if sched.complete(r, job_start_ns, clock.now_ns()) == JobOutcome::Published
                     && let Some(estimate) = estimate
                 {
                     estimates += 1;
@@ -873,7 +967,7 @@ pub fn run_sim_observed(
                             }
                             Arbitration::Switch { from, to } => {
                                 if switch_log.len() < SWITCH_LOG_LEN {
-                                    let _ = switch_log.push((r.release_ns, from, to));
+                                    let _ = switch_log.push((r.release_ns - origin, from, to));
                                 }
                                 switches += 1;
                                 skills.low[to].reset();
@@ -882,7 +976,7 @@ pub fn run_sim_observed(
                         }
                         active = choice.active();
                         skill_was_running = true;
-                        fill_signals(&mut skill_signals, &io, &ball, config.user_command);
+                        fill_signals(&mut skill_signals, &io, &ball, user_command);
                         skill_signals.high_level_command =
                             decision.map_or([0.0; dribble_skills::COMMAND_DIMS], |d| d.command);
                         let skill = &mut skills.low[active];
@@ -925,7 +1019,7 @@ pub fn run_sim_observed(
                         None
                     }
                 };
-                if sched.complete(r, virtual_start_ns, clock.now_ns()) == JobOutcome::Published
+                if sched.complete(r, job_start_ns, clock.now_ns()) == JobOutcome::Published
                     && let Some(p) = publication
                 {
                     skill_cell.publish(r, p);
@@ -943,7 +1037,7 @@ pub fn run_sim_observed(
                 let actions = action_cell.read(r.release_ns);
                 let decision = match snapshot {
                     Some(io) if matches!(io.mode, Mode::StandUp | Mode::Running) => {
-                        fill_signals(&mut hl_signals, &io, &ball, config.user_command);
+                        fill_signals(&mut hl_signals, &io, &ball, user_command);
                         hl_signals.last_action = actions.last;
                         hl_signals.previous_action = actions.previous;
                         match skills.high_level.step(&hl_signals) {
@@ -957,40 +1051,38 @@ pub fn run_sim_observed(
                     }
                     _ => None,
                 };
-                if sched.complete(r, virtual_start_ns, clock.now_ns()) == JobOutcome::Published
+                if sched.complete(r, job_start_ns, clock.now_ns()) == JobOutcome::Published
                     && let Some(d) = decision
                 {
                     hl_cell.publish(r, Some(d));
                 }
             } else if r.task == tel_task {
                 // Records of IO jobs whose output is visible at this release (LET).
-                while ring.front().is_some_and(|rec| rec.stamp_ns < r.release_ns) {
+                while ring
+                    .front()
+                    .is_some_and(|rec| rec.stamp_ns < r.release_ns - origin)
+                {
                     if let Some(rec) = ring.pop_front() {
                         tx.record(rec);
                     }
                 }
-                sched.complete(r, virtual_start_ns, clock.now_ns());
+                sched.complete(r, job_start_ns, clock.now_ns());
             }
             let elapsed = wall.elapsed().as_nanos() as u64;
             wall_max[r.task] = wall_max[r.task].max(elapsed);
         }
-        let hal = robot.borrow();
-        let p = hal.base_state().position_m;
-        path_length_m += ((p[0] - last_xy[0]).powi(2) + (p[1] - last_xy[1]).powi(2)).sqrt();
-        last_xy = [p[0], p[1]];
         let mode = sup.mode();
-        if mode == Mode::Running {
-            let h = hal.base_height_m();
-            min_running_height = Some(min_running_height.map_or(h, |m: f64| m.min(h)));
-        }
-        let view = PeriodView {
-            now_ns,
+        let view = LoopView {
+            now_ns: elapsed_ns,
             mode,
             active_skill: (mode == Mode::Running && skill_was_running).then_some(active),
             ball_estimate: &ball_cell.read(now_ns),
-            robot: &hal,
         };
-        if observer(&view).is_break() {
+        last_tick_ns = elapsed_ns;
+        if plant.after_period(&view).is_break()
+            || total_ticks.is_some_and(|n| tick.index + 1 >= n)
+            || stop_at_ns.is_some_and(|at| now_ns + BASE_TICK_NS >= at)
+        {
             break;
         }
     }
@@ -999,25 +1091,24 @@ pub fn run_sim_observed(
         tx.record(rec);
     }
     let dropped = tx.dropped() + ring_overflow;
-    let written = writer.finish(tx)?;
 
-    let hal = robot.borrow();
-    let end = hal.base_state().position_m;
     let name = |i: usize| skills.low[i].name().to_string();
-    let simulated_s = (ticks_run * BASE_TICK_NS) as f64 / 1e9;
-    Ok(RunSummary {
+    let simulated_s = (last_tick_ns + BASE_TICK_NS) as f64 / 1e9;
+    let summary = RunSummary {
         robot: spec.kind.name().to_string(),
-        terrain,
+        hal: config.hal.name().to_string(),
+        terrain: config.sim.terrain.name().to_string(),
         seed: config.sim.seed,
+        virtual_time: true,
         simulated_s,
-        rta_table: table.to_string(),
-        schedulable,
-        startup_wcet,
+        rta_table: String::new(),
+        schedulable: true,
+        startup_wcet: Vec::new(),
         transitions: sup
             .transitions()
             .iter()
             .map(|t| TransitionEntry {
-                time_s: t.stamp_ns as f64 / 1e9,
+                time_s: t.stamp_ns.saturating_sub(origin_ns.unwrap_or(0)) as f64 / 1e9,
                 from: mode_name(t.from),
                 to: mode_name(t.to),
                 cause: cause_text(&t.cause),
@@ -1040,6 +1131,7 @@ pub fn run_sim_observed(
             })
             .collect(),
         step_errors,
+        operator_refusals,
         deadline_misses: sched
             .tasks()
             .iter()
@@ -1048,8 +1140,12 @@ pub fn run_sim_observed(
                 task: t.name,
                 releases: sched.stats(i).releases,
                 misses: sched.stats(i).misses,
+                skipped_releases: sched.stats(i).skipped_releases,
             })
             .collect(),
+        skipped_ticks: sched.skipped_ticks(),
+        loop_jitter: sched.jitter(),
+        start_lateness: Vec::new(),
         max_execution_wall: sched
             .tasks()
             .iter()
@@ -1059,14 +1155,7 @@ pub fn run_sim_observed(
                 ns: wall_max[i],
             })
             .collect(),
-        final_base_height_m: hal.base_height_m(),
-        min_base_height_running_m: min_running_height,
-        distance_travelled_m: ((end[0] - start_position[0]).powi(2)
-            + (end[1] - start_position[1]).powi(2))
-        .sqrt(),
-        path_length_m,
-        final_base_position_m: end,
-        final_ball_position_m: hal.ball_state().map(|b| b.position_m),
+        ground_truth: None,
         ball_detections: detections,
         ball_seen_fraction: if estimates == 0 {
             0.0
@@ -1077,13 +1166,13 @@ pub fn run_sim_observed(
             .telemetry_path
             .as_ref()
             .map_or(String::new(), |p| p.display().to_string()),
-        telemetry_records_written: written,
+        telemetry_records_written: 0,
         telemetry_records_dropped: dropped,
         wall_s,
         real_time_factor: simulated_s / wall_s.max(1e-9),
-    })
+    };
+    Ok((summary, tx))
 }
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -6,7 +6,11 @@
 #[cfg(feature = "sim")]
 pub mod bench;
 #[cfg(feature = "sim")]
+pub mod config;
+#[cfg(feature = "sim")]
 pub mod daemon;
+#[cfg(feature = "sim")]
+pub mod plant;
 
 #[cfg(test)]
 mod alloc_probe;

@@ -18,9 +18,12 @@ enum Command {
     /// Run a built-in controller on the simulated robot and print a summary.
     #[cfg(feature = "sim")]
     Sim(commands::sim::SimArgs),
-    /// Run the daemon on the simulated robot in virtual time.
+    /// Run the daemon (`--config FILE`: sim, lcm or can backend; default: the simulated Go2).
     #[cfg(feature = "sim")]
     Run(commands::run::RunArgs),
+    /// Re-simulate a recorded sim run from its log and compare the logs byte for byte.
+    #[cfg(feature = "sim")]
+    Replay(commands::replay::ReplayArgs),
     /// Validate a directory of skill packages without running the robot.
     Check(commands::check::CheckArgs),
 }
@@ -31,7 +34,9 @@ fn main() -> ExitCode {
         #[cfg(feature = "sim")]
         Command::Sim(args) => commands::sim::run(args),
         #[cfg(feature = "sim")]
-        Command::Run(args) => commands::run::run(args),
+        Command::Run(args) => commands::run::run_command(args),
+        #[cfg(feature = "sim")]
+        Command::Replay(args) => commands::replay::run_command(args),
         Command::Check(args) => commands::check::run(args),
     };
     match result {

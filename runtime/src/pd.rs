@@ -12,9 +12,11 @@
 //! [`StandUp`]) need no model file.
 
 use dribble_hal::{JOINT_COUNT, JointArray, LowCommand, LowState, RobotSpec};
+use serde::{Deserialize, Serialize};
 
 /// PD gains shared by every joint, as skills declare them.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Gains {
     /// Position gain, N·m/rad.
     pub kp_nm_rad: f64,

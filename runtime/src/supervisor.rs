@@ -19,6 +19,7 @@
 
 use crate::pd::{GainRamp, Gains, StandUp, bounded_command, damping_command};
 use dribble_hal::{JointArray, LowCommand, LowState, RobotSpec};
+use serde::{Deserialize, Serialize};
 
 /// The supervisor's modes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -179,7 +180,8 @@ impl TransitionLog {
 }
 
 /// Supervisor thresholds and timings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SupervisorConfig {
     /// Oldest acceptable state, ns (20 ms: ten IO periods).
     pub max_state_age_ns: u64,

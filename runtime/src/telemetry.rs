@@ -2,18 +2,21 @@
 //! instead of blocking, a writer thread producing a versioned binary log, a reader, and a
 //! byte-level comparison for determinism tests (DESIGN.md §10).
 //!
-//! # File layout (version 1, all integers and floats little-endian)
+//! # File layout (version 2, all integers and floats little-endian)
 //!
 //! Header, [`HEADER_SIZE`] = 32 bytes:
 //!
 //! | offset | type    | field                                   |
 //! |-------:|---------|-----------------------------------------|
 //! | 0      | [u8; 8] | magic `DRBLTEL\0`                       |
-//! | 8      | u32     | format version (1)                      |
+//! | 8      | u32     | format version (2)                      |
 //! | 12     | u32     | record size in bytes ([`RECORD_SIZE`])  |
 //! | 16     | u32     | observation summary length (16)         |
-//! | 20     | u32     | reserved, 0                             |
+//! | 20     | u32     | run description length `n`, bytes       |
 //! | 24     | u64     | IO period, ns                           |
+//!
+//! Then the run description: `n` bytes of UTF-8 (the daemon writes its configuration as JSON,
+//! which `dribble-rt replay` re-runs), at most [`MAX_DESCRIPTION_LEN`].
 //!
 //! Then records of [`RECORD_SIZE`] = 976 bytes each, fields in the order of [`FIELDS`] (name,
 //! offset, element size, element count); `foot_contact` is a bitmask FR=1, FL=2, RR=4, RL=8,
@@ -29,7 +32,9 @@ use std::thread::JoinHandle;
 /// Floats of the observation kept per record (the first ones of the active skill's input).
 pub const OBSERVATION_SUMMARY_LEN: usize = 16;
 /// The log format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
+/// Longest run description a reader accepts, bytes.
+pub const MAX_DESCRIPTION_LEN: usize = 1 << 20;
 /// File magic.
 pub const MAGIC: [u8; 8] = *b"DRBLTEL\0";
 /// Header size, bytes.
@@ -298,21 +303,37 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
 }
 
 /// The header of a log.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct LogHeader {
     /// The IO period, ns.
     pub tick_ns: u64,
+    /// What was run (the daemon's configuration as JSON); may be empty.
+    pub run_description: String,
 }
 
 impl LogHeader {
-    fn encode(&self) -> [u8; HEADER_SIZE] {
-        let mut out = [0u8; HEADER_SIZE];
+    /// The fixed header followed by the run description (truncated to
+    /// [`MAX_DESCRIPTION_LEN`] bytes at a character boundary).
+    fn encode(&self) -> Vec<u8> {
+        let mut end = self.run_description.len().min(MAX_DESCRIPTION_LEN);
+        while !self.run_description.is_char_boundary(end) {
+            end -= 1;
+        }
+        let description = &self.run_description.as_bytes()[..end];
+        let mut out = vec![0u8; HEADER_SIZE];
         out[0..8].copy_from_slice(&MAGIC);
         out[8..12].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
         out[12..16].copy_from_slice(&(RECORD_SIZE as u32).to_le_bytes());
         out[16..20].copy_from_slice(&(OBSERVATION_SUMMARY_LEN as u32).to_le_bytes());
+        out[20..24].copy_from_slice(&(description.len() as u32).to_le_bytes());
         out[24..32].copy_from_slice(&self.tick_ns.to_le_bytes());
+        out.extend_from_slice(description);
         out
+    }
+
+    /// Bytes before the first record.
+    pub fn encoded_len(&self) -> usize {
+        HEADER_SIZE + self.run_description.len().min(MAX_DESCRIPTION_LEN)
     }
 }
 
@@ -340,6 +361,14 @@ pub enum TelemetryError {
     BadMagic {
         /// The first 8 bytes.
         found: [u8; 8],
+    },
+    /// The run description is too long or not UTF-8.
+    #[error("run description at byte {offset}: {message}")]
+    Description {
+        /// Its offset, bytes.
+        offset: usize,
+        /// What is wrong.
+        message: String,
     },
     /// A header field this reader does not support.
     #[error("header field {field} at byte {offset}: found {found}, expected {expected}")]
@@ -392,13 +421,36 @@ pub fn read_log(bytes: &[u8]) -> Result<TelemetryLog, TelemetryError> {
             });
         }
     }
+    let description_len = u32_at(20) as usize;
+    if description_len > MAX_DESCRIPTION_LEN {
+        return Err(TelemetryError::Description {
+            offset: HEADER_SIZE,
+            message: format!(
+                "length {description_len} exceeds the {MAX_DESCRIPTION_LEN}-byte limit"
+            ),
+        });
+    }
+    let body_at = HEADER_SIZE + description_len;
+    if bytes.len() < body_at {
+        return Err(TelemetryError::Truncated {
+            offset: HEADER_SIZE,
+            len: bytes.len(),
+        });
+    }
+    let run_description = std::str::from_utf8(&bytes[HEADER_SIZE..body_at])
+        .map_err(|e| TelemetryError::Description {
+            offset: HEADER_SIZE + e.valid_up_to(),
+            message: "not UTF-8".into(),
+        })?
+        .to_string();
     let header = LogHeader {
         tick_ns: u64::from_le_bytes(bytes[24..32].try_into().unwrap_or_default()),
+        run_description,
     };
-    let body = &bytes[HEADER_SIZE..];
+    let body = &bytes[body_at..];
     if !body.len().is_multiple_of(RECORD_SIZE) {
         return Err(TelemetryError::Truncated {
-            offset: HEADER_SIZE + body.len() / RECORD_SIZE * RECORD_SIZE,
+            offset: body_at + body.len() / RECORD_SIZE * RECORD_SIZE,
             len: bytes.len(),
         });
     }
@@ -481,10 +533,16 @@ pub fn compare(a: &[u8], b: &[u8]) -> LogComparison {
             }
         };
     };
-    if first < HEADER_SIZE {
+    let description_len = |log: &[u8]| {
+        log.get(20..24)
+            .and_then(|b| b.try_into().ok())
+            .map_or(0, |b| u32::from_le_bytes(b) as usize)
+    };
+    let body_at = HEADER_SIZE + description_len(a);
+    if first < body_at || description_len(a) != description_len(b) {
         return LogComparison::HeaderDiffers { byte_offset: first };
     }
-    let in_record = (first - HEADER_SIZE) % RECORD_SIZE;
+    let in_record = (first - body_at) % RECORD_SIZE;
     let field = FIELDS
         .iter()
         .rev()
@@ -492,7 +550,7 @@ pub fn compare(a: &[u8], b: &[u8]) -> LogComparison {
         .copied()
         .unwrap_or(FIELDS[0]);
     LogComparison::RecordDiffers {
-        record: (first - HEADER_SIZE) / RECORD_SIZE,
+        record: (first - body_at) / RECORD_SIZE,
         field: field.name,
         element: (in_record - field.offset) / field.element_size.max(1),
         byte_offset: first,
@@ -617,6 +675,13 @@ pub fn create_log(
 mod tests {
     use super::*;
     use crate::alloc_probe::allocations_during;
+
+    fn header(tick_ns: u64) -> LogHeader {
+        LogHeader {
+            tick_ns,
+            run_description: String::new(),
+        }
+    }
     use std::sync::{Arc, Condvar, Mutex};
     use std::time::{Duration, Instant};
 
@@ -673,7 +738,7 @@ mod tests {
             data: Arc::new(Mutex::new(Vec::new())),
         };
         let (mut tx, writer) =
-            spawn_writer(sink.clone(), LogHeader { tick_ns: 2_000_000 }, 4).unwrap();
+            spawn_writer(sink.clone(), header(2_000_000), 4).unwrap();
         // The writer is stuck writing the header, so it never takes a record: exactly 4 fit.
         let start = Instant::now();
         let (allocations, queued) = allocations_during(|| {
@@ -703,10 +768,13 @@ mod tests {
     fn file_round_trip_and_compare() {
         let dir = std::env::temp_dir().join(format!("dribble-telemetry-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let header = LogHeader { tick_ns: 2_000_000 };
+        let header = LogHeader {
+            tick_ns: 2_000_000,
+            run_description: "{\"seed\":1}".into(),
+        };
         let write = |name: &str, tweak: &dyn Fn(&mut TelemetryRecord)| {
             let path = dir.join(name);
-            let (mut tx, writer) = create_log(&path, header, 64).unwrap();
+            let (mut tx, writer) = create_log(&path, header.clone(), 64).unwrap();
             for k in 0..50 {
                 let mut r = sample(k);
                 tweak(&mut r);
@@ -723,14 +791,14 @@ mod tests {
             }
         });
         let bytes = std::fs::read(&a).unwrap();
-        assert_eq!(bytes.len(), HEADER_SIZE + 50 * RECORD_SIZE);
+        assert_eq!(bytes.len(), header.encoded_len() + 50 * RECORD_SIZE);
         let log = read_log_file(&a).unwrap();
         assert_eq!(log.header, header);
         let expected: Vec<TelemetryRecord> = (0..50).map(sample).collect();
         assert_eq!(log.records, expected);
         assert_eq!(compare_files(&a, &b).unwrap(), LogComparison::Identical);
         let diff = compare_files(&a, &c).unwrap();
-        let byte = HEADER_SIZE + 17 * RECORD_SIZE + 472 + 5 * 8;
+        let byte = header.encoded_len() + 17 * RECORD_SIZE + 472 + 5 * 8;
         match diff {
             LogComparison::RecordDiffers {
                 record,
@@ -758,7 +826,7 @@ mod tests {
     #[test]
     fn compare_names_every_field() {
         let mut a = [0u8; HEADER_SIZE + 2 * RECORD_SIZE];
-        a[..HEADER_SIZE].copy_from_slice(&LogHeader { tick_ns: 1 }.encode());
+        a[..HEADER_SIZE].copy_from_slice(&header(1).encode());
         for f in FIELDS.iter().filter(|f| f.count > 0) {
             let mut b = a;
             let at = HEADER_SIZE + RECORD_SIZE + f.offset + (f.count - 1) * f.element_size;
@@ -884,9 +952,7 @@ mod tests {
         };
         let (mut tx, writer) = spawn_writer(
             sink.clone(),
-            LogHeader {
-                tick_ns: BASE_TICK_NS,
-            },
+            header(BASE_TICK_NS),
             2048,
         )
         .unwrap();

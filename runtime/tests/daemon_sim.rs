@@ -53,7 +53,8 @@ fn check_run(summary: &RunSummary) {
     assert_eq!(summary.transitions[0].time_s, 0.5);
     assert_eq!(summary.transitions[1].time_s, 2.5);
     assert_eq!(summary.final_mode, "Running");
-    let min_h = summary.min_base_height_running_m.expect("was Running");
+    let truth = summary.ground_truth.as_ref().expect("sim ground truth");
+    let min_h = truth.min_base_height_running_m.expect("was Running");
     assert!(min_h > 0.2, "base height fell to {min_h} m while Running");
     for task in &summary.deadline_misses {
         assert_eq!(task.misses, 0, "{task:?}");
@@ -95,7 +96,7 @@ fn five_seconds_on_flat_ground_stand_up_run_and_reproduce() {
     check_run(&second);
     assert_eq!(compare_files(&a, &b).unwrap(), LogComparison::Identical);
     assert_eq!(first.skill_usage, second.skill_usage);
-    assert_eq!(first.final_base_position_m, second.final_base_position_m);
+    assert_eq!(first.ground_truth, second.ground_truth);
 
     let log = read_log_file(&a).unwrap();
     assert_eq!(log.records.len(), 2500);
@@ -161,7 +162,7 @@ fn sampled_skill_choices_switch_at_skill_boundaries_and_reproduce() {
     let first = run("a.tlm");
     eprintln!(
         "usage {:?}, switches {}, min height {:?}",
-        first.skill_usage, first.skill_switches, first.min_base_height_running_m
+        first.skill_usage, first.skill_switches, first.ground_truth
     );
     check_run(&first);
     assert!(first.skill_switches > 0, "{first:#?}");
@@ -223,7 +224,7 @@ fn a_missing_package_directory_is_a_clear_error() {
         f64::NAN,
         std::env::temp_dir().join("unused.tlm"),
     );
-    cfg.duration_s = f64::NAN;
+    cfg.duration_s = Some(f64::NAN);
     let err = run_sim(cfg).unwrap_err().to_string();
     assert!(err.contains("duration_s"), "{err}");
 }

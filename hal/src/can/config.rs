@@ -10,9 +10,11 @@
 use super::CanError;
 use super::mit::{MitCommand, MitRanges, MitReply};
 use crate::types::JOINT_COUNT;
+use serde::{Deserialize, Serialize};
 
 /// Whether the motor turns with the joint or against it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Direction {
     /// Positive motor rotation is positive joint rotation.
     Forward,
@@ -31,7 +33,8 @@ impl Direction {
 }
 
 /// One motor: where it is on the buses and how it maps to its joint.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MotorConfig {
     /// Index of the bus (transport) it is on.
     pub bus: usize,

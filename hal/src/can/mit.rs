@@ -15,9 +15,11 @@
 //! the reference vectors' all-maximum `FF…FF`, is packed unchanged.
 
 use super::CanError;
+use serde::{Deserialize, Serialize};
 
 /// A value's range on the wire: codes 0 and full scale map to `min` and `max`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MitRange {
     /// Value of code 0.
     pub min: f64,
@@ -38,7 +40,8 @@ impl MitRange {
 }
 
 /// The ranges a motor's firmware is configured with (they must match the firmware).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MitRanges {
     /// Position, rad (16-bit codes).
     pub position_rad: MitRange,

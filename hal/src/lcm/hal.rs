@@ -32,7 +32,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 const DETECTION_QUEUE_LEN: usize = 64;
 
 /// Channel names; the defaults are walk-these-ways'.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct LcmChannels {
     /// Commands to the bridge (`pd_plustau_targets`).
     pub command: String,

@@ -1,35 +1,40 @@
-//! `dribble-rt run`: the daemon on the simulated robot in virtual time (the hardware-in-the-loop
-//! bench). The `lcm` and `can` HALs, the wall clock, the TOML config and the control socket are
-//! the Runtime issue's remaining work.
+//! `dribble-rt run`: the daemon, configured by a TOML file (`--config`, see
+//! `dribble_runtime::config`) and command-line overrides; without a file, the simulated Go2 on
+//! the cross-terrain course.
 
 use dribble_hal::RobotKind;
-use dribble_hal::sim::SimConfig;
 use dribble_hal::sim::terrain::TerrainKind;
-use dribble_runtime::daemon::{DaemonConfig, RunSummary, run_sim};
-use std::path::PathBuf;
+use dribble_runtime::daemon::{DaemonConfig, RunControl, RunSummary, run};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// Arguments of `dribble-rt run`.
+/// Arguments of `dribble-rt run`. Flags given override the file's values.
 #[derive(clap::Args)]
 pub struct RunArgs {
+    /// The daemon configuration (TOML; examples in runtime/config/).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Robot: go2 or go1.
-    #[arg(long, default_value = "go2", value_parser = super::sim::parse_robot)]
-    pub robot: RobotKind,
-    /// Terrain: flat, ramp_up, ramp_down, rough, stairs or course.
-    #[arg(long, default_value = "course", value_parser = super::sim::parse_terrain)]
-    pub terrain: TerrainKind,
+    #[arg(long, value_parser = super::sim::parse_robot)]
+    pub robot: Option<RobotKind>,
+    /// Terrain of the simulator: flat, ramp_up, ramp_down, rough, stairs or course.
+    #[arg(long, value_parser = super::sim::parse_terrain)]
+    pub terrain: Option<TerrainKind>,
     /// Directory of skill packages.
-    #[arg(long, default_value = "skills/packages")]
-    pub skills: PathBuf,
+    #[arg(long)]
+    pub skills: Option<PathBuf>,
     /// Telemetry log to write.
-    #[arg(long, default_value = "out/telemetry.log")]
-    pub telemetry: PathBuf,
-    /// Simulated duration, s.
-    #[arg(long, default_value_t = 30.0)]
-    pub duration: f64,
+    #[arg(long)]
+    pub telemetry: Option<PathBuf>,
+    /// Duration, s of the daemon's clock.
+    #[arg(long)]
+    pub duration: Option<f64>,
     /// Seed of every random stream.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Pace the simulator with the wall clock (hardware-in-the-loop mode).
+    #[arg(long)]
+    pub realtime: bool,
     /// Start even when the response-time analysis finds a deadline that cannot be met.
     #[arg(long)]
     pub force: bool,
@@ -38,24 +43,58 @@ pub struct RunArgs {
     pub json: bool,
 }
 
-/// Run the daemon and print what it did.
-pub fn run(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
-    if let Some(dir) = args
-        .telemetry
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-    {
+/// The configuration `args` describe: the file (or the built-in demo configuration) with the
+/// flags applied.
+pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error>> {
+    let mut config = match &args.config {
+        Some(path) => DaemonConfig::load(path)?,
+        None => DaemonConfig {
+            telemetry_path: Some(PathBuf::from("out/telemetry.log")),
+            sim: dribble_hal::sim::SimConfig {
+                terrain: TerrainKind::Course,
+                ..Default::default()
+            },
+            ..DaemonConfig::default()
+        },
+    };
+    if let Some(robot) = args.robot {
+        config.sim.robot = robot;
+    }
+    if let Some(terrain) = args.terrain {
+        config.sim.terrain = terrain;
+    }
+    if let Some(skills) = &args.skills {
+        config.skills_dir = skills.clone();
+    }
+    if let Some(telemetry) = &args.telemetry {
+        config.telemetry_path = Some(telemetry.clone());
+    }
+    if let Some(duration) = args.duration {
+        config.duration_s = Some(duration);
+    }
+    if let Some(seed) = args.seed {
+        config.sim.seed = seed;
+    }
+    config.realtime |= args.realtime;
+    config.force |= args.force;
+    Ok(config)
+}
+
+/// Create the parent folder of a file the daemon writes.
+pub fn create_parent(path: &Path) -> Result<(), Box<dyn std::error::Error>> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
-    let sim = SimConfig {
-        robot: args.robot,
-        terrain: args.terrain,
-        seed: args.seed,
-        ..SimConfig::default()
-    };
-    let mut config = DaemonConfig::new(sim, args.skills, Some(args.telemetry), args.duration);
-    config.force = args.force;
-    let summary = run_sim(config)?;
+    Ok(())
+}
+
+/// Run the daemon and print what it did.
+pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    let config = resolve(&args)?;
+    if let Some(path) = &config.telemetry_path {
+        create_parent(path)?;
+    }
+    let summary = run(&config, None, RunControl::default())?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
@@ -64,7 +103,8 @@ pub fn run(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn print_report(s: &RunSummary) {
+/// The human-readable summary.
+pub fn print_report(s: &RunSummary) {
     println!("schedulability (measured at start-up):\n{}", s.rta_table);
     println!("mode transitions:");
     for t in &s.transitions {
@@ -79,26 +119,58 @@ fn print_report(s: &RunSummary) {
         println!("  {:12} {}", u.skill, u.invocations);
     }
     println!("skill switches: {}", s.skill_switches);
-    println!("deadline misses (virtual time):");
+    let clock = if s.virtual_time {
+        "virtual time"
+    } else {
+        "wall clock"
+    };
+    println!("deadline misses ({clock}):");
     for m in &s.deadline_misses {
-        println!("  {:12} {} of {} releases", m.task, m.misses, m.releases);
+        println!(
+            "  {:12} {} of {} releases ({} skipped)",
+            m.task, m.misses, m.releases, m.skipped_releases
+        );
+    }
+    if !s.virtual_time {
+        println!("start lateness per task (release -> job start):");
+        for t in &s.start_lateness {
+            println!(
+                "  {:12} p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+                t.task,
+                t.jitter.p50_ns as f64 / 1e3,
+                t.jitter.p99_ns as f64 / 1e3,
+                t.jitter.max_ns as f64 / 1e3
+            );
+        }
+        println!("{}", s.loop_jitter);
     }
     println!("longest execution per task (wall clock):");
     for t in &s.max_execution_wall {
         println!("  {:12} {:.1} us", t.task, t.ns as f64 / 1e3);
     }
+    let robot = s.ground_truth.as_ref().map_or(String::new(), |g| {
+        format!(
+            "; base height {:.3} m at the end (min while running {}), {:.2} m travelled",
+            g.final_base_height_m,
+            g.min_base_height_running_m
+                .map_or("-".to_string(), |h| format!("{h:.3} m")),
+            g.distance_travelled_m
+        )
+    });
     println!(
-        "{} on {}: {:.1} s simulated in {:.2} s ({:.0}x real time); base height {:.3} m at the end (min while running {}); telemetry {} records to {} ({} dropped)",
+        "{} via {} on {}: {:.1} s in {:.2} s wall ({:.1}x real time){robot}; telemetry {} records to {} ({} dropped)",
         s.robot,
+        s.hal,
         s.terrain,
         s.simulated_s,
         s.wall_s,
         s.real_time_factor,
-        s.final_base_height_m,
-        s.min_base_height_running_m
-            .map_or("-".to_string(), |h| format!("{h:.3} m")),
         s.telemetry_records_written,
-        s.telemetry_path,
+        if s.telemetry_path.is_empty() {
+            "nowhere"
+        } else {
+            &s.telemetry_path
+        },
         s.telemetry_records_dropped
     );
 }

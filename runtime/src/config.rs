@@ -1,0 +1,385 @@
+//! The daemon's configuration: one TOML file (`dribble-rt run --config FILE`) that says which
+//! robot backend to drive and everything else the daemon needs.
+//!
+//! The file is the serialisation of [`DaemonConfig`]: every field has a default, unknown keys
+//! are errors (named with line and column), and the same structure, written as JSON into the
+//! telemetry log's header, is what `dribble-rt replay` re-runs. Examples, one per backend, are
+//! in `runtime/config/` (`sim.toml`, `lcm.toml`, `can.toml`).
+//!
+//! ```toml
+//! hal = "sim"                 # "sim" | "lcm" | "can"
+//! skills_dir = "skills/packages"
+//! telemetry_path = "out/telemetry.log"
+//! duration_s = 30.0           # omit: run until SIGINT / SIGTERM
+//! [sim]
+//! robot = "go2"
+//! terrain = "course"
+//! seed = 1
+//! ```
+//!
+//! # Clocks
+//!
+//! `hal = "sim"` and `hal = "can"` with the simulated bus run in virtual time unless
+//! `realtime = true` (the hardware-in-the-loop mode: the wall clock paces the loop and the
+//! simulator is advanced to the wall time every period). `hal = "lcm"` and `hal = "can"` on
+//! SocketCAN always run on the wall clock: the robot (or the emulated bridge on its own thread)
+//! moves in real time whatever the daemon does.
+
+use crate::supervisor::SupervisorConfig;
+use dribble_estimators::BallEstimatorConfig;
+use dribble_hal::can::MotorConfig;
+use dribble_hal::lcm::{DEFAULT_URL, LcmChannels};
+use dribble_hal::sim::SimConfig;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Which robot backend the daemon drives.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HalKind {
+    /// The MuJoCo simulator in process ([`DaemonConfig::sim`]).
+    #[default]
+    Sim,
+    /// The walk-these-ways LCM bridge ([`DaemonConfig::lcm`]).
+    Lcm,
+    /// MIT-mode motors on CAN buses ([`DaemonConfig::can`]).
+    Can,
+}
+
+impl HalKind {
+    /// The name used in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            HalKind::Sim => "sim",
+            HalKind::Lcm => "lcm",
+            HalKind::Can => "can",
+        }
+    }
+}
+
+/// Which side plays the `lcm_position` bridge.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BridgeKind {
+    /// The real bridge on the robot, reached at [`LcmSection::url`].
+    #[default]
+    External,
+    /// The project's bridge emulator in this process, backed by the simulator
+    /// ([`DaemonConfig::sim`]), over two loopback ports picked at start-up (the url is then
+    /// ignored): the end-to-end bench of the LCM backend.
+    Emulated,
+}
+
+/// `hal = "lcm"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LcmSection {
+    /// The LCM provider URL (deployment default: the walk-these-ways multicast group; tests use
+    /// `udp://127.0.0.1:PORT?bind=127.0.0.1:PORT`).
+    pub url: String,
+    /// Channel names (walk-these-ways' by default).
+    pub channels: LcmChannels,
+    /// Who plays the bridge.
+    pub bridge: BridgeKind,
+    /// Emulated bridge only: it stops publishing at this time, s after start (the watchdog
+    /// bench: a bridge that hangs).
+    pub bridge_stops_at_s: Option<f64>,
+}
+
+impl Default for LcmSection {
+    fn default() -> Self {
+        Self {
+            url: DEFAULT_URL.to_string(),
+            channels: LcmChannels::default(),
+            bridge: BridgeKind::External,
+            bridge_stops_at_s: None,
+        }
+    }
+}
+
+/// The CAN transport.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CanTransportKind {
+    /// SocketCAN interfaces ([`CanSection::interfaces`], one per bus; needs the `socketcan`
+    /// feature).
+    Socketcan,
+    /// In-memory buses with simulated MIT-mode controllers moving the simulator
+    /// ([`DaemonConfig::sim`]): the end-to-end bench of the CAN backend.
+    #[default]
+    Simulated,
+}
+
+/// Where the CAN backend's IMU samples come from (MIT-mode motor buses carry no IMU).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "source", deny_unknown_fields)]
+pub enum CanImuSource {
+    /// `state_estimator_lcmt` messages on an LCM channel (the robot's IMU published by another
+    /// process, e.g. the vendor's state publisher), stamped on receipt.
+    Lcm {
+        /// The LCM URL.
+        url: String,
+        /// The channel.
+        channel: String,
+    },
+    /// The simulator's IMU (simulated transport only).
+    #[default]
+    Simulated,
+}
+
+/// A simulated motor that stops replying (unplugged) from a time on.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnresponsiveMotor {
+    /// The joint, SDK order.
+    pub joint: usize,
+    /// From when, s after start.
+    pub at_s: f64,
+}
+
+/// `hal = "can"`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CanSection {
+    /// The transport.
+    pub transport: CanTransportKind,
+    /// SocketCAN interface per bus (e.g. `["can0", "can1", "can2", "can3"]`).
+    pub interfaces: Vec<String>,
+    /// The twelve motors in SDK joint order; omitted: [`default_motor_table`].
+    pub motors: Option<Vec<MotorConfig>>,
+    /// A motor that has not replied this long is reported unresponsive, ns (default 5 ms).
+    pub reply_timeout_ns: Option<u64>,
+    /// The IMU source.
+    pub imu: CanImuSource,
+    /// Simulated transport only: a motor that stops replying.
+    pub unresponsive_motor: Option<UnresponsiveMotor>,
+}
+
+/// The motor table used when the file gives none: one bus per leg in SDK leg order (FR, FL,
+/// RR, RL), CAN ids 1, 2, 3 for hip, thigh, calf, every motor forward, no zero offset, no
+/// external reduction, Mini Cheetah MIT ranges. A real robot's table comes from its wiring.
+pub fn default_motor_table() -> [MotorConfig; dribble_hal::JOINT_COUNT] {
+    core::array::from_fn(|j| MotorConfig {
+        bus: j / 3,
+        can_id: (j % 3) as u16 + 1,
+        direction: dribble_hal::can::Direction::Forward,
+        zero_offset_rad: 0.0,
+        gear_ratio: 1.0,
+        ranges: dribble_hal::can::MitRanges::MINI_CHEETAH,
+    })
+}
+
+/// A task stalled once (a hypervisor pause, a page fault storm): the bench for overrun
+/// handling. The job of `task` released at or after `at_s` takes `duration_s` longer; with the
+/// virtual clock the simulator keeps moving during the stall, as the robot would.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskStall {
+    /// The task: `io`, `estimator`, `skill`, `high_level` or `telemetry`.
+    pub task: String,
+    /// The first release at or after this time stalls, s.
+    pub at_s: f64,
+    /// How long, s.
+    pub duration_s: f64,
+}
+
+/// Everything a daemon run is configured with (see the module docs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// The robot backend.
+    pub hal: HalKind,
+    /// Directory of skill packages (the high-level actor and the low-level skills it names).
+    pub skills_dir: PathBuf,
+    /// Where the telemetry log is written (`None`: records are encoded and discarded, e.g. for
+    /// evaluation trials, so the loop does the same work either way).
+    pub telemetry_path: Option<PathBuf>,
+    /// How long to run, s of the daemon's clock; `None`: until SIGINT / SIGTERM.
+    pub duration_s: Option<f64>,
+    /// Time in Passive before the stand-up is requested, s; `None`: wait for an operator
+    /// (control socket or remote controller).
+    pub passive_s: Option<f64>,
+    /// Operator command at start: vx, vy (m/s), yaw rate (rad/s); the paper's terrain protocol
+    /// holds (1.0, 0.0). The control socket changes it.
+    pub user_command: [f32; 3],
+    /// Sim-backed runs only: pace the loop with the wall clock (hardware-in-the-loop mode).
+    pub realtime: bool,
+    /// The control socket's path (`None`: no socket).
+    pub control_socket: Option<PathBuf>,
+    /// Start even when the response-time analysis says a deadline can be missed.
+    pub force: bool,
+    /// Timed calls per task when measuring execution times at start-up.
+    pub measure_calls: usize,
+    /// Factor applied to the measured execution times before the analysis (1.0: the measured
+    /// maxima as they are). A few hundred calls at start-up do not see every cache miss or
+    /// interrupt, so an operator may demand headroom, e.g. 2.0.
+    pub wcet_margin: f64,
+    /// Records the telemetry channel holds before it drops (counted).
+    pub telemetry_capacity: usize,
+    /// Time the daemon stays in Damping after a stop request before it exits, s.
+    pub stop_damping_s: f64,
+    /// Supervisor thresholds and timings.
+    pub supervisor: SupervisorConfig,
+    /// Ball estimator configuration (the defaults match the head cameras).
+    pub ball_estimator: BallEstimatorConfig,
+    /// The simulated robot, terrain, ball and seed (for `hal = "sim"`, and the world behind the
+    /// emulated LCM bridge and the simulated CAN bus).
+    pub sim: SimConfig,
+    /// `hal = "lcm"`.
+    pub lcm: LcmSection,
+    /// `hal = "can"`.
+    pub can: CanSection,
+    /// Injected task stall (tests and benches).
+    pub stall: Option<TaskStall>,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self {
+            hal: HalKind::Sim,
+            skills_dir: PathBuf::from("skills/packages"),
+            telemetry_path: None,
+            duration_s: Some(30.0),
+            passive_s: Some(0.5),
+            user_command: [1.0, 0.0, 0.0],
+            realtime: false,
+            control_socket: None,
+            force: false,
+            measure_calls: 300,
+            wcet_margin: 1.0,
+            telemetry_capacity: 8192,
+            stop_damping_s: 0.5,
+            supervisor: SupervisorConfig::default(),
+            ball_estimator: BallEstimatorConfig::default(),
+            sim: SimConfig::default(),
+            lcm: LcmSection::default(),
+            can: CanSection::default(),
+            stall: None,
+        }
+    }
+}
+
+/// Why a configuration file could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigFileError {
+    /// The file cannot be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or a field is unknown or of the wrong type.
+    #[error("{path}:{line}:{column}: {message}")]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl DaemonConfig {
+    /// The demo configuration on the simulator: 0.5 s passive, user command (1.0, 0.0), 300
+    /// timed calls per task, an 8192-record telemetry queue (16 s of IO periods: the writer may
+    /// stall that long before anything is lost), default supervisor and estimator.
+    pub fn new(
+        sim: SimConfig,
+        skills_dir: PathBuf,
+        telemetry_path: Option<PathBuf>,
+        duration_s: f64,
+    ) -> Self {
+        Self {
+            sim,
+            skills_dir,
+            telemetry_path,
+            duration_s: Some(duration_s),
+            ..Self::default()
+        }
+    }
+
+    /// Read `path` (relative paths inside stay relative to the working directory, like the
+    /// command line's).
+    pub fn load(path: &Path) -> Result<Self, ConfigFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(path, &text)
+    }
+
+    /// Parse `text`; `path` names it in errors.
+    pub fn parse(path: &Path, text: &str) -> Result<Self, ConfigFileError> {
+        toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map_or((1, 1), |span| {
+                dribble_skills::manifest::line_column(text, span.start)
+            });
+            ConfigFileError::Syntax {
+                path: path.to_path_buf(),
+                line,
+                column,
+                message: e.message().to_string(),
+            }
+        })
+    }
+
+    /// Whether this run is paced by the daemon's virtual clock.
+    pub fn virtual_time(&self) -> bool {
+        let sim_backed = match self.hal {
+            HalKind::Sim => true,
+            HalKind::Lcm => false,
+            HalKind::Can => self.can.transport == CanTransportKind::Simulated,
+        };
+        sim_backed && !self.realtime
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_example_files_parse_to_their_backends() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+        let sim = DaemonConfig::load(&dir.join("sim.toml")).unwrap();
+        assert_eq!(sim.hal, HalKind::Sim);
+        assert_eq!(sim.sim.terrain, dribble_hal::sim::terrain::TerrainKind::Course);
+        assert!(sim.virtual_time());
+        let lcm = DaemonConfig::load(&dir.join("lcm.toml")).unwrap();
+        assert_eq!(lcm.hal, HalKind::Lcm);
+        assert_eq!(lcm.lcm.url, DEFAULT_URL);
+        assert!(!lcm.virtual_time());
+        let can = DaemonConfig::load(&dir.join("can.toml")).unwrap();
+        assert_eq!(can.hal, HalKind::Can);
+        assert_eq!(can.can.transport, CanTransportKind::Socketcan);
+        assert_eq!(can.can.interfaces, ["can0", "can1", "can2", "can3"]);
+        assert_eq!(can.can.motors.as_ref().map(Vec::len), Some(12));
+    }
+
+    #[test]
+    fn errors_name_the_file_line_and_column() {
+        let path = Path::new("bad.toml");
+        let err = DaemonConfig::parse(path, "hal = \"sim\"\nduraton_s = 3\n").unwrap_err();
+        let text = err.to_string();
+        assert!(text.starts_with("bad.toml:2:1: "), "{text}");
+        assert!(text.contains("duraton_s"), "{text}");
+        let err = DaemonConfig::parse(path, "hal = \"ros\"\n").unwrap_err();
+        assert!(err.to_string().starts_with("bad.toml:1:7: "), "{err}");
+    }
+
+    #[test]
+    fn the_json_form_round_trips_exactly() {
+        let mut config = DaemonConfig::default();
+        config.sim.seed = 7;
+        config.sim.physics_dt_s = 0.001;
+        config.user_command = [0.3, -0.1, 0.7];
+        let json = serde_json::to_string(&config).unwrap();
+        let back: DaemonConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, config);
+    }
+}
