@@ -45,9 +45,38 @@ pub struct FaultPlan {
     pub command_loss_probability: f64,
     /// Pushes on the base.
     pub pushes: Vec<Push>,
+    /// Biased joint sensors (a slipped encoder, a failing torque estimate).
+    pub sensor_biases: Vec<SensorBias>,
+}
+
+/// A joint sensor that reads wrong from a time on: what the robot reports, not what it does.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorBias {
+    /// The joint, SDK order.
+    pub joint: usize,
+    /// From when, s.
+    pub at_s: f64,
+    /// Added to the measured position, rad.
+    #[serde(default)]
+    pub position_offset_rad: f64,
+    /// Added to the estimated torque, N·m.
+    #[serde(default)]
+    pub torque_offset_nm: f64,
 }
 
 impl FaultPlan {
+    /// Apply the sensor biases active at `t_s` to `position_rad` and `torque_nm` (SDK order;
+    /// joints out of range are ignored).
+    pub fn bias_joint_sensors(&self, t_s: f64, position_rad: &mut [f64], torque_nm: &mut [f64]) {
+        for b in self.sensor_biases.iter().filter(|b| t_s >= b.at_s) {
+            if let (Some(q), Some(tau)) = (position_rad.get_mut(b.joint), torque_nm.get_mut(b.joint)) {
+                *q += b.position_offset_rad;
+                *tau += b.torque_offset_nm;
+            }
+        }
+    }
+
     /// The push force acting at `t_s`, N (world frame).
     pub fn push_force_n(&self, t_s: f64) -> [f64; 3] {
         self.pushes

@@ -650,12 +650,17 @@ impl Hal for SimRobot {
             .faults
             .state_loss
             .is_some_and(|w| w.contains(t_s));
-        let clean = if in_loss {
+        let mut clean = if in_loss {
             *self.frozen_state.get_or_insert(sample)
         } else {
             self.frozen_state = None;
             sample
         };
+        self.config.faults.bias_joint_sensors(
+            t_s,
+            &mut clean.joint_position_rad,
+            &mut clean.joint_torque_estimate_nm,
+        );
         Ok(self.noisy(clean))
     }
 
