@@ -9,6 +9,9 @@
 //! [`JointAction`] (SDK order, `q = default + scale · action`, gains), a [`HighLevelDecision`]
 //! (skill index, probabilities, command in physical units) or an estimate.
 //!
+//! [`staging`] swaps a skill while the robot runs (validated, warmed up, handed over at a
+//! skill-period boundary, the old version dropped off the real-time threads).
+//!
 //! [`bundled`] writes the Go2 placeholder packages in `skills/packages/`.
 
 pub mod bundled;
@@ -19,6 +22,7 @@ pub mod observation;
 pub mod registry;
 pub mod signals;
 pub mod skill;
+pub mod staging;
 
 pub use decode::{ActionDecoder, HighLevelDecision, HighLevelDecoder, JointAction, MAX_SKILLS};
 pub use joints::JointMap;
@@ -27,3 +31,7 @@ pub use observation::{GaitClock, ObservationPlan};
 pub use registry::{PackageReport, Registry, RegistryError};
 pub use signals::{COMMAND_DIMS, SIGNALS, SignalId, SignalInfo, SignalSource, Signals};
 pub use skill::{ModelSummary, Skill, SkillError, SkillOutput, StepError, sha256_hex};
+pub use staging::{
+    DirectoryWatcher, ModelHash, SlotContract, StagedSkill, Stager, StagerConfig, StagingError,
+    SwapHandle, SwapHistory, SwapRecord, SwapRequest, SwapRequester, SwapState, WarmUp,
+};

@@ -169,6 +169,39 @@ impl ObservationPlan {
         }
     }
 
+    /// Whether `other` was compiled from the same observation (elements, history, frame order,
+    /// reset rule and clock rate and offsets), so its history means the same to this plan.
+    pub fn same_layout(&self, other: &ObservationPlan) -> bool {
+        let clocks_match = match (&self.clock, &other.clock) {
+            (None, None) => true,
+            (Some(a), Some(b)) => a.step_phase == b.step_phase && a.foot_offsets == b.foot_offsets,
+            _ => false,
+        };
+        self.elements == other.elements
+            && self.history == other.history
+            && self.order == other.order
+            && self.fill == other.fill
+            && clocks_match
+    }
+
+    /// Copy `other`'s history, newest frame and clock phase when it has the same layout
+    /// ([`ObservationPlan::same_layout`]); returns whether it did. Allocation-free (the
+    /// buffers have equal sizes).
+    pub fn adopt(&mut self, other: &ObservationPlan) -> bool {
+        if !self.same_layout(other) {
+            return false;
+        }
+        self.ring.copy_from_slice(&other.ring);
+        self.frame.copy_from_slice(&other.frame);
+        self.linear.copy_from_slice(&other.linear);
+        self.newest = other.newest;
+        self.fresh = other.fresh;
+        if let (Some(mine), Some(theirs)) = (&mut self.clock, &other.clock) {
+            mine.phase = theirs.phase;
+        }
+        true
+    }
+
     /// The gait clock, if the manifest has one.
     pub fn clock(&self) -> Option<&GaitClock> {
         self.clock.as_ref()

@@ -146,6 +146,7 @@ pub struct Skill {
     summaries: Vec<ModelSummary>,
     decoder: Decoder,
     load_time_ns: u64,
+    manifest_sha256: String,
 }
 
 fn resolve(manifest: &Manifest, reference: &str, before: usize) -> (usize, usize) {
@@ -177,7 +178,14 @@ impl Skill {
     pub fn load(dir: &Path) -> Result<Self, SkillError> {
         let started = Instant::now();
         let manifest_path = dir.join(MANIFEST_FILE);
-        let manifest = Manifest::load(&manifest_path)?;
+        let text = std::fs::read_to_string(&manifest_path).map_err(|source| {
+            SkillError::Manifest(ManifestError::Io {
+                path: manifest_path.clone(),
+                source,
+            })
+        })?;
+        let manifest = Manifest::parse(&manifest_path, &text)?;
+        let manifest_sha256 = sha256_hex(text.as_bytes());
         let robot =
             RobotKind::from_name(&manifest.skill.robot).ok_or_else(|| SkillError::Robot {
                 path: manifest_path.clone(),
@@ -317,6 +325,7 @@ impl Skill {
             summaries,
             decoder,
             load_time_ns: started.elapsed().as_nanos() as u64,
+            manifest_sha256,
         })
     }
 
@@ -370,6 +379,12 @@ impl Skill {
         self.load_time_ns
     }
 
+    /// SHA-256 of the `skill.toml` text loaded (with the model hashes, it identifies the
+    /// version: the hot-swap stager refuses a candidate identical to the running skill).
+    pub fn manifest_sha256(&self) -> &str {
+        &self.manifest_sha256
+    }
+
     /// The high-level actor's skill name for distribution index `index`.
     pub fn skill_name(&self, index: usize) -> Option<&str> {
         self.manifest
@@ -389,6 +404,25 @@ impl Skill {
         self.plan.reset();
     }
 
+    /// Advance the skill by one period without running its models: build the observation
+    /// from `signals`, push it into the history and advance the gait clock, exactly as
+    /// [`Skill::step`] does before inference. The daemon calls it every period on the skills
+    /// that are not active, so their histories are current and a switch is bumpless.
+    /// Allocation-free. A high-level actor's sampling sequence is not advanced: it draws once
+    /// per decision, and an observed period makes none.
+    pub fn observe(&mut self, signals: &Signals) {
+        self.plan.step(signals);
+    }
+
+    /// Take over `from`'s observation history and gait clock when both skills compile the
+    /// same observation (same terms, scales, clips, history, frame order, reset rule and
+    /// clock); returns whether it did. Used when a new version of a skill replaces the running
+    /// one (hot swap): with an unchanged layout the new version continues exactly where the
+    /// old one was, otherwise it keeps its reset state. Allocation-free.
+    pub fn adopt_history(&mut self, from: &Skill) -> bool {
+        self.plan.adopt(&from.plan)
+    }
+
     /// Restart the high-level sampling sequence (no effect on other kinds).
     pub fn reseed(&mut self, seed: u64) {
         if let Decoder::HighLevel { decoder, .. } = &mut self.decoder {
@@ -400,7 +434,7 @@ impl Skill {
     /// Allocation-free apart from what tract allocates inside its `run` (counted per model in
     /// [`Model::stats`]).
     pub fn step(&mut self, signals: &Signals) -> Result<SkillOutput<'_>, StepError> {
-        self.plan.step(signals);
+        self.observe(signals);
         for index in 0..self.models.len() {
             let (done, rest) = self.models.split_at_mut(index);
             let model = &mut rest[0];
