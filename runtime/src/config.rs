@@ -183,6 +183,22 @@ pub struct TaskStall {
     pub duration_s: f64,
 }
 
+/// A swap the bench requests at a set time: at the first skill-period boundary at or after
+/// `at_s` the daemon asks the stager to replace `skill` by the package in `package_dir` and,
+/// in virtual time, waits for the stager's verdict there, so a seeded run with swaps stays
+/// bit-reproducible. Wall-clock runs take swaps from the control socket or the directory
+/// watcher instead (a scheduled swap there is refused at start-up).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduledSwap {
+    /// When, s of the daemon's clock.
+    pub at_s: f64,
+    /// The running skill to replace (`dribble_1`, `high_level`, ...).
+    pub skill: String,
+    /// The new version's package folder.
+    pub package_dir: PathBuf,
+}
+
 /// Everything a daemon run is configured with (see the module docs).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -231,6 +247,11 @@ pub struct DaemonConfig {
     pub can: CanSection,
     /// Injected task stall (tests and benches).
     pub stall: Option<TaskStall>,
+    /// Watch [`DaemonConfig::skills_dir`] and swap in a package whose files change (the
+    /// write-then-rename convention of skills/README.md).
+    pub watch_skills: bool,
+    /// Swaps requested at set times (virtual time only).
+    pub swaps: Vec<ScheduledSwap>,
 }
 
 impl Default for DaemonConfig {
@@ -255,6 +276,8 @@ impl Default for DaemonConfig {
             lcm: LcmSection::default(),
             can: CanSection::default(),
             stall: None,
+            watch_skills: true,
+            swaps: Vec::new(),
         }
     }
 }

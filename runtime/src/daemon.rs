@@ -39,9 +39,20 @@
 //! declares (`[command] dims`: 0–1 for the dribbling skills, 2–4 for the locomotion skills).
 //! Gains are the active skill's; the supervisor ramps them on a switch.
 //!
-//! **Known gap: inactive skills' histories.** Inactive skills are not stepped; a skill is
-//! [`Skill::reset`] when it becomes active (its history refilled by its manifest's reset rule,
-//! its gait clock restarted) rather than starting from a stale history.
+//! Every skill period the inactive skills [`Skill::observe`] the same signals (their histories
+//! and gait clocks advance, no inference), so a switch is bumpless: the new skill starts from a
+//! current history. Skills are [`Skill::reset`] only when Running is entered.
+//!
+//! # Hot swap
+//!
+//! A [`SwapPort`] runs the skills crate's stager (load, validate against the running version
+//! and the robot, warm up) and the skills-directory watcher off the real-time thread. Staged
+//! versions are taken at a skill-period boundary, before arbitration, and put in their slot
+//! (the low-level skills in the actor's order, then the actor itself): the new version adopts
+//! the running version's history when the layout is the same and otherwise keeps its
+//! manifest's reset state; the replaced version is dropped on the stager's reaper thread.
+//! Telemetry records carry the count of activated swaps and the last slot swapped; the
+//! summary carries the whole swap history.
 //!
 //! # Modes
 //!
@@ -73,10 +84,17 @@ use dribble_estimators::{BallEstimate, BallEstimator, ConfigError, RobotMotion};
 use dribble_hal::sim::SimRobot;
 use dribble_hal::sim::cameras::ideal_detection;
 use dribble_hal::{Hal, HalError, JOINT_COUNT, LowState, RobotSpec};
+use dribble_skills::staging::{
+    DirectoryWatcher, SlotContract, StagedSkill, Stager, StagerConfig, StagingError, SwapHandle,
+    SwapHistory, SwapRecord, SwapRequest, SwapRequester, SwapState, WATCH_PERIOD,
+};
 use dribble_skills::{
     HighLevelDecision, MAX_SKILLS, Registry, RegistryError, Signals, Skill, SkillKind, SkillOutput,
     StepError,
 };
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
 use serde::Serialize;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -150,6 +168,9 @@ pub enum DaemonError {
     /// The telemetry writer failed.
     #[error("telemetry writer: {0}")]
     Writer(#[from] std::io::Error),
+    /// The skill stager or the directory watcher could not start.
+    #[error("skill staging: {0}")]
+    Staging(#[from] StagingError),
 }
 
 /// A task's execution time, for the summary.
@@ -261,8 +282,15 @@ pub struct RunSummary {
     pub start_lateness: Vec<TaskJitter>,
     /// Longest wall-clock execution per task during the run, ns.
     pub max_execution_wall: Vec<TaskTime>,
+    /// Real-time hygiene on the wall clock: what was applied, or the warning why not.
+    pub hygiene: Vec<String>,
     /// Where the simulated robot ended up (sim-backed backends only).
     pub ground_truth: Option<GroundTruth>,
+    /// Skill swaps activated.
+    pub swaps_activated: u64,
+    /// Every swap requested (the last 64): hashes, request / staging / activation times,
+    /// rejection reasons.
+    pub swaps: Vec<SwapRecord>,
     /// Ball detections handed to the estimator.
     pub ball_detections: u64,
     /// Fraction of estimator jobs whose estimate had `ball_seen`.
@@ -573,6 +601,126 @@ pub struct LoopStatus {
     pub telemetry_dropped: u64,
 }
 
+/// Warm-up steps of a swap candidate may take at most this long each: half the skill period,
+/// so a swapped-in version leaves the skill task's deadline the headroom the start-up analysis
+/// assumed (checked again by the scheduler's miss counting once it runs).
+const SWAP_STEP_BUDGET_NS: u64 = crate::schedule::SKILL_PERIOD_NS / 2;
+
+/// How long a virtual-time run waits at its boundary for the stager's verdict on a scheduled
+/// swap (wall time; loading, validating and warming up takes tens of milliseconds).
+const SCHEDULED_SWAP_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// The daemon's side of hot swapping (DESIGN §5, skills::staging): the stager and watcher
+/// threads, the real-time handle, and the daemon clock the swap history is stamped with.
+pub struct SwapPort {
+    stager: Stager,
+    handle: SwapHandle,
+    _watcher: Option<DirectoryWatcher>,
+    now_ns: Arc<AtomicU64>,
+}
+
+impl SwapPort {
+    /// Start staging for `skills` (slots: the low-level skills in the actor's order, then the
+    /// high-level actor), watching `config.skills_dir` when configured.
+    fn start(config: &DaemonConfig, skills: &SkillSet) -> Result<Self, DaemonError> {
+        let slots = skills
+            .low
+            .iter()
+            .chain(std::iter::once(&skills.high_level))
+            .map(|s| SlotContract::of(s).with_step_budget_ns(SWAP_STEP_BUDGET_NS))
+            .collect();
+        let now_ns = Arc::new(AtomicU64::new(0));
+        let mut stager_config = StagerConfig::new(config.sim.robot, slots);
+        let clock = Arc::clone(&now_ns);
+        stager_config.now_ns = Arc::new(move || clock.load(Ordering::Relaxed));
+        let (stager, handle) = Stager::spawn(stager_config)?;
+        let watcher = if config.watch_skills {
+            Some(stager.watch(&config.skills_dir, WATCH_PERIOD)?)
+        } else {
+            None
+        };
+        Ok(Self {
+            stager,
+            handle,
+            _watcher: watcher,
+            now_ns,
+        })
+    }
+
+    /// Queues swap requests from other threads (the control socket).
+    pub fn requester(&self) -> SwapRequester {
+        self.stager.requester()
+    }
+
+    /// Every swap so far.
+    pub fn history(&self) -> SwapHistory {
+        self.stager.history()
+    }
+
+    /// The daemon's time, ns since the loop started, as the swap history is stamped.
+    pub fn now_ns(&self) -> u64 {
+        self.now_ns.load(Ordering::Relaxed)
+    }
+}
+
+/// Put a staged version in its slot: it takes over the replaced version's history when the
+/// layout is the same (skills::Skill::adopt_history), otherwise it starts from its manifest's
+/// reset state; the replaced version goes to the reaper thread. Returns the slot.
+fn activate(
+    skills: &mut SkillSet,
+    staged: StagedSkill,
+    handle: &mut SwapHandle,
+    now_ns: u64,
+) -> Option<usize> {
+    let slot = staged.slot;
+    let n = skills.low.len();
+    let running = match slot {
+        s if s < n => &mut skills.low[s],
+        s if s == n => &mut skills.high_level,
+        _ => {
+            handle.discard(staged, "no such slot in this daemon");
+            return None;
+        }
+    };
+    let mut next = staged.skill;
+    next.adopt_history(running);
+    let replaced = std::mem::replace(running, next);
+    handle.retire(replaced, now_ns);
+    Some(slot)
+}
+
+/// Request `due` and wait for the stager: the staged version, or `None` when it was rejected
+/// (the reason is in the swap history) or the stager took longer than
+/// [`SCHEDULED_SWAP_TIMEOUT`].
+fn scheduled_swap(
+    swap: &mut SwapPort,
+    due: &crate::config::ScheduledSwap,
+    now_ns: u64,
+) -> Option<StagedSkill> {
+    let ticket = swap
+        .requester()
+        .request(SwapRequest {
+            slot: due.skill.clone(),
+            package_dir: due.package_dir.clone(),
+            requested_ns: now_ns,
+        })
+        .ok()?;
+    let history = swap.history();
+    let started = Instant::now();
+    while started.elapsed() < SCHEDULED_SWAP_TIMEOUT {
+        if let Some(staged) = swap.handle.wait_ready(Duration::from_millis(5)) {
+            return Some(staged);
+        }
+        if history
+            .get(ticket)
+            .is_some_and(|r| r.state == SwapState::Rejected)
+        {
+            return None;
+        }
+    }
+    None
+}
+
 /// Run the daemon on the simulated robot (see the module docs) and summarise.
 pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
     run(&config, None, RunControl::default())
@@ -674,7 +822,23 @@ pub fn run(
         Some(path) => create_log(path, header, config.telemetry_capacity)?,
         None => spawn_writer(std::io::sink(), header, config.telemetry_capacity)?,
     };
+    if !config.swaps.is_empty() && !config.virtual_time() {
+        return Err(DaemonError::Config {
+            field: "swaps",
+            message: "scheduled swaps need the virtual clock; on the wall clock swap through the control socket or the skills directory".into(),
+        });
+    }
+    let mut swap = SwapPort::start(config, &skills)?;
     let mut backend = build_backend(config, observer)?;
+    // Real-time hygiene on the wall clock (DESIGN §4): the loop thread runs all tasks in rate
+    // order, so it takes the IO task's SCHED_FIFO priority when permitted (a warning
+    // otherwise) and goes back to time sharing afterwards. Memory locking is process-wide and
+    // left to the daemon binary.
+    let hygiene = if backend.virtual_time {
+        Vec::new()
+    } else {
+        vec![crate::realtime::set_current_thread_fifo(crate::realtime::fifo_priority_for_rank(0)).to_string()]
+    };
     let mut lateness = TaskLateness {
         per_task: (0..tasks.len()).map(|_| JitterHistogram::new()).collect(),
     };
@@ -686,8 +850,12 @@ pub fn run(
         backend.clock.as_mut(),
         tx,
         &mut lateness,
+        &mut swap,
         control,
     );
+    if !backend.virtual_time {
+        let _ = crate::realtime::set_current_thread_time_sharing();
+    }
     let ground_truth = backend.plant.finish();
     let (mut summary, tx) = outcome?;
     let written = writer.finish(tx)?;
@@ -697,6 +865,8 @@ pub fn run(
     summary.startup_wcet = startup_wcet;
     summary.ground_truth = ground_truth;
     summary.virtual_time = backend.virtual_time;
+    summary.swaps = swap.history().records();
+    summary.hygiene = hygiene;
     summary.start_lateness = tasks
         .iter()
         .zip(&lateness.per_task)
@@ -718,6 +888,7 @@ fn run_loop(
     clock: &mut dyn Clock,
     mut tx: TelemetrySender,
     lateness: &mut TaskLateness,
+    swap: &mut SwapPort,
     mut control: RunControl<'_>,
 ) -> Result<(RunSummary, TelemetrySender), DaemonError> {
     let spec: RobotSpec = plant.spec().clone();
@@ -782,6 +953,9 @@ fn run_loop(
     let mut stand_up_requested = false;
     let mut operator_refusals = 0u64;
     let mut stop_at_ns: Option<u64> = None;
+    let mut swaps_activated = 0u64;
+    let mut swap_slot = crate::telemetry::NO_SWAP;
+    let mut next_scheduled = 0usize;
     let stall_task = config
         .stall
         .as_ref()
@@ -801,12 +975,13 @@ fn run_loop(
     let stop_damping_ns = (config.stop_damping_s * 1e9).round() as u64;
     let started = Instant::now();
     let mut origin_ns: Option<u64> = None;
-    let mut last_tick_ns = 0u64;
+    let mut last_tick_ns;
     loop {
         let tick = sched.next_tick(clock);
         let origin = *origin_ns.get_or_insert(tick.tick_ns);
         let now_ns = tick.tick_ns;
         let elapsed_ns = now_ns - origin;
+        swap.now_ns.store(elapsed_ns, Ordering::Relaxed);
         if stop_at_ns.is_none() && control.stop_requested.is_some_and(|stop| stop()) {
             let _ = sup.request(now_ns, Mode::Damping, OperatorSource::Signal);
             stop_at_ns = Some(now_ns + stop_damping_ns);
@@ -892,6 +1067,8 @@ fn run_loop(
                     fault: sup.last_fault().map_or(0, |f| f.code()),
                     skill: if running { visible.skill } else { NATIVE_SKILL },
                     observation_len: if running { visible.observation_len } else { 0 },
+                    swap_slot,
+                    swaps: swaps_activated.min(u64::from(u16::MAX)) as u16,
                     drops_before: 0,
                     state: state.unwrap_or(LowState::zeroed(0)),
                     observation: if running {
@@ -948,6 +1125,30 @@ fn run_loop(
                     ball_cell.publish(r, estimate);
                 }
             } else if r.task == skill_task {
+                // Swaps take effect here, at a skill-period boundary, before arbitration.
+                if let Some(due) = config.swaps.get(next_scheduled)
+                    && (r.release_ns - origin) as f64 >= due.at_s * 1e9
+                {
+                    next_scheduled += 1;
+                    // Virtual time only (checked at start-up): the bench path may allocate and
+                    // block; it waits for the verdict so the run stays deterministic.
+                    if let Some(staged) = scheduled_swap(swap, due, r.release_ns - origin) {
+                        if let Some(slot) =
+                            activate(skills, staged, &mut swap.handle, r.release_ns - origin)
+                        {
+                            swaps_activated += 1;
+                            swap_slot = slot as u8;
+                        }
+                    }
+                }
+                while let Some(staged) = swap.handle.take_ready() {
+                    if let Some(slot) =
+                        activate(skills, staged, &mut swap.handle, r.release_ns - origin)
+                    {
+                        swaps_activated += 1;
+                        swap_slot = slot as u8;
+                    }
+                }
                 let snapshot = io_cell.read(r.release_ns);
                 let ball = ball_cell.read(r.release_ns);
                 let decision = hl_cell.read(r.release_ns);
@@ -970,7 +1171,8 @@ fn run_loop(
                                     let _ = switch_log.push((r.release_ns - origin, from, to));
                                 }
                                 switches += 1;
-                                skills.low[to].reset();
+                                // No reset: inactive skills observe every period (below), so the
+                                // new skill's history is current and the switch is bumpless.
                             }
                             Arbitration::Keep(_) => {}
                         }
@@ -986,6 +1188,11 @@ fn run_loop(
                         };
                         usage[active] += 1;
                         let (observation, observation_len) = observation_summary(skill);
+                        for (i, other) in skills.low.iter_mut().enumerate() {
+                            if i != active {
+                                other.observe(&skill_signals);
+                            }
+                        }
                         let target = match action {
                             Some(a) => {
                                 skill_signals.push_action(&a.raw_sdk);
@@ -1155,7 +1362,10 @@ fn run_loop(
                 ns: wall_max[i],
             })
             .collect(),
+        hygiene: Vec::new(),
         ground_truth: None,
+        swaps_activated,
+        swaps: Vec::new(),
         ball_detections: detections,
         ball_seen_fraction: if estimates == 0 {
             0.0

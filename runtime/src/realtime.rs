@@ -71,6 +71,15 @@ pub fn set_current_thread_fifo(priority: i32) -> Hygiene {
     Hygiene::from_rc(rc, &format!("SCHED_FIFO priority {priority}"))
 }
 
+/// Put the calling thread back under the default time-sharing policy (after a wall-clock run
+/// on a thread that outlives it, e.g. a test's).
+pub fn set_current_thread_time_sharing() -> Hygiene {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    Hygiene::from_rc(rc, "SCHED_OTHER")
+}
+
 /// Pin the calling thread to CPU `cpu`.
 pub fn pin_current_thread(cpu: usize) -> Hygiene {
     if cpu >= libc::CPU_SETSIZE as usize {

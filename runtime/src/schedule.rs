@@ -886,22 +886,25 @@ mod tests {
         let mut clock = MonotonicClock;
         let mut indices = Vec::new();
         let mut outcomes = Vec::new();
-        for _ in 0..12 {
+        let mut stalled = 0;
+        for k in 0..12 {
             let tick = sched.next_tick(&mut clock);
             indices.push(tick.index);
             for r in &tick.releases {
                 let start = clock.now_ns();
-                if tick.index == 5 && r.task == 0 {
+                // The sixth tick the loop runs (tick 5 unless the host already made it skip).
+                if k == 5 && r.task == 0 {
+                    stalled = tick.index;
                     std::thread::sleep(std::time::Duration::from_millis(35));
                 }
                 outcomes.push((tick.index, r.task, sched.complete(r, start, clock.now_ns())));
             }
         }
-        let at = indices.iter().position(|&i| i == 5).expect("tick 5 ran");
+        let at = 5;
         let gaps: Vec<u64> = indices.windows(2).map(|w| w[1] - w[0] - 1).collect();
         assert!(gaps[at] >= 2, "the stall skipped whole ticks: {indices:?}");
         assert_eq!(sched.skipped_ticks(), gaps.iter().sum::<u64>(), "{indices:?}");
-        assert!(outcomes.contains(&(5, 0, JobOutcome::Missed)));
+        assert!(outcomes.contains(&(stalled, 0, JobOutcome::Missed)));
         let io = sched.stats(0);
         let last = *indices.last().unwrap();
         let missed_jobs = outcomes

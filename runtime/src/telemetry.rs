@@ -20,7 +20,7 @@
 //!
 //! Then records of [`RECORD_SIZE`] = 976 bytes each, fields in the order of [`FIELDS`] (name,
 //! offset, element size, element count); `foot_contact` is a bitmask FR=1, FL=2, RR=4, RL=8,
-//! or 0xFF when the robot does not report contacts; 3 reserved zero bytes follow it.
+//! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it.
 
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
 use std::fmt;
@@ -41,6 +41,8 @@ pub const MAGIC: [u8; 8] = *b"DRBLTEL\0";
 pub const HEADER_SIZE: usize = 32;
 /// Record size, bytes.
 pub const RECORD_SIZE: usize = 976;
+/// `swap_slot` before any swap was activated.
+pub const NO_SWAP: u8 = 255;
 /// `foot_contact` byte when the robot does not report contacts.
 const NO_CONTACT_INFO: u8 = 0xFF;
 
@@ -72,6 +74,11 @@ pub struct TelemetryRecord {
     pub skill: u8,
     /// How many of `observation` are meaningful.
     pub observation_len: u8,
+    /// Slot of the most recently activated skill swap (the high-level actor's skill index, or
+    /// the number of low-level skills for the actor itself), 255 before any.
+    pub swap_slot: u8,
+    /// Skill swaps activated so far (saturating).
+    pub swaps: u16,
     /// Records dropped before this one (filled in by [`TelemetrySender::record`]).
     pub drops_before: u64,
     /// The state the IO task used.
@@ -94,6 +101,8 @@ impl TelemetryRecord {
             fault: 0,
             skill: 0,
             observation_len: 0,
+            swap_slot: NO_SWAP,
+            swaps: 0,
             drops_before: 0,
             state: LowState::zeroed(0),
             observation: [0.0; OBSERVATION_SUMMARY_LEN],
@@ -132,7 +141,7 @@ const fn field(name: &'static str, offset: usize, element_size: usize, count: us
 
 /// The record layout, in file order; a test checks it tiles [`RECORD_SIZE`] exactly and that
 /// the encoder writes each field where this table says.
-pub const FIELDS: [Field; 27] = [
+pub const FIELDS: [Field; 28] = [
     field("tick", 0, 8, 1),
     field("stamp_ns", 8, 8, 1),
     field("mode", 16, 1, 1),
@@ -140,7 +149,8 @@ pub const FIELDS: [Field; 27] = [
     field("skill", 18, 1, 1),
     field("observation_len", 19, 1, 1),
     field("foot_contact", 20, 1, 1),
-    field("reserved", 21, 1, 3),
+    field("swap_slot", 21, 1, 1),
+    field("swaps", 22, 2, 1),
     field("drops_before", 24, 8, 1),
     field("state.stamp_ns", 32, 8, 1),
     field("state.joint_position_rad", 40, 8, JOINT_COUNT),
@@ -222,10 +232,9 @@ pub fn encode_record(record: &TelemetryRecord, buf: &mut [u8; RECORD_SIZE]) {
         record.skill,
         record.observation_len,
         contact,
-        0,
-        0,
-        0,
+        record.swap_slot,
     ]);
+    e.bytes(&record.swaps.to_le_bytes());
     e.bytes(&record.drops_before.to_le_bytes());
     let s = &record.state;
     e.bytes(&s.stamp_ns.to_le_bytes());
@@ -257,7 +266,8 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
     let mut d = Decoder { buf, pos: 0 };
     let tick = d.u64();
     let stamp_ns = d.u64();
-    let [mode, fault, skill, observation_len, contact, _, _, _] = d.take::<8>();
+    let [mode, fault, skill, observation_len, contact, swap_slot] = d.take::<6>();
+    let swaps = u16::from_le_bytes(d.take());
     let drops_before = d.u64();
     let foot_contact =
         (contact != NO_CONTACT_INFO).then(|| core::array::from_fn(|i| contact & (1 << i) != 0));
@@ -294,6 +304,8 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         fault,
         skill,
         observation_len,
+        swap_slot,
+        swaps,
         drops_before,
         state,
         observation,

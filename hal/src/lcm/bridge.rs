@@ -27,6 +27,9 @@ pub const HOLD_KD_NM_S_RAD: f64 = 0.5;
 /// The foot force the emulator reports for a foot in contact (walk-these-ways counts a force
 /// above 200 as contact); 0 otherwise.
 pub const CONTACT_FOOT_FORCE: f32 = 300.0;
+/// SCHED_FIFO priority of a spawned bridge thread when permitted: above the runtime's tasks
+/// (49 and below), as the robot side is never late because of the controller.
+pub const BRIDGE_FIFO_PRIORITY: i32 = 60;
 /// The bridge's control rate.
 pub const BRIDGE_RATE_HZ: u32 = 500;
 
@@ -178,6 +181,14 @@ impl<R: SimulatedRobot + Send + 'static> BridgeEmulator<R> {
         let thread = std::thread::Builder::new()
             .name("lcm-bridge".into())
             .spawn(move || {
+                // The robot's bridge is a real-time process; on a bench host the emulator takes
+                // SCHED_FIFO when permitted so host load does not stall the emulated robot
+                // (without the permission it runs as a normal thread).
+                let param = libc::sched_param {
+                    sched_priority: BRIDGE_FIFO_PRIORITY,
+                };
+                // SAFETY: `param` is a valid sched_param; pid 0 is this thread.
+                let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
                 let period_ns = 1_000_000_000 / u64::from(BRIDGE_RATE_HZ);
                 let start = monotonic_ns();
                 let mut next = start;

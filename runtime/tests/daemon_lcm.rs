@@ -1,0 +1,79 @@
+//! The daemon end to end with `hal = "lcm"` through the bridge emulator over loopback UDP, on
+//! the wall clock (its own test binary, so no other test competes for the two cores while the
+//! bridge and the daemon run in real time): it stands the Go2 up, runs the bundled skills, is
+//! compared joint by joint with the `hal = "sim"` run of the same seed, and then the bridge
+//! stops publishing and the watchdog's delay to Damping is measured in the daemon's clock.
+
+mod support;
+
+use dribble_runtime::config::HalKind;
+use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::telemetry::read_log_file;
+use support::{config, max_joint_difference, modes, scratch};
+
+#[test]
+fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() {
+    let dir = scratch("lcm");
+    run(
+        &config(HalKind::Sim, 4.0, &dir.join("sim.tlm")),
+        None,
+        RunControl::default(),
+    )
+    .unwrap();
+    let mut cfg = config(HalKind::Lcm, 4.5, &dir.join("lcm.tlm"));
+    cfg.lcm.bridge_stops_at_s = Some(4.0);
+    // Wall clock on a shared VM: a host stall of more than 20 ms starves the bridge thread,
+    // and the watchdog rightly damps before the injected stop. Such an attempt is reported and
+    // retried (at most 5 attempts); the one that runs undisturbed is checked in full.
+    let mut attempts = 0;
+    let lcm = loop {
+        attempts += 1;
+        let lcm = run(&cfg, None, RunControl::default()).unwrap();
+        let early = lcm
+            .transitions
+            .iter()
+            .find(|t| t.to == "Damping" && t.time_s < 4.0);
+        match early {
+            Some(t) if attempts < 5 => {
+                eprintln!("attempt {attempts} disturbed by the host: {t:?}; retrying");
+            }
+            _ => break lcm,
+        }
+    };
+    eprintln!("{}", serde_json::to_string_pretty(&lcm.deadline_misses).unwrap());
+    assert!(!lcm.virtual_time);
+    let modes = modes(&lcm);
+    assert_eq!(modes[0], ("Passive".to_string(), "StandUp".to_string()), "{lcm:#?}");
+    assert_eq!(modes[1], ("StandUp".to_string(), "Running".to_string()), "{lcm:#?}");
+    let truth = lcm.ground_truth.as_ref().expect("bridge's sim");
+    assert!(truth.final_base_height_m > 0.1, "{truth:?}");
+    let damping = lcm
+        .transitions
+        .iter()
+        .find(|t| t.to == "Damping")
+        .unwrap_or_else(|| panic!("{lcm:#?}"));
+    assert!(damping.cause.contains("state"), "{damping:?}");
+    let delay_s = damping.time_s - 4.0;
+    eprintln!(
+        "LCM watchdog: Damping {:.1} ms after the bridge stopped ({})",
+        delay_s * 1e3,
+        damping.cause
+    );
+    assert!(delay_s > 0.0 && delay_s <= 0.022 + 1e-9, "{delay_s} s");
+
+    let (a, b) = (
+        read_log_file(&dir.join("sim.tlm")).unwrap(),
+        read_log_file(&dir.join("lcm.tlm")).unwrap(),
+    );
+    // LCM carries f32 and runs on the wall clock: the bridge's 500 Hz ticks are not aligned
+    // with the daemon's, so a state is up to one period older, and the start of the stand-up
+    // depends on when the first state arrived. The posture after the stand-up agrees to a
+    // tolerance.
+    let (stand, j, t) = max_joint_difference(&a, &b, 2.4, 2.5);
+    eprintln!("LCM end of stand-up: max joint difference {stand:.4} rad (joint {j} at {t:.3} s)");
+    assert!(stand < 0.03, "{stand} rad, joint {j} at {t} s");
+    let (running, j, t) = max_joint_difference(&a, &b, 2.5, 4.0);
+    eprintln!("LCM running: max joint difference {running:.4} rad (joint {j} at {t:.3} s)");
+    assert!(running < 0.05, "{running} rad, joint {j} at {t} s");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

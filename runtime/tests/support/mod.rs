@@ -1,0 +1,79 @@
+//! What the backend end-to-end tests share: the configuration, the checks of a run that stood
+//! up and ran, and the joint-by-joint comparison of two telemetry logs.
+
+use dribble_runtime::config::{BridgeKind, CanTransportKind, DaemonConfig, HalKind};
+use dribble_runtime::daemon::RunSummary;
+use dribble_runtime::telemetry::TelemetryLog;
+use std::path::{Path, PathBuf};
+
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dribble-backends-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+pub fn config(hal: HalKind, duration_s: f64, log: &Path) -> DaemonConfig {
+    let mut config = DaemonConfig::default();
+    config.hal = hal;
+    config.skills_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    config.telemetry_path = Some(log.to_path_buf());
+    config.duration_s = Some(duration_s);
+    config.sim.seed = 4;
+    config.measure_calls = 50;
+    // Shared host: a preemption during start-up measurement must not refuse the run.
+    config.force = true;
+    config.lcm.bridge = BridgeKind::Emulated;
+    config.can.transport = CanTransportKind::Simulated;
+    config
+}
+
+pub fn modes(summary: &RunSummary) -> Vec<(String, String)> {
+    summary
+        .transitions
+        .iter()
+        .map(|t| (t.from.clone(), t.to.clone()))
+        .collect()
+}
+
+#[allow(dead_code)] // used by daemon_can, not daemon_lcm
+pub fn stood_and_ran(summary: &RunSummary) {
+    assert_eq!(
+        modes(summary),
+        [
+            ("Passive".to_string(), "StandUp".to_string()),
+            ("StandUp".to_string(), "Running".to_string())
+        ],
+        "{summary:#?}"
+    );
+    let invocations: u64 = summary.skill_usage.iter().map(|u| u.invocations).sum();
+    assert!(invocations > 50, "{:?}", summary.skill_usage);
+    assert_eq!(summary.step_errors, 0);
+    let truth = summary.ground_truth.as_ref().expect("sim behind the backend");
+    assert!(
+        (0.2..0.4).contains(&truth.final_base_height_m),
+        "standing: {truth:?}"
+    );
+}
+
+/// Largest joint-position difference between two logs at the same daemon times in
+/// `[from_s, to_s)`, rad, with the joint and time where it occurs.
+pub fn max_joint_difference(a: &TelemetryLog, b: &TelemetryLog, from_s: f64, to_s: f64) -> (f64, usize, f64) {
+    let mut worst = (0.0, 0, 0.0);
+    for ra in &a.records {
+        let t = ra.stamp_ns as f64 / 1e9;
+        if t < from_s || t >= to_s {
+            continue;
+        }
+        let Some(rb) = b.records.iter().find(|r| r.stamp_ns == ra.stamp_ns) else {
+            continue;
+        };
+        for j in 0..12 {
+            let d = (ra.state.joint_position_rad[j] - rb.state.joint_position_rad[j]).abs();
+            if d > worst.0 {
+                worst = (d, j, t);
+            }
+        }
+    }
+    worst
+}
+
