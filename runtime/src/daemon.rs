@@ -67,6 +67,10 @@
 pub use crate::config::DaemonConfig;
 pub use crate::plant::{GroundTruth, PeriodView};
 
+use crate::control::{
+    ControlHandlers, ControlPort, ControlServer, NATIVE_SKILL_INDEX as NATIVE_SKILL,
+    OperatorRequest, StatusSnapshot, UserCommand,
+};
 use crate::pd::Gains;
 use crate::plant::{BackendError, LoopView, Observer, Plant, build_backend};
 use crate::schedule::{
@@ -99,10 +103,6 @@ use serde::Serialize;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::time::Instant;
-
-/// Telemetry `skill` byte when no low-level skill drives the robot (native stand-up, passive,
-/// damping).
-pub const NATIVE_SKILL: u8 = 255;
 
 /// IO-period records buffered between two telemetry jobs: 50 per 100 ms period plus slack.
 const RECORD_RING: usize = 64;
@@ -168,6 +168,9 @@ pub enum DaemonError {
     /// The telemetry writer failed.
     #[error("telemetry writer: {0}")]
     Writer(#[from] std::io::Error),
+    /// The control socket could not be opened.
+    #[error("control socket: {0}")]
+    Control(String),
     /// The skill stager or the directory watcher could not start.
     #[error("skill staging: {0}")]
     Staging(#[from] StagingError),
@@ -554,51 +557,64 @@ struct TaskLateness {
     per_task: Vec<JitterHistogram>,
 }
 
-/// How a run is steered from outside the loop: a stop request (SIGINT / SIGTERM), operator
-/// requests (the control socket) and a status consumer. Each is polled once per IO period and
-/// must not block or allocate.
+/// How a run is steered from outside the loop when it is embedded (tests, benches, the CLI):
+/// a stop request (SIGINT / SIGTERM), a rescan request (SIGHUP), operator requests and a
+/// status consumer. Each is polled once per IO period and must not block or allocate. The
+/// daemon's own control socket ([`DaemonConfig::control_socket`]) feeds the same requests and
+/// takes the same status.
 #[derive(Default)]
 pub struct RunControl<'a> {
     /// `true` starts the stop sequence (Damping, then exit after
     /// [`DaemonConfig::stop_damping_s`]).
     pub stop_requested: Option<&'a dyn Fn() -> bool>,
+    /// `true` rescans the skills directory now.
+    pub rescan_requested: Option<&'a dyn Fn() -> bool>,
     /// The next operator request, if any.
     pub operator: Option<&'a mut dyn FnMut() -> Option<OperatorRequest>>,
-    /// Takes the loop's status every IO period (the control socket's `status`).
-    pub status: Option<&'a mut dyn FnMut(&LoopStatus)>,
+    /// Takes the loop's status every IO period.
+    pub status: Option<&'a mut dyn FnMut(&StatusSnapshot)>,
 }
 
-/// An operator request reaching the IO task.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum OperatorRequest {
-    /// Change mode (Damping is the e-stop).
-    Mode(Mode),
-    /// New user command: vx, vy (m/s), yaw rate (rad/s).
-    UserCommand([f32; 3]),
+/// Apply one operator request: a mode change through the supervisor (its verdict returned),
+/// or a new user command.
+fn apply_operator(
+    sup: &mut Supervisor,
+    now_ns: u64,
+    request: OperatorRequest,
+    user_command: &mut [f32; 3],
+) -> Result<(), crate::supervisor::TransitionRefused> {
+    match request {
+        OperatorRequest::Mode(mode) => sup.request(now_ns, mode, OperatorSource::ControlSocket),
+        OperatorRequest::UserCommand(c) => {
+            *user_command = c.to_array();
+            Ok(())
+        }
+    }
 }
 
-/// The loop's state as the operator sees it, every IO period (fixed size, no allocation).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct LoopStatus {
-    /// The daemon's time, ns since the loop started.
-    pub now_ns: u64,
-    /// The supervisor's mode.
-    pub mode: Mode,
-    /// Code of the last fault (0: none).
-    pub fault: u8,
-    /// The active low-level skill (index in the high-level actor's order), 255 for a native
-    /// skill.
-    pub skill: u8,
-    /// The user command in force.
-    pub user_command: [f32; 3],
-    /// Per task (in [`dribble_tasks`] order): releases.
-    pub releases: [u64; MAX_TASKS],
-    /// Per task: misses.
-    pub misses: [u64; MAX_TASKS],
-    /// Skill switches so far.
-    pub skill_switches: u64,
-    /// Telemetry records dropped so far.
-    pub telemetry_dropped: u64,
+/// The daemon's control socket at `path`: `swap` goes to the stager (stamped with the
+/// daemon's clock), `status` carries the swap history.
+fn control_socket(
+    path: &std::path::Path,
+    swap: &SwapPort,
+) -> Result<(ControlServer, ControlPort), DaemonError> {
+    let requester = swap.requester();
+    let clock = Arc::clone(&swap.now_ns);
+    let history = swap.history();
+    let handlers = ControlHandlers::new(
+        Box::new(move |skill, dir| {
+            requester
+                .request(SwapRequest {
+                    slot: skill.to_string(),
+                    package_dir: dir.to_path_buf(),
+                    requested_ns: clock.load(Ordering::Relaxed),
+                })
+                .map(|ticket| serde_json::json!({ "ticket": ticket, "state": "requested" }))
+                .map_err(|e| e.to_string())
+        }),
+        Box::new(move || serde_json::json!({ "swaps": history.to_json() })),
+    );
+    ControlServer::bind(path, handlers).map_err(|e| DaemonError::Control(e.to_string()))
 }
 
 /// Warm-up steps of a swap candidate may take at most this long each: half the skill period,
@@ -615,7 +631,7 @@ const SCHEDULED_SWAP_TIMEOUT: Duration = Duration::from_secs(60);
 pub struct SwapPort {
     stager: Stager,
     handle: SwapHandle,
-    _watcher: Option<DirectoryWatcher>,
+    watcher: Option<DirectoryWatcher>,
     now_ns: Arc<AtomicU64>,
 }
 
@@ -642,7 +658,7 @@ impl SwapPort {
         Ok(Self {
             stager,
             handle,
-            _watcher: watcher,
+            watcher: watcher,
             now_ns,
         })
     }
@@ -660,6 +676,13 @@ impl SwapPort {
     /// The daemon's time, ns since the loop started, as the swap history is stamped.
     pub fn now_ns(&self) -> u64 {
         self.now_ns.load(Ordering::Relaxed)
+    }
+
+    /// Scan the skills directory now (SIGHUP), when it is watched.
+    pub fn rescan(&self) {
+        if let Some(watcher) = &self.watcher {
+            watcher.rescan();
+        }
     }
 }
 
@@ -829,6 +852,10 @@ pub fn run(
         });
     }
     let mut swap = SwapPort::start(config, &skills)?;
+    let mut socket = match &config.control_socket {
+        Some(path) => Some(control_socket(path, &swap)?),
+        None => None,
+    };
     let mut backend = build_backend(config, observer)?;
     // Real-time hygiene on the wall clock (DESIGN §4): the loop thread runs all tasks in rate
     // order, so it takes the IO task's SCHED_FIFO priority when permitted (a warning
@@ -851,8 +878,12 @@ pub fn run(
         tx,
         &mut lateness,
         &mut swap,
+        socket.as_mut().map(|(_, port)| port),
         control,
     );
+    if let Some((server, _)) = socket {
+        server.shutdown();
+    }
     if !backend.virtual_time {
         let _ = crate::realtime::set_current_thread_time_sharing();
     }
@@ -889,6 +920,7 @@ fn run_loop(
     mut tx: TelemetrySender,
     lateness: &mut TaskLateness,
     swap: &mut SwapPort,
+    mut port: Option<&mut ControlPort>,
     mut control: RunControl<'_>,
 ) -> Result<(RunSummary, TelemetrySender), DaemonError> {
     let spec: RobotSpec = plant.spec().clone();
@@ -986,17 +1018,23 @@ fn run_loop(
             let _ = sup.request(now_ns, Mode::Damping, OperatorSource::Signal);
             stop_at_ns = Some(now_ns + stop_damping_ns);
         }
+        if control.rescan_requested.is_some_and(|rescan| rescan()) {
+            swap.rescan();
+        }
         while let Some(request) = control.operator.as_mut().and_then(|next| next()) {
-            match request {
-                OperatorRequest::Mode(mode) => {
-                    if sup
-                        .request(now_ns, mode, OperatorSource::ControlSocket)
-                        .is_err()
-                    {
-                        operator_refusals += 1;
-                    }
+            if apply_operator(&mut sup, now_ns, request, &mut user_command).is_err() {
+                operator_refusals += 1;
+            }
+        }
+        if let Some(port) = port.as_deref_mut() {
+            while let Some(request) = port.try_request() {
+                let verdict = apply_operator(&mut sup, now_ns, request, &mut user_command);
+                if verdict.is_err() {
+                    operator_refusals += 1;
                 }
-                OperatorRequest::UserCommand(c) => user_command = c,
+                if matches!(request, OperatorRequest::Mode(_)) {
+                    port.report_mode_result(verdict);
+                }
             }
         }
         if !stand_up_requested
@@ -1089,17 +1127,20 @@ fn run_loop(
                     ring_overflow += 1;
                 }
                 let _ = ring.push_back(record);
-                let status = LoopStatus {
-                    now_ns: elapsed_ns,
+                let mut status = StatusSnapshot {
+                    time_ns: elapsed_ns,
                     mode,
-                    fault: record.fault,
-                    skill: record.skill,
-                    user_command,
-                    releases: core::array::from_fn(|t| sched.stats(t).releases),
-                    misses: core::array::from_fn(|t| sched.stats(t).misses),
+                    last_fault_code: record.fault,
+                    active_skill: record.skill,
+                    user_command: UserCommand::from_array(user_command),
                     skill_switches: switches,
                     telemetry_dropped: tx.dropped() + ring_overflow,
+                    ..StatusSnapshot::EMPTY
                 };
+                status.set_tasks(&sched);
+                if let Some(port) = port.as_deref_mut() {
+                    port.publish_status(&status);
+                }
                 if let Some(consume) = control.status.as_mut() {
                     consume(&status);
                 }

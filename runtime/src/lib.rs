@@ -14,8 +14,10 @@ pub mod plant;
 
 #[cfg(test)]
 mod alloc_probe;
+pub mod control;
 pub mod pd;
 pub mod realtime;
 pub mod schedule;
+pub mod shutdown;
 pub mod supervisor;
 pub mod telemetry;
