@@ -791,6 +791,7 @@ pub struct Stager {
     contracts: Arc<Mutex<Vec<SlotContract>>>,
     now_ns: NowNs,
     thread: Option<JoinHandle<()>>,
+    reaper: Option<JoinHandle<()>>,
 }
 
 impl Stager {
@@ -829,7 +830,7 @@ impl Stager {
         let (retired_tx, retired_rx) = mpsc::sync_channel(RETIRE_CAPACITY);
         let reaper_history = history.clone();
         let reaper_contracts = Arc::clone(&contracts);
-        std::thread::Builder::new()
+        let reaper = std::thread::Builder::new()
             .name("skill-reaper".into())
             .spawn(move || reap(&retired_rx, &reaper_history, &reaper_contracts))
             .map_err(|source| StagingError::Spawn {
@@ -860,6 +861,7 @@ impl Stager {
                 contracts,
                 now_ns: config.now_ns,
                 thread: Some(thread),
+                reaper: Some(reaper),
             },
             ready_rx
                 .into_iter()
@@ -918,6 +920,26 @@ impl Stager {
             control,
             thread: Some(thread),
         })
+    }
+}
+
+impl Stager {
+    /// Stop staging once the real-time side is done: drop its `handles` (which ends the
+    /// reaper once it has recorded every activation handed to it), wait for both threads and
+    /// return the complete history.
+    pub fn shutdown(mut self, handles: Vec<SwapHandle>) -> SwapHistory {
+        drop(handles);
+        let history = self.history();
+        let _ = self.requester.tx.send(StagerMessage::Stop);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        // The stager's own handle clones are gone with its thread; the reaper ends when the
+        // last sender is dropped.
+        if let Some(t) = self.reaper.take() {
+            let _ = t.join();
+        }
+        history
     }
 }
 
@@ -1017,22 +1039,34 @@ impl StagerWorker {
             return self.reject(ticket, "the slot's real-time handle does not exist".into());
         };
         let manifest_sha256 = skill.manifest_sha256().to_string();
-        match ready.try_send(StagedSkill {
+        // The record and the slot's contract say "staged" before the real-time side can see
+        // the version: it may activate it (and the reaper record that) at once.
+        self.history.update(ticket, |r| {
+            r.state = SwapState::Staged;
+            r.staged_ns = Some(staged_ns);
+        });
+        let previous = lock_contracts(&self.contracts).get_mut(slot).map(|c| {
+            (
+                std::mem::replace(&mut c.models, new_sha256),
+                std::mem::replace(&mut c.manifest_sha256, manifest_sha256),
+                std::mem::replace(&mut c.package_dir, request.package_dir.clone()),
+            )
+        });
+        let sent = ready.try_send(StagedSkill {
             slot,
             skill,
             ticket,
-        }) {
-            Ok(()) => {
-                self.history.update(ticket, |r| {
-                    r.state = SwapState::Staged;
-                    r.staged_ns = Some(staged_ns);
-                });
-                if let Some(c) = lock_contracts(&self.contracts).get_mut(slot) {
-                    c.models = new_sha256;
-                    c.manifest_sha256 = manifest_sha256;
-                    c.package_dir = request.package_dir.clone();
-                }
-            }
+        });
+        if sent.is_err()
+            && let (Some(c), Some((models, manifest, dir))) =
+                (lock_contracts(&self.contracts).get_mut(slot), previous)
+        {
+            c.models = models;
+            c.manifest_sha256 = manifest;
+            c.package_dir = dir;
+        }
+        match sent {
+            Ok(()) => {}
             Err(TrySendError::Full(_)) => self.reject(
                 ticket,
                 format!(
