@@ -17,6 +17,13 @@
 //! `reacquire_after_rejections`-th consecutive gated-out measurement, so a ball that was kicked
 //! out of the gate is picked up again in a few frames instead of after the timeout.
 //!
+//! **Tentative and confirmed tracks**: a (re)started track begins tentative with the
+//! `initial_velocity_sigma_m_s` prior and becomes confirmed after the first accepted update
+//! that brings the standard deviation of its horizontal velocity, along its worst direction,
+//! to `confirm_velocity_sigma_m_s`; it stays confirmed until it restarts. Only a confirmed track
+//! counts as seen ([`BallFilter::seen`]). The test is the filter's own covariance, so it adapts
+//! to range and to the detection rate: a ball 3 m away takes about 0.5 s, one 1.5 m away 0.2 s.
+//!
 //! **Late measurements, exactly**: the filter keeps a ring of its state and covariance at each
 //! of the last [`HISTORY_STEPS`] step times, and a time-sorted buffer of the measurements
 //! captured inside that window. When a step brings measurements captured before the latest
@@ -58,6 +65,9 @@ pub struct BallFilterConfig {
     pub lost_timeout_s: f64,
     /// Consecutive gated-out measurements after which the track restarts from the latest.
     pub reacquire_after_rejections: u32,
+    /// A new track is tentative (not reported as seen) until the standard deviation of its
+    /// horizontal velocity, along its worst direction, is at most this, m/s.
+    pub confirm_velocity_sigma_m_s: f64,
 }
 
 impl Default for BallFilterConfig {
@@ -70,6 +80,7 @@ impl Default for BallFilterConfig {
             gate_probability: 0.995,
             lost_timeout_s: 0.5,
             reacquire_after_rejections: 5,
+            confirm_velocity_sigma_m_s: 0.3,
         }
     }
 }
@@ -99,6 +110,10 @@ impl BallFilterConfig {
                 self.initial_velocity_sigma_m_s,
             ),
             ("lost_timeout_s", self.lost_timeout_s),
+            (
+                "confirm_velocity_sigma_m_s",
+                self.confirm_velocity_sigma_m_s,
+            ),
         ];
         for (name, value) in positive {
             if !(value.is_finite() && value > 0.0) {
@@ -129,6 +144,9 @@ pub struct Track {
     pub covariance: Matrix6<f64>,
     /// Whether any measurement has started the track.
     pub initialised: bool,
+    /// Whether the track's horizontal velocity has become known to
+    /// `confirm_velocity_sigma_m_s` since it started; a tentative track is not reported seen.
+    pub confirmed: bool,
     /// Capture time of the last accepted measurement, ns.
     pub last_accepted_ns: Option<u64>,
     /// Gated-out measurements since the last accepted one.
@@ -147,6 +165,7 @@ impl Track {
             state: Vector6::zeros(),
             covariance: Matrix6::zeros(),
             initialised: false,
+            confirmed: false,
             last_accepted_ns: None,
             consecutive_rejections: 0,
             support: 0,
@@ -158,6 +177,23 @@ impl Track {
     pub fn seen_at(&self, time_ns: u64, timeout_ns: u64) -> bool {
         self.last_accepted_ns
             .is_some_and(|t| time_ns.saturating_sub(t) <= timeout_ns)
+    }
+
+    /// Whether the track is reported as seen at `time_ns`: confirmed, and seen within
+    /// `timeout_ns`.
+    pub fn reported_at(&self, time_ns: u64, timeout_ns: u64) -> bool {
+        self.confirmed && self.seen_at(time_ns, timeout_ns)
+    }
+
+    /// Variance of the horizontal velocity along its worst direction, m²/s²: the largest
+    /// eigenvalue of the 2 × 2 velocity block of the covariance.
+    pub fn horizontal_velocity_variance_m2_s2(&self) -> f64 {
+        let (a, b, c) = (
+            self.covariance[(3, 3)],
+            self.covariance[(3, 4)],
+            self.covariance[(4, 4)],
+        );
+        0.5 * (a + c) + (0.25 * (a - c).powi(2) + b * b).sqrt()
     }
 }
 
@@ -290,11 +326,12 @@ impl BallFilter {
         self.history.back()
     }
 
-    /// Whether the ball counts as seen at the latest step.
+    /// Whether the ball counts as seen at the latest step: a confirmed track with an accepted
+    /// measurement within `lost_timeout_s`.
     pub fn seen(&self) -> bool {
         self.history
             .back()
-            .is_some_and(|t| t.seen_at(t.time_ns, self.timeout_ns))
+            .is_some_and(|t| t.reported_at(t.time_ns, self.timeout_ns))
     }
 
     /// Queue a measurement (odometry frame) captured at `capture_ns`; it takes effect at the
@@ -432,10 +469,20 @@ impl BallFilter {
             .fixed_view_mut::<3, 3>(3, 3)
             .copy_from(&(Matrix3::identity() * velocity_variance));
         track.initialised = true;
+        track.confirmed = false;
         track.last_accepted_ns = Some(capture_ns);
         track.consecutive_rejections = 0;
         track.support = 1;
         track.candidate = None;
+        self.confirm_if_known(track);
+    }
+
+    /// Confirm a tentative track once its horizontal velocity is known well enough.
+    fn confirm_if_known(&self, track: &mut Track) {
+        if !track.confirmed {
+            track.confirmed = track.horizontal_velocity_variance_m2_s2()
+                <= self.config.confirm_velocity_sigma_m_s.powi(2);
+        }
     }
 
     /// The innovation of `m` against `track`, its Cholesky factor and squared Mahalanobis
@@ -487,6 +534,7 @@ impl BallFilter {
         };
         if distance2 <= self.gate_threshold {
             Self::correct(track, capture_ns, m, &innovation, &cholesky);
+            self.confirm_if_known(track);
             return true;
         }
         track.consecutive_rejections += 1;
@@ -501,6 +549,7 @@ impl BallFilter {
                     && distance2 <= self.gate_threshold
                 {
                     Self::correct(&mut alternative, capture_ns, m, &innovation, &cholesky);
+                    self.confirm_if_known(&mut alternative);
                     *track = alternative;
                     return true;
                 }

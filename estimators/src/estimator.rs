@@ -216,7 +216,9 @@ pub struct BallEstimate {
     pub velocity_base_m_s: [f64; 3],
     /// Covariance of `position_base_m`, m².
     pub position_covariance_base_m2: [[f64; 3]; 3],
-    /// An accepted detection within the last `lost_timeout_s`.
+    /// A confirmed track (its horizontal velocity known to `confirm_velocity_sigma_m_s`) with
+    /// an accepted detection within the last `lost_timeout_s`. While a new track is tentative
+    /// this is false but the position and velocity above are its current belief.
     pub ball_seen: bool,
 }
 

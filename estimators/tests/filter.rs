@@ -354,7 +354,7 @@ fn turning_in_place_does_not_drag_a_resting_ball() {
 }
 
 #[test]
-fn ball_seen_times_out_and_returns_on_the_first_detection() {
+fn ball_seen_times_out_and_returns_once_the_new_track_is_confirmed() {
     let config = BallEstimatorConfig::default();
     let camera = config.cameras[0];
     let mut estimator = BallEstimator::new(config).unwrap();
@@ -368,13 +368,21 @@ fn ball_seen_times_out_and_returns_on_the_first_detection() {
         }
         seen.push(estimator.step(now, &RobotMotion::STANDING).ball_seen);
     }
-    // The detection captured at the very first step predates the history and is refused.
-    assert!(!seen[0]);
+    // The detection captured at the very first step predates the history and is refused; the
+    // track starts on the next one and stays tentative until its velocity is known to
+    // `confirm_velocity_sigma_m_s`.
+    let confirmed = seen.iter().position(|s| *s).unwrap();
+    let back = 100 + seen[100..].iter().position(|s| *s).unwrap();
+    println!("confirmed at period {confirmed}, again at period {back} after the gap");
+    assert!(seen[confirmed..=74].iter().all(|s| *s));
     // The last detection before the gap is captured at 0.98 s; with the 0.5 s timeout the ball
-    // is still seen at 1.48 s and lost at 1.50 s; the detection at 2.00 s brings it back.
-    assert!(seen[1..=74].iter().all(|s| *s));
-    assert!(seen[75..100].iter().all(|s| !*s));
-    assert!(seen[100..].iter().all(|s| *s));
+    // is still seen at 1.48 s and lost at 1.50 s; the detection at 2.00 s starts a new track,
+    // reported once confirmed and from then on.
+    assert!(seen[75..back].iter().all(|s| !*s));
+    assert!(seen[back..].iter().all(|s| *s));
+    // Ten periods (0.2 s) of noise-free detections at 1.5 m, weighted by the default noise
+    // model (about 5 cm per detection there), bring the velocity to 0.3 m/s.
+    assert_eq!((confirmed, back), (11, 110));
     assert_eq!(
         estimator.counters().before_history + estimator.counters().filter.too_late,
         1

@@ -9,7 +9,8 @@ mod common;
 
 use common::{CameraSim, Draws, PERIOD_NS, SyntheticScene};
 use dribble_estimators::evaluation::{
-    BallTracker, HoldLastValue, TrackingErrors, format_table, missed_targets, run_scene,
+    BallTracker, HoldLastValue, TrackingErrors, format_breakdown, format_ratios, format_table,
+    missed_targets, run_scene,
 };
 use dribble_estimators::{BallEstimator, BallEstimatorConfig, RangeModels};
 
@@ -84,7 +85,12 @@ fn main_scenario_meets_the_targets() {
         }
     }
     let rows: Vec<(&str, TrackingErrors)> = names.iter().copied().zip(totals).collect();
-    println!("{}", format_table(&rows));
+    println!(
+        "{}\n{}\n{}",
+        format_table(&rows),
+        format_ratios(&rows),
+        format_breakdown(names[0], &totals[0])
+    );
     let missed = missed_targets(&totals[0], &totals[3]);
     assert!(
         missed.is_empty(),

@@ -23,21 +23,29 @@
 //!   detections each.
 //!
 //! Measured (24 passes, 85 s simulated, about 3 s of CPU per run in the test profile; the
-//! outlier test makes two runs, in parallel):
+//! outlier test makes two runs, in parallel). Each tracker is scored over the periods it reports
+//! the ball (a new track is reported once its velocity is known to 0.3 m/s: see the estimators
+//! crate docs, "Track confirmation"):
 //!
-//! | tracker | pos < 1.5 m | pos 1.5–3 m | vel < 1.5 m | vel 1.5–3 m | vel all | vel settled |
-//! |---|---|---|---|---|---|---|
-//! | fused filter | 2.29 cm | 7.67 cm | 0.115 m/s | 0.437 m/s | 0.315 m/s | 0.134 m/s |
-//! | diameter-only filter | 2.71 cm | 8.87 cm | 0.123 m/s | 0.469 m/s | 0.339 m/s | 0.144 m/s |
-//! | ground-only filter | 2.51 cm | 11.35 cm | 0.113 m/s | 0.494 m/s | 0.354 m/s | 0.169 m/s |
-//! | hold last value | 6.95 cm | 15.46 cm | 3.264 m/s | 10.579 m/s | 7.734 m/s | 6.076 m/s |
+//! | tracker | pos < 1.5 m | pos 1.5–3 m | vel < 1.5 m | vel 1.5–3 m | vel all | vel settled | seen % |
+//! |---|---|---|---|---|---|---|---|
+//! | fused filter | 2.42 cm | 4.67 cm | 0.118 m/s | 0.151 m/s | 0.132 m/s | 0.125 m/s | 81.8 |
+//! | diameter-only filter | 2.85 cm | 5.49 cm | 0.127 m/s | 0.161 m/s | 0.141 m/s | 0.133 m/s | 80.4 |
+//! | ground-only filter | 2.50 cm | 4.17 cm | 0.114 m/s | 0.177 m/s | 0.132 m/s | 0.111 m/s | 66.8 |
+//! | hold last value | 6.88 cm | 15.35 cm | 3.222 m/s | 10.432 m/s | 7.628 m/s | 5.920 m/s | 98.4 |
 //!
-//! With 10 % of the detections displaced by 1 m, the fused position RMSE from 0.2 s after
-//! acquisition goes from 2.29 / 6.30 cm to 2.37 / 6.45 cm (near / far).
+//! The fused filter reports a ball 0.56 s (mean) and 0.74 s (worst) after its first detection
+//! at 3 m, withholding 676 of 4082 periods; once reported, it reports 98.1 % of the periods.
+//! Before track confirmation the fused filter, reporting from the first detection, measured
+//! 2.42 / 7.49 cm and 0.118 / 0.443 / 0.320 / 0.134 m/s: 1.14 m/s velocity RMSE in the first
+//! 0.1 s after acquisition, 0.45 m/s at 0.3–0.4 s (the breakdown the test prints).
+//!
+//! With 10 % of the detections displaced by 1 m, the fused position RMSE from 0.2 s after the
+//! first report goes from 2.42 / 4.24 cm to 2.57 / 4.31 cm (near / far).
 
 use dribble_estimators::evaluation::{
-    BallScene, BallTracker, HoldLastValue, SceneTruth, TrackingErrors, format_table,
-    missed_targets, run_scene,
+    BallScene, BallTracker, HoldLastValue, SceneTruth, TrackingErrors, format_breakdown,
+    format_ratios, format_table, missed_targets, run_scene,
 };
 use dribble_estimators::{
     BallEstimate, BallEstimator, BallEstimatorConfig, RangeModels, RobotMotion,
@@ -570,14 +578,16 @@ fn main_scenario_in_the_simulator_meets_the_targets() {
     let stats = run.bench.robot.stats();
     println!(
         "{PASSES} passes, {:.1} s simulated; {}; detections delivered: front {}, bottom {} \
-         ({} of {} visible frames kept)\n{}",
+         ({} of {} visible frames kept)\n{}\n{}\n{}",
         stats.physics_steps as f64 * run.bench.robot.physics_dt_ns() as f64 * 1e-9,
         range_summary(&run.touch_ranges_m),
         run.bench.per_camera[CameraId::Front as usize],
         run.bench.per_camera[CameraId::Bottom as usize],
         stats.cameras.detections,
         stats.cameras.frames_visible,
-        format_table(&rows)
+        format_table(&rows),
+        format_ratios(&rows),
+        format_breakdown(TRACKER_NAMES[0], &run.errors[0])
     );
     // Both cameras contribute a real share of the detections.
     for count in run.bench.per_camera {
