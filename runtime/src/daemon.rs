@@ -678,6 +678,27 @@ impl SwapPort {
         self.now_ns.load(Ordering::Relaxed)
     }
 
+    /// Stop the watcher and the stager once the loop is done, and return the complete swap
+    /// history (every activation handed to the reaper recorded).
+    fn finish(self) -> Vec<SwapRecord> {
+        drop(self.watcher);
+        self.stager.shutdown(vec![self.handle]).records()
+    }
+
+    /// Wait (virtual time only) until the reaper has recorded the activation of `ticket`,
+    /// i.e. dropped the version it replaced; at most [`SCHEDULED_SWAP_TIMEOUT`].
+    fn wait_recorded(&self, ticket: u64) {
+        let history = self.history();
+        let started = Instant::now();
+        while started.elapsed() < SCHEDULED_SWAP_TIMEOUT
+            && history
+                .get(ticket)
+                .is_some_and(|r| r.state == SwapState::Staged)
+        {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
     /// Scan the skills directory now (SIGHUP), when it is watched.
     pub fn rescan(&self) {
         if let Some(watcher) = &self.watcher {
@@ -712,14 +733,14 @@ fn activate(
     Some(slot)
 }
 
-/// Request `due` and wait for the stager: the staged version, or `None` when it was rejected
-/// (the reason is in the swap history) or the stager took longer than
+/// Request `due` and wait for the stager: the ticket and the staged version, or `None` when it
+/// was rejected (the reason is in the swap history) or the stager took longer than
 /// [`SCHEDULED_SWAP_TIMEOUT`].
 fn scheduled_swap(
     swap: &mut SwapPort,
     due: &crate::config::ScheduledSwap,
     now_ns: u64,
-) -> Option<StagedSkill> {
+) -> Option<(u64, StagedSkill)> {
     let ticket = swap
         .requester()
         .request(SwapRequest {
@@ -732,7 +753,7 @@ fn scheduled_swap(
     let started = Instant::now();
     while started.elapsed() < SCHEDULED_SWAP_TIMEOUT {
         if let Some(staged) = swap.handle.wait_ready(Duration::from_millis(5)) {
-            return Some(staged);
+            return Some((ticket, staged));
         }
         if history
             .get(ticket)
@@ -896,7 +917,7 @@ pub fn run(
     summary.startup_wcet = startup_wcet;
     summary.ground_truth = ground_truth;
     summary.virtual_time = backend.virtual_time;
-    summary.swaps = swap.history().records();
+    summary.swaps = swap.finish();
     summary.hygiene = hygiene;
     summary.start_lateness = tasks
         .iter()
@@ -1168,18 +1189,20 @@ fn run_loop(
             } else if r.task == skill_task {
                 // Swaps take effect here, at a skill-period boundary, before arbitration.
                 if let Some(due) = config.swaps.get(next_scheduled)
-                    && (r.release_ns - origin) as f64 >= due.at_s * 1e9
+                    && r.release_ns - origin >= (due.at_s * 1e9).round() as u64
                 {
                     next_scheduled += 1;
                     // Virtual time only (checked at start-up): the bench path may allocate and
                     // block; it waits for the verdict so the run stays deterministic.
-                    if let Some(staged) = scheduled_swap(swap, due, r.release_ns - origin) {
-                        if let Some(slot) =
+                    if let Some((ticket, staged)) = scheduled_swap(swap, due, r.release_ns - origin)
+                        && let Some(slot) =
                             activate(skills, staged, &mut swap.handle, r.release_ns - origin)
-                        {
-                            swaps_activated += 1;
-                            swap_slot = slot as u8;
-                        }
+                    {
+                        swaps_activated += 1;
+                        swap_slot = slot as u8;
+                        // ... and for the reaper to drop the replaced version, so memory and
+                        // the history are settled at the same point of every run.
+                        swap.wait_recorded(ticket);
                     }
                 }
                 while let Some(staged) = swap.handle.take_ready() {

@@ -68,12 +68,18 @@ fn switching_every_100_ms_ramps_gains_and_bounds_torque_steps() {
     let switches: Vec<(u64, &str, &str)> = summary
         .switch_log
         .iter()
-        .map(|s| ((s.time_s * 1e3).round() as u64, s.from.as_str(), s.to.as_str()))
+        .map(|s| {
+            (
+                (s.time_s * 1e3).round() as u64,
+                s.from.as_str(),
+                s.to.as_str(),
+            )
+        })
         .collect();
     let expected: Vec<(u64, &str, &str)> = (0..9u64)
         .map(|m| {
             let at = 2600 + 100 * m;
-            if m % 2 == 0 {
+            if m.is_multiple_of(2) {
                 (at, "soft", "stiff")
             } else {
                 (at, "stiff", "soft")
@@ -95,12 +101,15 @@ fn switching_every_100_ms_ramps_gains_and_bounds_torque_steps() {
     // at s are visible at s + 20 ms, where the supervisor starts ramping from the settled old
     // gains; the ramp ends 60 ms later.
     let mut checked = 0;
-    for k in idx(2620)..records.len() {
-        let r = &records[k];
+    for r in &records[idx(2620)..] {
         let t_ms = r.stamp_ns / 1_000_000;
         let m = (t_ms - 2620) / 100;
         let switch_ns = (2620 + 100 * m) * 1_000_000;
-        let (from, to) = if m % 2 == 0 { (SOFT, STIFF) } else { (STIFF, SOFT) };
+        let (from, to) = if m.is_multiple_of(2) {
+            (SOFT, STIFF)
+        } else {
+            (STIFF, SOFT)
+        };
         let (kp, kd) = ramp(from, to, r.stamp_ns - switch_ns);
         assert_eq!(r.mode, RUNNING);
         assert_eq!(r.command.kp_nm_rad, [kp; JOINT_COUNT], "kp at {t_ms} ms");
@@ -140,13 +149,24 @@ fn switching_every_100_ms_ramps_gains_and_bounds_torque_steps() {
                 a.command.position_rad[j] - a.state.joint_position_rad[j],
                 b.command.position_rad[j] - b.state.joint_position_rad[j],
             );
-            let (dqa, dqb) = (a.state.joint_velocity_rad_s[j], b.state.joint_velocity_rad_s[j]);
+            let (dqa, dqb) = (
+                a.state.joint_velocity_rad_s[j],
+                b.state.joint_velocity_rad_s[j],
+            );
             let tau_a = fixtures::commanded_torque(a)[j];
             let tau_b = fixtures::commanded_torque(b)[j];
             let dkp = b.command.kp_nm_rad[j] - a.command.kp_nm_rad[j];
             let dkd = b.command.kd_nm_s_rad[j] - a.command.kd_nm_s_rad[j];
-            assert!(dkp.abs() <= dkp_max * (1.0 + 1e-12), "Δkp {dkp} at {}", b.stamp_ns);
-            assert!(dkd.abs() <= dkd_max * (1.0 + 1e-12), "Δkd {dkd} at {}", b.stamp_ns);
+            assert!(
+                dkp.abs() <= dkp_max * (1.0 + 1e-12),
+                "Δkp {dkp} at {}",
+                b.stamp_ns
+            );
+            assert!(
+                dkd.abs() <= dkd_max * (1.0 + 1e-12),
+                "Δkd {dkd} at {}",
+                b.stamp_ns
+            );
             let fixed_gain_part =
                 a.command.kp_nm_rad[j] * (eb - ea) - a.command.kd_nm_s_rad[j] * (dqb - dqa);
             let gain_part = (tau_b - tau_a) - fixed_gain_part;
@@ -157,8 +177,8 @@ fn switching_every_100_ms_ramps_gains_and_bounds_torque_steps() {
                 b.stamp_ns
             );
             worst_gain_part = worst_gain_part.max(gain_part.abs());
-            worst_unramped = worst_unramped
-                .max((STIFF.0 - SOFT.0) * eb.abs() + (STIFF.1 - SOFT.1) * dqb.abs());
+            worst_unramped =
+                worst_unramped.max((STIFF.0 - SOFT.0) * eb.abs() + (STIFF.1 - SOFT.1) * dqb.abs());
             worst_step = worst_step.max((tau_b - tau_a).abs());
         }
     }

@@ -18,14 +18,15 @@
 
 mod fixtures;
 
-use dribble_hal::sim::faults::{Push, SensorBias, Window};
 use dribble_hal::robot::GO2;
+use dribble_hal::sim::faults::{Push, SensorBias, Window};
 use dribble_hal::{ImuSample, JOINT_COUNT};
 use dribble_runtime::config::TaskStall;
+use dribble_runtime::control::{OperatorRequest, StatusSnapshot, UserCommand};
 use dribble_runtime::daemon::{
-    DaemonConfig, LoopStatus, OperatorRequest, RunControl, RunSummary, run, run_sim,
-    run_sim_observed,
+    DaemonConfig, RunControl, RunSummary, run, run_sim, run_sim_observed,
 };
+use dribble_runtime::supervisor::SupervisorConfig;
 use dribble_runtime::telemetry::{TelemetryRecord, read_log_file};
 use fixtures::{DAMPING, HighLevel, IO_NS, LowLevel, RUNNING, Term};
 use std::cell::Cell;
@@ -76,9 +77,19 @@ fn assert_damped_at(
     assert_eq!(summary.final_mode, "Damping");
     for r in records {
         if r.stamp_ns >= 2_500_000_000 && r.stamp_ns < detected_ns {
-            assert_eq!((r.mode, r.fault), (RUNNING, 0), "record at {} ns", r.stamp_ns);
+            assert_eq!(
+                (r.mode, r.fault),
+                (RUNNING, 0),
+                "record at {} ns",
+                r.stamp_ns
+            );
         } else if r.stamp_ns >= detected_ns {
-            assert_eq!((r.mode, r.fault), (DAMPING, code), "record at {} ns", r.stamp_ns);
+            assert_eq!(
+                (r.mode, r.fault),
+                (DAMPING, code),
+                "record at {} ns",
+                r.stamp_ns
+            );
         }
     }
     let first = fixtures::at(records, detected_ns);
@@ -100,7 +111,11 @@ fn stale_state_for_25_ms_damps_when_the_state_is_older_than_20_ms() {
     let summary = run_sim(config.clone()).unwrap();
     let log = records(&config);
     for t in (FAULT_NS..=FAULT_NS + 20_000_000).step_by(IO_NS as usize) {
-        assert_eq!(fixtures::at(&log, t).state.stamp_ns, FAULT_NS, "read at {t} ns");
+        assert_eq!(
+            fixtures::at(&log, t).state.stamp_ns,
+            FAULT_NS,
+            "read at {t} ns"
+        );
     }
     let detected = FAULT_NS + 22_000_000;
     assert_eq!(fixtures::at(&log, detected).state.stamp_ns, FAULT_NS);
@@ -123,13 +138,14 @@ fn roll_pitch(quaternion_wxyz: [f64; 4]) -> (f64, f64) {
     (roll, pitch)
 }
 
-#[test]
-fn a_sideways_push_rolls_the_robot_past_the_tilt_limit_and_damps_at_once() {
-    let dir = fixtures::scratch("tilt");
+/// Push the robot sideways with the supervisor's tilt limit at `limit_rad`; check it damps in
+/// the first period whose state is beyond the limit and return that period's stamp and the
+/// largest true roll (the simulator's ground truth) of the run.
+fn push_until_damped(name: &str, limit_rad: f64) -> (u64, f64) {
+    let dir = fixtures::scratch(name);
     let mut config = fixtures::config(hold_packages(&dir), 3, 4.0, dir.join("tilt.tlm"));
-    // The supervisor's tilt limit is 0.8 rad (the default; ≈ 46°). 400 N along +y for 0.1 s
-    // (40 N·s on the 15.2 kg Go2) knocks it over onto its right side.
-    assert_eq!(config.supervisor.tilt_limit_rad, 0.8);
+    config.supervisor.tilt_limit_rad = limit_rad;
+    // 400 N along +y for 0.1 s (40 N·s on the 15.2 kg Go2) knocks it over onto its side.
     config.sim.faults.pushes = vec![Push {
         at_s: 3.0,
         duration_s: 0.1,
@@ -143,22 +159,21 @@ fn a_sideways_push_rolls_the_robot_past_the_tilt_limit_and_damps_at_once() {
     })
     .unwrap();
     let log = records(&config);
-    // The fault is visible to the IO task in the first period whose state (IMU with the
+    // The fault is visible to the IO task in the first period whose state (IMU, with the
     // seeded attitude noise) is beyond the limit.
     let detected = log
         .iter()
         .find(|r| {
             let (roll, pitch) = roll_pitch(r.state.imu.quaternion_wxyz);
-            r.stamp_ns >= FAULT_NS && (roll.abs() > 0.8 || pitch.abs() > 0.8)
+            r.stamp_ns >= FAULT_NS && (roll.abs() > limit_rad || pitch.abs() > limit_rad)
         })
-        .expect("the push tilts the robot beyond 0.8 rad");
+        .expect("the push tilts the robot beyond the limit");
     let (roll, pitch) = roll_pitch(detected.state.imu.quaternion_wxyz);
     eprintln!(
-        "tilt beyond the limit first read at {} ns: roll {roll:.4} rad, pitch {pitch:.4} rad; \
-         largest true roll {max_true_roll:.3} rad",
+        "limit {limit_rad} rad: first read beyond it at {} ns: roll {roll:.4} rad, pitch \
+         {pitch:.4} rad; largest true roll {max_true_roll:.3} rad",
         detected.stamp_ns
     );
-    assert_eq!(detected.stamp_ns, 3_220_000_000);
     assert_damped_at(
         &summary,
         &log,
@@ -166,9 +181,22 @@ fn a_sideways_push_rolls_the_robot_past_the_tilt_limit_and_damps_at_once() {
         2,
         &format!("fault: body tilt roll {roll:.3} rad, pitch {pitch:.3} rad beyond limit"),
     );
-    // The robot really rolls past 1 rad (it ends on its side, damped).
-    assert!(max_true_roll > 1.0, "largest roll {max_true_roll} rad");
     std::fs::remove_dir_all(&dir).unwrap();
+    (detected.stamp_ns, max_true_roll)
+}
+
+#[test]
+fn a_sideways_push_rolls_the_robot_past_the_tilt_limit_and_damps_at_once() {
+    // The default tilt limit is 0.8 rad (≈ 46°), so the 1 rad roll of the acceptance is
+    // caught on the way, 220 ms after the push starts; the robot really rolls past 1 rad
+    // (it ends on its back, damped).
+    assert_eq!(SupervisorConfig::default().tilt_limit_rad, 0.8);
+    let (detected_ns, max_true_roll) = push_until_damped("tilt08", 0.8);
+    assert_eq!(detected_ns, 3_220_000_000);
+    assert!(max_true_roll > 1.0, "largest roll {max_true_roll} rad");
+    // With the limit at 1 rad the same push is caught when the IMU reads beyond 1 rad.
+    let (detected_ns, _) = push_until_damped("tilt10", 1.0);
+    assert_eq!(detected_ns, 3_246_000_000);
 }
 
 #[test]
@@ -185,7 +213,10 @@ fn a_nan_action_damps_in_the_period_it_becomes_visible() {
             Term::new(
                 "user_command",
                 1,
-                &format!("elements = [0]\noffset = -1.0\nscale = {:?}", f64::from(f32::MAX)),
+                &format!(
+                    "elements = [0]\noffset = -1.0\nscale = {:?}",
+                    f64::from(f32::MAX)
+                ),
             ),
             Term::new("constant", 11, &format!("value = {:?}", [0.0f64; 11])),
         ],
@@ -208,15 +239,17 @@ fn a_nan_action_damps_in_the_period_it_becomes_visible() {
     let now = Cell::new(0u64);
     let sent = Cell::new(false);
     let mut operator = || {
-        (now.get() >= FAULT_NS - IO_NS && !sent.replace(true))
-            .then_some(OperatorRequest::UserCommand([1.0, 0.0, 0.0]))
+        (now.get() >= FAULT_NS - IO_NS && !sent.replace(true)).then_some(
+            OperatorRequest::UserCommand(UserCommand::from_array([1.0, 0.0, 0.0])),
+        )
     };
-    let mut status = |s: &LoopStatus| now.set(s.now_ns);
+    let mut status = |s: &StatusSnapshot| now.set(s.time_ns);
     let summary = run(
         &config,
         None,
         RunControl {
             stop_requested: None,
+            rescan_requested: None,
             operator: Some(&mut operator),
             status: Some(&mut status),
         },
@@ -235,7 +268,13 @@ fn a_nan_action_damps_in_the_period_it_becomes_visible() {
     // target (the damping command keeps q_des at the measured q, kp 0).
     let before = fixtures::at(&log, detected - IO_NS);
     assert_eq!(before.command.position_rad, GO2.default_position_rad);
-    assert!(fixtures::at(&log, detected).command.position_rad.iter().all(|q| q.is_finite()));
+    assert!(
+        fixtures::at(&log, detected)
+            .command
+            .position_rad
+            .iter()
+            .all(|q| q.is_finite())
+    );
     // The skill jobs of 3.00 s and 3.02 s (which still read a Running snapshot, of 2.998 s
     // and 3.018 s) failed; from 3.04 s the skill task sees Damping and does not run.
     assert_eq!(summary.step_errors, 2);
@@ -314,9 +353,14 @@ fn a_joint_position_beyond_its_limit_damps_in_the_first_period_it_is_read() {
     let summary = run_sim(config.clone()).unwrap();
     let log = records(&config);
     let limit = GO2.position_max_rad[2] + 0.1;
-    let before = fixtures::at(&log, FAULT_NS - IO_NS).state.joint_position_rad[2];
+    let before = fixtures::at(&log, FAULT_NS - IO_NS)
+        .state
+        .joint_position_rad[2];
     let read = fixtures::at(&log, FAULT_NS).state.joint_position_rad[2];
-    assert!(before < limit && read > limit, "{before} / {read} vs {limit}");
+    assert!(
+        before < limit && read > limit,
+        "{before} / {read} vs {limit}"
+    );
     assert_damped_at(
         &summary,
         &log,
@@ -343,9 +387,14 @@ fn an_estimated_torque_beyond_its_bound_damps_in_the_first_period_it_is_read() {
     let log = records(&config);
     let threshold = 1.25 * GO2.torque_limit_nm[11];
     assert_eq!(threshold, 44.4375);
-    let before = fixtures::at(&log, FAULT_NS - IO_NS).state.joint_torque_estimate_nm[11];
+    let before = fixtures::at(&log, FAULT_NS - IO_NS)
+        .state
+        .joint_torque_estimate_nm[11];
     let read = fixtures::at(&log, FAULT_NS).state.joint_torque_estimate_nm[11];
-    assert!(before.abs() < threshold && read.abs() > threshold, "{before} / {read}");
+    assert!(
+        before.abs() < threshold && read.abs() > threshold,
+        "{before} / {read}"
+    );
     assert_damped_at(
         &summary,
         &log,

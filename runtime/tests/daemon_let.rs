@@ -89,12 +89,13 @@ fn the_command_of_period_k_derives_from_the_snapshot_at_its_skill_release() {
         if too_late == expected {
             wrong_offset_matches += 1;
         }
-        for k in idx(t + SKILL_NS)..idx(t + 2 * SKILL_NS) {
-            let r = &records[k];
+        let (first, last) = (idx(t + SKILL_NS), idx(t + 2 * SKILL_NS));
+        for (k, r) in records.iter().enumerate().take(last).skip(first) {
             assert_eq!(r.mode, RUNNING, "record {k}");
             assert_eq!(r.skill, 0, "record {k}");
             assert_eq!(
-                r.command.position_rad, expected,
+                r.command.position_rad,
+                expected,
                 "IO period {} ns: the command must come from the state read at {} ns",
                 r.stamp_ns,
                 t - IO_NS

@@ -10,18 +10,21 @@
 
 mod fixtures;
 
-use dribble_hal::JOINT_COUNT;
 use dribble_hal::robot::GO2;
+use dribble_hal::{JOINT_COUNT, LowCommand};
 use dribble_runtime::daemon::run_sim;
 use dribble_runtime::telemetry::read_log_file;
 use fixtures::{HighLevel, LowLevel, RUNNING, Term};
+
+/// Telemetry mode byte of Passive.
+const PASSIVE: u8 = 0;
 
 fn wild() -> LowLevel {
     LowLevel {
         name: "wild",
         terms: (0..JOINT_COUNT)
             .map(|p| {
-                let sign = if p % 2 == 0 { 1.0 } else { -1.0 };
+                let sign = if p.is_multiple_of(2) { 1.0 } else { -1.0 };
                 Term::new(
                     "gait_timing_index",
                     1,
@@ -48,22 +51,36 @@ fn a_wild_action_never_leaves_the_position_limits_or_the_torque_bound() {
     assert_eq!(log.records.len(), 2000);
 
     let mut wild_periods = 0;
+    let mut passive_periods = 0;
     let mut at_position_limit = 0u64;
     let mut torque_saturated = 0u64;
     let mut velocity_target = 0u64;
+    let mut bare_beyond = 0u64;
     let mut worst_ratio = 0.0f64;
     for r in &log.records {
         // What the skill asked for this period (its frame is the action): ±100.
         if r.mode == RUNNING && r.skill == 0 {
             let sign = r.observation[0].signum();
             for p in 0..JOINT_COUNT {
-                let expected = if p % 2 == 0 { 100.0 } else { -100.0 } * sign;
+                let expected = if p.is_multiple_of(2) { 100.0 } else { -100.0 } * sign;
                 assert_eq!(r.observation[p], expected, "record at {} ns", r.stamp_ns);
             }
             wild_periods += 1;
         }
         let tau = fixtures::commanded_torque(r);
-        for j in 0..JOINT_COUNT {
+        if r.mode == PASSIVE {
+            // Passive writes `LowCommand::PASSIVE`: zero gains and feed-forward, so no torque
+            // whatever its (all-zero, for the calves outside the limits) position targets.
+            assert_eq!(
+                r.command,
+                LowCommand::PASSIVE,
+                "record at {} ns",
+                r.stamp_ns
+            );
+            passive_periods += 1;
+            continue;
+        }
+        for (j, &tau_j) in tau.iter().enumerate() {
             let q_des = r.command.position_rad[j];
             let (lo, hi) = (GO2.position_min_rad[j], GO2.position_max_rad[j]);
             assert!(
@@ -73,26 +90,32 @@ fn a_wild_action_never_leaves_the_position_limits_or_the_torque_bound() {
             );
             let limit = GO2.torque_limit_nm[j];
             assert!(
-                tau[j].abs() <= limit * (1.0 + 1e-12),
+                tau_j.abs() <= limit * (1.0 + 1e-12),
                 "joint {j} at {} ns: commanded torque {} beyond ±{limit}",
                 r.stamp_ns,
-                tau[j]
+                tau_j
             );
             // Where no velocity target or feed-forward was needed, the motor law is the bare
-            // kp·(q_des − q) − kd·dq the acceptance names.
+            // kp·(q_des − q) − kd·dq the acceptance names. Where the position limits leave no
+            // target inside the torque interval (a fast joint against its stop), the bare law
+            // would exceed the bound and the supervisor adds the velocity target that cancels
+            // the excess damping torque.
+            let bare = r.command.kp_nm_rad[j] * (q_des - r.state.joint_position_rad[j])
+                - r.command.kd_nm_s_rad[j] * r.state.joint_velocity_rad_s[j];
             if r.command.velocity_rad_s[j] == 0.0 && r.command.torque_ff_nm[j] == 0.0 {
-                let bare = r.command.kp_nm_rad[j] * (q_des - r.state.joint_position_rad[j])
-                    - r.command.kd_nm_s_rad[j] * r.state.joint_velocity_rad_s[j];
                 assert!(bare.abs() <= limit * (1.0 + 1e-12));
             } else {
                 velocity_target += 1;
+                if bare.abs() > limit {
+                    bare_beyond += 1;
+                }
             }
             if r.mode == RUNNING && r.skill == 0 {
-                worst_ratio = worst_ratio.max(tau[j].abs() / limit);
+                worst_ratio = worst_ratio.max(tau_j.abs() / limit);
                 if q_des == lo || q_des == hi {
                     at_position_limit += 1;
                 }
-                if (tau[j].abs() - limit).abs() <= limit * 1e-12 {
+                if (tau_j.abs() - limit).abs() <= limit * 1e-12 {
                     torque_saturated += 1;
                 }
             }
@@ -101,9 +124,11 @@ fn a_wild_action_never_leaves_the_position_limits_or_the_torque_bound() {
     eprintln!(
         "{wild_periods} periods with ±100 rad targets: {at_position_limit} joint-periods \
          clamped to a position limit, {torque_saturated} at the torque bound, {velocity_target} \
-         needing a velocity target; largest |τ|/bound {worst_ratio:.6}"
+         needing a velocity target ({bare_beyond} of them with the bare law beyond the bound); largest |τ|/bound {worst_ratio:.6}"
     );
     assert!(wild_periods > 100, "{summary:#?}");
+    // 0.5 s of Passive before the stand-up.
+    assert_eq!(passive_periods, 250);
     // The bounds really act: targets 100 rad away are cut to the torque interval around q,
     // so the torque sits exactly at the bound.
     assert!(torque_saturated > 0 && worst_ratio > 0.999_999);

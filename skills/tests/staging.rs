@@ -605,7 +605,7 @@ fn split_handles_route_each_slot_and_budget_and_unchanged_candidates_are_refused
     let r = decided(&stager, request(&stager, "dribble_1", &slow, 0));
     let text = r.rejection.unwrap();
     assert!(
-        text.starts_with(&format!("{}: warm-up: worst step ", slow.display()))
+        text.starts_with(&format!("{}: warm-up: median step ", slow.display()))
             && text.ends_with(" ns exceeds the slot's budget of 1 ns (the schedule's response-time analysis assumed it)"),
         "{text}"
     );
