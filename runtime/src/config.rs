@@ -371,7 +371,10 @@ mod tests {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
         let sim = DaemonConfig::load(&dir.join("sim.toml")).unwrap();
         assert_eq!(sim.hal, HalKind::Sim);
-        assert_eq!(sim.sim.terrain, dribble_hal::sim::terrain::TerrainKind::Course);
+        assert_eq!(
+            sim.sim.terrain,
+            dribble_hal::sim::terrain::TerrainKind::Course
+        );
         assert!(sim.virtual_time());
         let lcm = DaemonConfig::load(&dir.join("lcm.toml")).unwrap();
         assert_eq!(lcm.hal, HalKind::Lcm);

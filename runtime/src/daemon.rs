@@ -74,8 +74,8 @@ use crate::control::{
 use crate::pd::Gains;
 use crate::plant::{BackendError, LoopView, Observer, Plant, build_backend};
 use crate::schedule::{
-    BASE_TICK_NS, Clock, JitterHistogram, JitterSummary, JobOutcome, LetCell, MAX_TASKS,
-    RtaTable, ScheduleError, Scheduler, TaskSpec, dribble_tasks, response_time_analysis,
+    BASE_TICK_NS, Clock, JitterHistogram, JitterSummary, JobOutcome, LetCell, MAX_TASKS, RtaTable,
+    ScheduleError, Scheduler, TaskSpec, dribble_tasks, response_time_analysis,
 };
 use crate::supervisor::{
     Cause, CycleInput, Mode, OperatorSource, SkillOutput as Target, Supervisor,
@@ -96,12 +96,12 @@ use dribble_skills::{
     HighLevelDecision, MAX_SKILLS, Registry, RegistryError, Signals, Skill, SkillKind, SkillOutput,
     StepError,
 };
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Duration;
 use serde::Serialize;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
 use std::time::Instant;
 
 /// IO-period records buffered between two telemetry jobs: 50 per 100 ms period plus slack.
@@ -658,7 +658,7 @@ impl SwapPort {
         Ok(Self {
             stager,
             handle,
-            watcher: watcher,
+            watcher,
             now_ns,
         })
     }
@@ -814,7 +814,10 @@ fn check_config(config: &DaemonConfig) -> Result<(), DaemonError> {
             );
         }
         if !(stall.at_s.is_finite() && stall.duration_s.is_finite() && stall.duration_s >= 0.0) {
-            return bad("stall", "at_s and duration_s must be finite, duration ≥ 0".into());
+            return bad(
+                "stall",
+                "at_s and duration_s must be finite, duration ≥ 0".into(),
+            );
         }
     }
     Ok(())
@@ -885,7 +888,10 @@ pub fn run(
     let hygiene = if backend.virtual_time {
         Vec::new()
     } else {
-        vec![crate::realtime::set_current_thread_fifo(crate::realtime::fifo_priority_for_rank(0)).to_string()]
+        vec![
+            crate::realtime::set_current_thread_fifo(crate::realtime::fifo_priority_for_rank(0))
+                .to_string(),
+        ]
     };
     let mut lateness = TaskLateness {
         per_task: (0..tasks.len()).map(|_| JitterHistogram::new()).collect(),

@@ -174,7 +174,10 @@ pub fn build_backend<'o>(
 }
 
 /// A virtual clock stepping `advance`, or the wall clock advancing it to the wall time.
-fn paced_or_virtual<'o>(virtual_time: bool, mut advance: impl FnMut(u64) + 'o) -> Box<dyn Clock + 'o> {
+fn paced_or_virtual<'o>(
+    virtual_time: bool,
+    mut advance: impl FnMut(u64) + 'o,
+) -> Box<dyn Clock + 'o> {
     if virtual_time {
         Box::new(VirtualClock::new(0, move |_, to_ns| advance(to_ns)))
     } else {
@@ -347,8 +350,8 @@ impl Plant for SimPlant<'_> {
 
 /// A free UDP port on 127.0.0.1 (bound and released: the emulated bridge's two ends).
 fn free_loopback_port() -> Result<u16, BackendError> {
-    let socket = std::net::UdpSocket::bind("127.0.0.1:0")
-        .map_err(|e| dribble_hal::lcm::LcmError::from(e))?;
+    let socket =
+        std::net::UdpSocket::bind("127.0.0.1:0").map_err(dribble_hal::lcm::LcmError::from)?;
     Ok(socket
         .local_addr()
         .map_err(dribble_hal::lcm::LcmError::from)?
@@ -448,7 +451,12 @@ impl Plant for LcmPlant {
     fn finish(&mut self) -> Option<GroundTruth> {
         let bridge = self.bridge.take()?.stop().ok()?;
         let robot = bridge.robot();
-        Some(ground_truth(robot, robot.base_state().position_m, 0.0, None))
+        Some(ground_truth(
+            robot,
+            robot.base_state().position_m,
+            0.0,
+            None,
+        ))
     }
 }
 
@@ -480,10 +488,13 @@ impl SimBench {
 fn motor_table(config: &DaemonConfig) -> Result<[MotorConfig; JOINT_COUNT], BackendError> {
     match &config.can.motors {
         None => Ok(crate::config::default_motor_table()),
-        Some(list) => list.as_slice().try_into().map_err(|_| BackendError::Config {
-            field: "can.motors",
-            message: format!("needs exactly {JOINT_COUNT} motors, got {}", list.len()),
-        }),
+        Some(list) => list
+            .as_slice()
+            .try_into()
+            .map_err(|_| BackendError::Config {
+                field: "can.motors",
+                message: format!("needs exactly {JOINT_COUNT} motors, got {}", list.len()),
+            }),
     }
 }
 
@@ -499,7 +510,9 @@ fn build_can<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
             if config.can.imu != CanImuSource::Simulated {
                 return Err(BackendError::Config {
                     field: "can.imu",
-                    message: "the simulated transport takes the simulator's IMU (source = \"simulated\")".into(),
+                    message:
+                        "the simulated transport takes the simulator's IMU (source = \"simulated\")"
+                            .into(),
                 });
             }
             let robot = SimRobot::new(config.sim.clone())?;

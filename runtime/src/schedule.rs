@@ -903,7 +903,11 @@ mod tests {
         let at = 5;
         let gaps: Vec<u64> = indices.windows(2).map(|w| w[1] - w[0] - 1).collect();
         assert!(gaps[at] >= 2, "the stall skipped whole ticks: {indices:?}");
-        assert_eq!(sched.skipped_ticks(), gaps.iter().sum::<u64>(), "{indices:?}");
+        assert_eq!(
+            sched.skipped_ticks(),
+            gaps.iter().sum::<u64>(),
+            "{indices:?}"
+        );
         assert!(outcomes.contains(&(stalled, 0, JobOutcome::Missed)));
         let io = sched.stats(0);
         let last = *indices.last().unwrap();

@@ -749,8 +749,7 @@ mod tests {
             gate: Arc::new((Mutex::new(false), Condvar::new())),
             data: Arc::new(Mutex::new(Vec::new())),
         };
-        let (mut tx, writer) =
-            spawn_writer(sink.clone(), header(2_000_000), 4).unwrap();
+        let (mut tx, writer) = spawn_writer(sink.clone(), header(2_000_000), 4).unwrap();
         // The writer is stuck writing the header, so it never takes a record: exactly 4 fit.
         let start = Instant::now();
         let (allocations, queued) = allocations_during(|| {
@@ -962,12 +961,7 @@ mod tests {
             gate: Arc::new((Mutex::new(true), Condvar::new())),
             data: Arc::new(Mutex::new(Vec::new())),
         };
-        let (mut tx, writer) = spawn_writer(
-            sink.clone(),
-            header(BASE_TICK_NS),
-            2048,
-        )
-        .unwrap();
+        let (mut tx, writer) = spawn_writer(sink.clone(), header(BASE_TICK_NS), 2048).unwrap();
         for _ in 0..1500 {
             let tick = sched.next_tick(&mut clock);
             match tick.index {

@@ -41,7 +41,10 @@ fn can_on_the_simulated_bus_matches_the_sim_run() {
     // From the first period on (the CAN state exists once the motors answered the first frame).
     let (stand_up, j, t) = max_joint_difference(&a, &b, 0.01, 2.5);
     eprintln!("stand-up: max joint difference {stand_up:.4} rad (joint {j} at {t:.3} s)");
-    assert!(stand_up < 0.05, "stand-up: {stand_up} rad, joint {j} at {t} s");
+    assert!(
+        stand_up < 0.05,
+        "stand-up: {stand_up} rad, joint {j} at {t} s"
+    );
     let (running, j, t) = max_joint_difference(&a, &b, 2.5, 5.0);
     eprintln!("running: max joint difference {running:.4} rad (joint {j} at {t:.3} s)");
     assert!(running < 0.02, "running: {running} rad, joint {j} at {t} s");
@@ -66,9 +69,12 @@ fn can_watchdog_damps_within_the_stale_age_plus_one_period() {
     // The motor's last reply answers the command of the 3.998 s period; from 4.0 s it is
     // silent. Stale age 20 ms + one 2 ms IO period, on the daemon's (virtual) clock.
     let delay_s = damping.time_s - 4.0;
-    eprintln!("CAN watchdog: Damping {:.1} ms after the motor went silent ({})", delay_s * 1e3, damping.cause);
+    eprintln!(
+        "CAN watchdog: Damping {:.1} ms after the motor went silent ({})",
+        delay_s * 1e3,
+        damping.cause
+    );
     assert!(delay_s > 0.018 && delay_s <= 0.022 + 1e-9, "{delay_s} s");
     assert_eq!(summary.final_mode, "Damping");
     std::fs::remove_dir_all(&dir).unwrap();
 }
-

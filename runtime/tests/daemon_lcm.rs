@@ -40,11 +40,22 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
             _ => break lcm,
         }
     };
-    eprintln!("{}", serde_json::to_string_pretty(&lcm.deadline_misses).unwrap());
+    eprintln!(
+        "{}",
+        serde_json::to_string_pretty(&lcm.deadline_misses).unwrap()
+    );
     assert!(!lcm.virtual_time);
     let modes = modes(&lcm);
-    assert_eq!(modes[0], ("Passive".to_string(), "StandUp".to_string()), "{lcm:#?}");
-    assert_eq!(modes[1], ("StandUp".to_string(), "Running".to_string()), "{lcm:#?}");
+    assert_eq!(
+        modes[0],
+        ("Passive".to_string(), "StandUp".to_string()),
+        "{lcm:#?}"
+    );
+    assert_eq!(
+        modes[1],
+        ("StandUp".to_string(), "Running".to_string()),
+        "{lcm:#?}"
+    );
     let truth = lcm.ground_truth.as_ref().expect("bridge's sim");
     assert!(truth.final_base_height_m > 0.1, "{truth:?}");
     let damping = lcm

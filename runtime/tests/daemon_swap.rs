@@ -21,6 +21,9 @@ use swap_support::{
     bundled, config, copy_package, edit_manifest, graph_bytes, replace_file, scratch, zero_misses,
 };
 
+/// A bad candidate: its name, how a copy of loco_rough is spoiled, what the rejection names.
+type Case = (&'static str, Box<dyn Fn(&Path)>, &'static str);
+
 /// loco_rough's body input: 30 frames of 70 plus the adaptation module's latent of 2.
 const LOCO_BODY_INPUT: usize = 70 * 30 + 2;
 
@@ -28,7 +31,7 @@ const LOCO_BODY_INPUT: usize = 70 * 30 + 2;
 fn bad_candidates_are_rejected_and_the_robot_runs_exactly_as_without_them() {
     let dir = scratch("rejected");
     let bad = dir.join("bad");
-    let cases: [(&str, Box<dyn Fn(&Path)>, &str); 5] = [
+    let cases: [Case; 5] = [
         (
             "corrupt",
             Box::new(|d| replace_file(d, "body.onnx", b"this is not an onnx model", true)),
@@ -156,10 +159,16 @@ fn the_high_level_actor_and_its_context_estimator_swap_mid_run() {
     assert_eq!(second.activated_ns, Some(4_000_000_000));
     // First swap: both models new. Second: the estimator only.
     assert_ne!(hash(first, true, "actor"), hash(first, false, "actor"));
-    assert_ne!(hash(first, true, "estimator"), hash(first, false, "estimator"));
+    assert_ne!(
+        hash(first, true, "estimator"),
+        hash(first, false, "estimator")
+    );
     assert_eq!(hash(second, true, "actor"), hash(first, true, "actor"));
     assert_eq!(hash(second, true, "estimator"), sha256_hex(&bytes));
-    assert_ne!(hash(second, true, "estimator"), hash(first, true, "estimator"));
+    assert_ne!(
+        hash(second, true, "estimator"),
+        hash(first, true, "estimator")
+    );
     // The telemetry shows the actor's slot (after the 4 low-level skills) from 3.0 s on.
     let log = read_log_file(&dir.join("hl.tlm")).unwrap();
     for rec in &log.records {

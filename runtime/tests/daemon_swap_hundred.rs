@@ -55,7 +55,11 @@ fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
         .map(|k| ScheduledSwap {
             at_s: 3.0 + 0.1 * k as f64,
             skill: "loco_rough".into(),
-            package_dir: if k % 2 == 0 { v1[0].clone() } else { v0.clone() },
+            package_dir: if k % 2 == 0 {
+                v1[0].clone()
+            } else {
+                v0.clone()
+            },
         })
         .collect();
     // Resident memory sampled every 100 ms of daemon time, at the IO period before each swap
@@ -164,4 +168,3 @@ fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
     assert!(growth.abs() < 1 << 20, "{growth} bytes");
     std::fs::remove_dir_all(&dir).unwrap();
 }
-

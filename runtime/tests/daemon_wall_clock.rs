@@ -10,18 +10,20 @@ use std::path::Path;
 
 #[test]
 fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
-    let mut config = DaemonConfig::default();
-    config.skills_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
-    config.duration_s = Some(10.0);
-    config.realtime = true;
-    config.measure_calls = 50;
-    config.force = true;
+    let mut config = DaemonConfig {
+        skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
+        duration_s: Some(10.0),
+        realtime: true,
+        measure_calls: 50,
+        force: true,
+        stall: Some(TaskStall {
+            task: "io".into(),
+            at_s: 6.0,
+            duration_s: 0.060,
+        }),
+        ..DaemonConfig::default()
+    };
     config.sim.seed = 2;
-    config.stall = Some(TaskStall {
-        task: "io".into(),
-        at_s: 6.0,
-        duration_s: 0.060,
-    });
     let summary = run(&config, None, RunControl::default()).unwrap();
     assert!(!summary.virtual_time);
     println!("{}", summary.loop_jitter);
@@ -44,12 +46,22 @@ fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
     // end skips past it, and those periods count too).
     let io = &summary.deadline_misses[0];
     assert_eq!(io.task, "io");
-    assert!(io.releases >= 5000 && io.releases - 5000 <= io.skipped_releases, "{io:?}");
+    assert!(
+        io.releases >= 5000 && io.releases - 5000 <= io.skipped_releases,
+        "{io:?}"
+    );
     // The 60 ms stall skips at least 29 whole periods (more when the host adds its own).
     assert!(io.skipped_releases >= 29, "{io:?}");
     assert!(summary.skipped_ticks >= 29);
-    assert!(io.misses >= io.skipped_releases + 1, "the stalled job itself missed: {io:?}");
-    assert!(summary.loop_jitter.max_ns >= 58_000_000, "{}", summary.loop_jitter);
+    assert!(
+        io.misses > io.skipped_releases,
+        "the stalled job itself missed: {io:?}"
+    );
+    assert!(
+        summary.loop_jitter.max_ns >= 58_000_000,
+        "{}",
+        summary.loop_jitter
+    );
     // The supervisor damps on the consecutive misses: at the first IO job after the injected
     // stall, or earlier when a host stall of 10 ms or more came first (same handling).
     let damping = summary
@@ -61,7 +73,11 @@ fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
     println!("damped at {:.3} s: {}", damping.time_s, damping.cause);
     assert!(damping.time_s < 6.2, "damped at {} s", damping.time_s);
     if damping.time_s >= 6.0 {
-        assert!(damping.time_s <= 6.0 + 0.060 + 0.004, "damped at {} s", damping.time_s);
+        assert!(
+            damping.time_s <= 6.0 + 0.060 + 0.004,
+            "damped at {} s",
+            damping.time_s
+        );
     }
     assert_eq!(summary.final_mode, "Damping");
     assert!(summary.simulated_s >= 9.99, "{}", summary.simulated_s);

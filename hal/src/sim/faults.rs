@@ -70,7 +70,9 @@ impl FaultPlan {
     /// joints out of range are ignored).
     pub fn bias_joint_sensors(&self, t_s: f64, position_rad: &mut [f64], torque_nm: &mut [f64]) {
         for b in self.sensor_biases.iter().filter(|b| t_s >= b.at_s) {
-            if let (Some(q), Some(tau)) = (position_rad.get_mut(b.joint), torque_nm.get_mut(b.joint)) {
+            if let (Some(q), Some(tau)) =
+                (position_rad.get_mut(b.joint), torque_nm.get_mut(b.joint))
+            {
                 *q += b.position_offset_rad;
                 *tau += b.torque_offset_nm;
             }

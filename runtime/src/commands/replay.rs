@@ -19,8 +19,7 @@ pub struct ReplayArgs {
 
 /// Replay and report; exit status 0 when the logs are byte-identical, 1 otherwise.
 pub fn run_command(args: ReplayArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
-    let recorded =
-        std::fs::read(&args.log).map_err(|e| format!("{}: {e}", args.log.display()))?;
+    let recorded = std::fs::read(&args.log).map_err(|e| format!("{}: {e}", args.log.display()))?;
     let log = read_log(&recorded).map_err(|e| format!("{}: {e}", args.log.display()))?;
     let mut config: DaemonConfig = serde_json::from_str(&log.header.run_description)
         .map_err(|e| format!("{}: run description: {e}", args.log.display()))?;
@@ -29,7 +28,11 @@ pub fn run_command(args: ReplayArgs) -> Result<ExitCode, Box<dyn std::error::Err
             "{}: a {} run{} cannot be re-simulated (only hal = \"sim\" in virtual time)",
             args.log.display(),
             config.hal.name(),
-            if config.realtime { " on the wall clock" } else { "" }
+            if config.realtime {
+                " on the wall clock"
+            } else {
+                ""
+            }
         )
         .into());
     }

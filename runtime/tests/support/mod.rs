@@ -13,15 +13,17 @@ pub fn scratch(name: &str) -> PathBuf {
 }
 
 pub fn config(hal: HalKind, duration_s: f64, log: &Path) -> DaemonConfig {
-    let mut config = DaemonConfig::default();
-    config.hal = hal;
-    config.skills_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
-    config.telemetry_path = Some(log.to_path_buf());
-    config.duration_s = Some(duration_s);
+    let mut config = DaemonConfig {
+        hal,
+        skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
+        telemetry_path: Some(log.to_path_buf()),
+        duration_s: Some(duration_s),
+        measure_calls: 50,
+        // Shared host: a preemption during start-up measurement must not refuse the run.
+        force: true,
+        ..DaemonConfig::default()
+    };
     config.sim.seed = 4;
-    config.measure_calls = 50;
-    // Shared host: a preemption during start-up measurement must not refuse the run.
-    config.force = true;
     config.lcm.bridge = BridgeKind::Emulated;
     config.can.transport = CanTransportKind::Simulated;
     config
@@ -48,7 +50,10 @@ pub fn stood_and_ran(summary: &RunSummary) {
     let invocations: u64 = summary.skill_usage.iter().map(|u| u.invocations).sum();
     assert!(invocations > 50, "{:?}", summary.skill_usage);
     assert_eq!(summary.step_errors, 0);
-    let truth = summary.ground_truth.as_ref().expect("sim behind the backend");
+    let truth = summary
+        .ground_truth
+        .as_ref()
+        .expect("sim behind the backend");
     assert!(
         (0.2..0.4).contains(&truth.final_base_height_m),
         "standing: {truth:?}"
@@ -57,7 +62,12 @@ pub fn stood_and_ran(summary: &RunSummary) {
 
 /// Largest joint-position difference between two logs at the same daemon times in
 /// `[from_s, to_s)`, rad, with the joint and time where it occurs.
-pub fn max_joint_difference(a: &TelemetryLog, b: &TelemetryLog, from_s: f64, to_s: f64) -> (f64, usize, f64) {
+pub fn max_joint_difference(
+    a: &TelemetryLog,
+    b: &TelemetryLog,
+    from_s: f64,
+    to_s: f64,
+) -> (f64, usize, f64) {
     let mut worst = (0.0, 0, 0.0);
     for ra in &a.records {
         let t = ra.stamp_ns as f64 / 1e9;
@@ -76,4 +86,3 @@ pub fn max_joint_difference(a: &TelemetryLog, b: &TelemetryLog, from_s: f64, to_
     }
     worst
 }
-

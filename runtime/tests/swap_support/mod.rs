@@ -21,14 +21,16 @@ pub fn scratch(name: &str) -> PathBuf {
 }
 
 pub fn config(duration_s: f64, log: &Path) -> DaemonConfig {
-    let mut config = DaemonConfig::default();
-    config.skills_dir = bundled();
-    config.telemetry_path = Some(log.to_path_buf());
-    config.duration_s = Some(duration_s);
+    let mut config = DaemonConfig {
+        skills_dir: bundled(),
+        telemetry_path: Some(log.to_path_buf()),
+        duration_s: Some(duration_s),
+        measure_calls: 50,
+        force: true,
+        watch_skills: false,
+        ..DaemonConfig::default()
+    };
     config.sim.seed = 5;
-    config.measure_calls = 50;
-    config.force = true;
-    config.watch_skills = false;
     config
 }
 
@@ -79,4 +81,3 @@ pub fn zero_misses(summary: &RunSummary) {
         assert_eq!(task.misses, 0, "{task:?}");
     }
 }
-
