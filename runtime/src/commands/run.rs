@@ -5,6 +5,7 @@
 use dribble_hal::RobotKind;
 use dribble_hal::sim::terrain::TerrainKind;
 use dribble_runtime::daemon::{DaemonConfig, RunControl, RunSummary, run};
+use dribble_runtime::shutdown::ShutdownSignals;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -38,6 +39,9 @@ pub struct RunArgs {
     /// Start even when the response-time analysis finds a deadline that cannot be met.
     #[arg(long)]
     pub force: bool,
+    /// Open the control socket here (Unix domain socket, mode 0600, line-delimited JSON).
+    #[arg(long)]
+    pub control_socket: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -75,6 +79,9 @@ pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error
     if let Some(seed) = args.seed {
         config.sim.seed = seed;
     }
+    if let Some(socket) = &args.control_socket {
+        config.control_socket = Some(socket.clone());
+    }
     config.realtime |= args.realtime;
     config.force |= args.force;
     Ok(config)
@@ -88,13 +95,38 @@ pub fn create_parent(path: &Path) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// Run the daemon and print what it did.
+/// Run the daemon and print what it did. SIGINT / SIGTERM damp the robot, let the logs catch
+/// up and end the run with exit status 0; SIGHUP rescans the skills directory. On the wall
+/// clock the process locks its memory first (a warning when not permitted).
 pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     let config = resolve(&args)?;
     if let Some(path) = &config.telemetry_path {
         create_parent(path)?;
     }
-    let summary = run(&config, None, RunControl::default())?;
+    if let Some(path) = &config.control_socket {
+        create_parent(path)?;
+    }
+    if !config.virtual_time() {
+        let locked = dribble_runtime::realtime::lock_memory();
+        if !locked.applied() {
+            eprintln!("dribble-rt: warning: {locked}");
+        }
+    }
+    let signals = ShutdownSignals::install()?;
+    let stop = || signals.stop_requested();
+    let rescan = || signals.take_rescan();
+    let summary = run(
+        &config,
+        None,
+        RunControl {
+            stop_requested: Some(&stop),
+            rescan_requested: Some(&rescan),
+            ..RunControl::default()
+        },
+    )?;
+    for warning in summary.hygiene.iter().filter(|h| *h != "applied") {
+        eprintln!("dribble-rt: warning: {warning}");
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
@@ -119,6 +151,33 @@ pub fn print_report(s: &RunSummary) {
         println!("  {:12} {}", u.skill, u.invocations);
     }
     println!("skill switches: {}", s.skill_switches);
+    if !s.swaps.is_empty() {
+        println!("skill swaps ({} activated):", s.swaps_activated);
+        for r in &s.swaps {
+            let short = |h: &[dribble_skills::staging::ModelHash]| {
+                h.iter()
+                    .map(|m| format!("{} {}", m.model, &m.sha256[..m.sha256.len().min(12)]))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            let when = match (r.activated_ns, &r.rejection) {
+                (Some(at), _) => format!(
+                    "requested {:.3} s, active {:.3} s",
+                    r.requested_ns as f64 / 1e9,
+                    at as f64 / 1e9
+                ),
+                (None, Some(why)) => format!("rejected: {why}"),
+                (None, None) => format!("{:?}", r.state),
+            };
+            println!(
+                "  #{} {}: [{}] -> [{}]; {when}",
+                r.ticket,
+                r.slot,
+                short(&r.old_sha256),
+                short(&r.new_sha256)
+            );
+        }
+    }
     let clock = if s.virtual_time {
         "virtual time"
     } else {

@@ -1,0 +1,220 @@
+//! `dribble-rt run` and `dribble-rt replay` as processes: a sim run replays byte for byte (and a
+//! tampered log is caught); SIGTERM damps, flushes the log and exits 0; the control socket
+//! (mode 0600) survives malformed and unknown requests, a 1 MiB line, abrupt disconnects and
+//! 100 connections at once while the daemon keeps its rate (0 misses in virtual time), and its
+//! e-stop reaches Damping.
+
+use dribble_runtime::telemetry::{RECORD_SIZE, read_log_file};
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn binary() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dribble-rt"));
+    c.current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
+    c
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dribble-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn a_sim_run_replays_byte_for_byte_and_a_tampered_log_is_caught() {
+    let dir = scratch("replay");
+    let log = dir.join("run.tlm");
+    let out = binary()
+        .args(["run", "--terrain", "flat", "--duration", "3", "--seed", "3", "--force"])
+        .arg("--telemetry")
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let replay = binary().arg("replay").arg(&log).output().unwrap();
+    let stdout = String::from_utf8_lossy(&replay.stdout);
+    assert!(replay.status.success(), "{stdout}{}", String::from_utf8_lossy(&replay.stderr));
+    assert!(stdout.contains("logs are byte-identical"), "{stdout}");
+    assert!(stdout.contains("1500 records"), "{stdout}");
+
+    // One bit of one joint position in record 1000, as a corrupted or edited log would have.
+    let mut bytes = std::fs::read(&log).unwrap();
+    let header_len = bytes.len() - 1500 * RECORD_SIZE;
+    let at = header_len + 1000 * RECORD_SIZE + 40 + 3 * 8;
+    bytes[at] ^= 1;
+    let tampered = dir.join("tampered.tlm");
+    std::fs::write(&tampered, &bytes).unwrap();
+    let replay = binary().arg("replay").arg(&tampered).output().unwrap();
+    let stdout = String::from_utf8_lossy(&replay.stdout);
+    assert_eq!(replay.status.code(), Some(1), "{stdout}");
+    assert!(
+        stdout.contains("record 1000 differs first in state.joint_position_rad[3]"),
+        "{stdout}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Wait until `path` exists (the daemon created it), at most `limit`.
+fn wait_for(path: &Path, limit: Duration) {
+    let started = Instant::now();
+    while !path.exists() {
+        assert!(started.elapsed() < limit, "{} never appeared", path.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn finish(child: Child) -> (i32, Value, String) {
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    let summary = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}{stderr}", String::from_utf8_lossy(&out.stdout)));
+    (out.status.code().unwrap_or(-1), summary, stderr)
+}
+
+#[test]
+fn sigterm_damps_flushes_the_log_and_exits_zero() {
+    let dir = scratch("sigterm");
+    let (log, socket) = (dir.join("run.tlm"), dir.join("ctl.sock"));
+    let child = binary()
+        .args(["run", "--terrain", "flat", "--duration", "60", "--realtime", "--force", "--json"])
+        .arg("--telemetry")
+        .arg(&log)
+        .arg("--control-socket")
+        .arg(&socket)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The socket appears when the loop is about to start; 3 s later the robot stands.
+    wait_for(&socket, Duration::from_secs(60));
+    std::thread::sleep(Duration::from_secs(3));
+    let rc = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    assert_eq!(rc, 0);
+    let (code, summary, stderr) = finish(child);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(summary["final_mode"], "Damping", "{summary:#}");
+    let last = summary["transitions"].as_array().unwrap().last().unwrap();
+    assert_eq!(last["to"], "Damping");
+    assert_eq!(last["cause"], "operator (Signal)");
+    // Damping for stop_damping_s (0.5 s) after the signal, then the end: well before 60 s.
+    let simulated_s = summary["simulated_s"].as_f64().unwrap();
+    let damped_at = last["time_s"].as_f64().unwrap();
+    assert!((simulated_s - damped_at - 0.5).abs() < 0.01, "{summary:#}");
+    assert!(simulated_s < 30.0, "{simulated_s}");
+    // The log is complete: every record written, none dropped, Damping at the end.
+    let written = summary["telemetry_records_written"].as_u64().unwrap();
+    assert_eq!(summary["telemetry_records_dropped"], 0);
+    let records = read_log_file(&log).unwrap().records;
+    assert_eq!(records.len() as u64, written);
+    assert_eq!(records.last().unwrap().mode, 3);
+    assert!(!socket.exists(), "the socket is removed at exit");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// One request on a fresh connection; the reply, or `None` if the daemon closed it.
+fn ask(socket: &Path, line: &[u8]) -> Option<Value> {
+    let mut stream = UnixStream::connect(socket).ok()?;
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let _ = stream.write_all(line);
+    let mut reply = String::new();
+    BufReader::new(stream).read_line(&mut reply).ok()?;
+    serde_json::from_str(&reply).ok()
+}
+
+#[test]
+fn the_control_socket_survives_abuse_while_the_daemon_keeps_its_rate_and_estops() {
+    let dir = scratch("socket");
+    let socket = dir.join("ctl.sock");
+    let config = dir.join("daemon.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "hal = \"sim\"\nskills_dir = \"skills/packages\"\nduration_s = 400.0\nforce = true\nwatch_skills = false\ncontrol_socket = \"{}\"\n[sim]\nterrain = \"flat\"\nseed = 6\n",
+            socket.display()
+        ),
+    )
+    .unwrap();
+    let child = binary()
+        .arg("run")
+        .arg("--config")
+        .arg(&config)
+        .arg("--json")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(&socket, Duration::from_secs(60));
+    let meta = std::fs::metadata(&socket).unwrap();
+    assert!(meta.file_type().is_socket());
+    assert_eq!(meta.permissions().mode() & 0o777, 0o600);
+
+    let status = ask(&socket, b"{\"cmd\":\"status\"}\n").expect("status");
+    assert_eq!(status["ok"], true, "{status}");
+    let malformed = ask(&socket, b"{\"cmd\": \"status\"\n").expect("reply");
+    assert_eq!(malformed["ok"], false);
+    assert!(malformed["error"].as_str().unwrap().contains("line 1"), "{malformed}");
+    let unknown = ask(&socket, b"{\"cmd\":\"fly\"}\n").expect("reply");
+    assert!(unknown["error"].as_str().unwrap().contains("fly"), "{unknown}");
+    // A 1 MiB line: an error, then the connection is closed.
+    let mut stream = UnixStream::connect(&socket).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let _ = stream.write_all(&vec![b'x'; 1 << 20]);
+    let mut rest = Vec::new();
+    let _ = stream.read_to_end(&mut rest);
+    let text = String::from_utf8_lossy(&rest);
+    assert!(text.contains("\"ok\":false"), "{text}");
+    // Abrupt disconnects mid-line.
+    for _ in 0..20 {
+        let mut s = UnixStream::connect(&socket).unwrap();
+        let _ = s.write_all(b"{\"cmd\":\"sta");
+    }
+    // 100 connections at once: each gets a reply (served or refused) or a clean close.
+    let storm: Vec<_> = (0..100)
+        .map(|_| {
+            let socket = socket.clone();
+            std::thread::spawn(move || ask(&socket, b"{\"cmd\":\"status\"}\n"))
+        })
+        .collect();
+    let replies: Vec<Option<Value>> = storm.into_iter().map(|t| t.join().unwrap()).collect();
+    let served = replies
+        .iter()
+        .filter(|r| r.as_ref().is_some_and(|v| v["ok"] == true))
+        .count();
+    let refused = replies
+        .iter()
+        .filter(|r| r.as_ref().is_some_and(|v| v["ok"] == false))
+        .count();
+    eprintln!("storm: {served} served, {refused} refused, {} closed", 100 - served - refused);
+    assert!(served >= 16, "{served}");
+    // Still answering, then the e-stop.
+    let status = ask(&socket, b"{\"cmd\":\"status\"}\n").expect("status after the storm");
+    assert_eq!(status["ok"], true);
+    let estop = ask(&socket, b"{\"cmd\":\"estop\"}\n").expect("estop reply");
+    assert_eq!(estop["ok"], true, "{estop}");
+    let rc = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    assert_eq!(rc, 0);
+    let (code, summary, stderr) = finish(child);
+    assert_eq!(code, 0, "{stderr}");
+    let estop = summary["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["to"] == "Damping")
+        .unwrap_or_else(|| panic!("{summary:#}"))
+        .clone();
+    assert_eq!(estop["cause"], "operator (ControlSocket)", "{summary:#}");
+    for task in summary["deadline_misses"].as_array().unwrap() {
+        assert_eq!(task["misses"], 0, "{task}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
