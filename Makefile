@@ -53,9 +53,12 @@ build: setup
 test: setup
 	$(CARGO) test --workspace --no-fail-fast
 
+# The daemon on the simulated Go2 (runtime/config/demo.toml): check the packages, write a
+# second version of the active skill, then 30 s on the course with a live swap at 15 s.
 demo: build
 	./target/release/dribble-rt check skills/packages
-	./target/release/dribble-rt run --robot go2 --terrain course --duration 30 --seed 1
+	$(CARGO) run --release --quiet -p dribble-skills --example generate_packages -- out/swap --version 1 --only loco_rough
+	./target/release/dribble-rt run --config runtime/config/demo.toml
 
 # Real-time factor of physics plus sensors and cameras, Go2 standing on the course, pinned to
 # one core; the 2 ms physics step is printed beside the default 1 ms one.
@@ -64,6 +67,7 @@ bench: build
 	  taskset -c 0 ./target/release/dribble-rt sim --robot go2 --terrain course --controller stand \
 	    --duration 60 --seed 1 --physics-dt $$dt | sed "s/^/physics dt $$dt s: /"; \
 	done
+	$(CARGO) bench -p dribble-runtime --bench skill_period
 	$(CARGO) bench -p dribble-estimators
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check "onnxruntime==$(ORT_VER)"
 	$(CARGO) bench -p dribble-skills --features ort-bench --bench skill_inference

@@ -385,6 +385,12 @@ mod tests {
         assert_eq!(can.can.transport, CanTransportKind::Socketcan);
         assert_eq!(can.can.interfaces, ["can0", "can1", "can2", "can3"]);
         assert_eq!(can.can.motors.as_ref().map(Vec::len), Some(12));
+        let emulated = DaemonConfig::load(&dir.join("lcm_emulated.toml")).unwrap();
+        assert_eq!(emulated.lcm.bridge, BridgeKind::Emulated);
+        let demo = DaemonConfig::load(&dir.join("demo.toml")).unwrap();
+        assert_eq!(demo.swaps.len(), 1);
+        assert_eq!(demo.swaps[0].skill, "loco_rough");
+        assert!(demo.virtual_time());
     }
 
     #[test]
