@@ -220,6 +220,9 @@ pub struct DaemonConfig {
     pub user_command: [f32; 3],
     /// Sim-backed runs only: pace the loop with the wall clock (hardware-in-the-loop mode).
     pub realtime: bool,
+    /// On the wall clock, pin the loop thread to this CPU (e.g. an isolated core of the Orin);
+    /// `None`: no pinning.
+    pub cpu: Option<usize>,
     /// The control socket's path (`None`: no socket).
     pub control_socket: Option<PathBuf>,
     /// Start even when the response-time analysis says a deadline can be missed.
@@ -264,6 +267,7 @@ impl Default for DaemonConfig {
             passive_s: Some(0.5),
             user_command: [1.0, 0.0, 0.0],
             realtime: false,
+            cpu: None,
             control_socket: None,
             force: false,
             measure_calls: 300,

@@ -883,15 +883,18 @@ pub fn run(
     let mut backend = build_backend(config, observer)?;
     // Real-time hygiene on the wall clock (DESIGN §4): the loop thread runs all tasks in rate
     // order, so it takes the IO task's SCHED_FIFO priority when permitted (a warning
-    // otherwise) and goes back to time sharing afterwards. Memory locking is process-wide and
+    // otherwise), is pinned to `cpu` when configured, and goes back to time sharing afterwards
+    // (the pinning stays: the thread is the caller's). Memory locking is process-wide and
     // left to the daemon binary.
     let hygiene = if backend.virtual_time {
         Vec::new()
     } else {
-        vec![
-            crate::realtime::set_current_thread_fifo(crate::realtime::fifo_priority_for_rank(0))
-                .to_string(),
-        ]
+        let fifo = crate::realtime::fifo_priority_for_rank(0);
+        let mut steps = vec![crate::realtime::set_current_thread_fifo(fifo).to_string()];
+        if let Some(cpu) = config.cpu {
+            steps.push(crate::realtime::pin_current_thread(cpu).to_string());
+        }
+        steps
     };
     let mut lateness = TaskLateness {
         per_task: (0..tasks.len()).map(|_| JitterHistogram::new()).collect(),

@@ -218,3 +218,109 @@ fn the_control_socket_survives_abuse_while_the_daemon_keeps_its_rate_and_estops(
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+fn realtime_config(dir: &Path, name: &str, socket: Option<&Path>) -> PathBuf {
+    let path = dir.join(format!("{name}.toml"));
+    let socket = socket.map_or(String::new(), |s| {
+        format!("control_socket = \"{}\"\n", s.display())
+    });
+    std::fs::write(
+        &path,
+        format!(
+            "hal = \"sim\"\nskills_dir = \"skills/packages\"\nduration_s = 14.0\nrealtime = true\nforce = true\nwatch_skills = false\n{socket}[sim]\nterrain = \"flat\"\nseed = 8\n"
+        ),
+    )
+    .unwrap();
+    path
+}
+
+/// Two wall-clock daemons at once on the same host (so both see the same host noise): one takes
+/// 100 swaps of its active skill over its control socket at 10 Hz, the other none.
+#[test]
+fn a_hundred_wall_clock_swaps_cost_no_more_misses_than_none_side_by_side() {
+    let dir = scratch("wall-swaps");
+    let v1 = dribble_skills::bundled::write_go2_package_versions(
+        &dir.join("v1"),
+        1,
+        Some("loco_rough"),
+    )
+    .unwrap()
+    .remove(0);
+    let v0 = dribble_skills::bundled::write_go2_package_versions(
+        &dir.join("v0"),
+        0,
+        Some("loco_rough"),
+    )
+    .unwrap()
+    .remove(0);
+    let socket = dir.join("ctl.sock");
+    let spawn = |config: PathBuf| {
+        binary()
+            .arg("run")
+            .arg("--config")
+            .arg(config)
+            .arg("--json")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let with_swaps = spawn(realtime_config(&dir, "swaps", Some(&socket)));
+    let without = spawn(realtime_config(&dir, "plain", None));
+    wait_for(&socket, Duration::from_secs(60));
+    std::thread::sleep(Duration::from_secs(1));
+    let mut replies = 0;
+    for k in 0..100 {
+        let package = if k % 2 == 0 { &v1 } else { &v0 };
+        let line = format!(
+            "{{\"cmd\":\"swap\",\"skill\":\"loco_rough\",\"path\":\"{}\"}}\n",
+            package.display()
+        );
+        let reply = ask(&socket, line.as_bytes()).expect("swap reply");
+        assert_eq!(reply["ok"], true, "{reply}");
+        replies += 1;
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (code, swapped, stderr) = finish(with_swaps);
+    assert_eq!(code, 0, "{stderr}");
+    let (code, plain, stderr) = finish(without);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(replies, 100);
+    assert_eq!(swapped["swaps_activated"], 100, "{:#}", swapped["swaps"]);
+    let misses = |s: &Value| -> u64 {
+        s["deadline_misses"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t["misses"].as_u64().unwrap())
+            .sum()
+    };
+    let mut delays_ms: Vec<f64> = swapped["swaps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (r["activated_ns"].as_u64().unwrap() - r["requested_ns"].as_u64().unwrap()) as f64
+                / 1e6
+        })
+        .collect();
+    delays_ms.sort_by(f64::total_cmp);
+    eprintln!(
+        "misses with 100 swaps: {}, without: {}; request to active (last {}): median {:.1} ms, max {:.1} ms",
+        misses(&swapped),
+        misses(&plain),
+        delays_ms.len(),
+        delays_ms[delays_ms.len() / 2],
+        delays_ms[delays_ms.len() - 1]
+    );
+    assert!(delays_ms[delays_ms.len() - 1] <= 100.0, "{delays_ms:?}");
+    // Host stalls hit both runs alike but not identically; a swap that costs the loop time
+    // would show as misses throughout the 10 s of swaps, far beyond this margin.
+    assert!(
+        misses(&swapped) <= misses(&plain) + 10,
+        "with swaps {}, without {}",
+        misses(&swapped),
+        misses(&plain)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
