@@ -365,6 +365,32 @@ fn parse_url(field: &'static str, url: &str) -> Result<LcmUrl, BackendError> {
     })
 }
 
+/// `Hal` for a plant that wraps a hardware backend in its field `hal`: every call goes to it.
+macro_rules! delegate_hal {
+    ($plant:ty $(, $param:ident : $bound:path)*) => {
+        impl<$($param: $bound),*> Hal for $plant {
+            fn spec(&self) -> &RobotSpec {
+                self.hal.spec()
+            }
+            fn now_ns(&self) -> u64 {
+                self.hal.now_ns()
+            }
+            fn read_state(&mut self) -> Result<LowState, HalError> {
+                self.hal.read_state()
+            }
+            fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError> {
+                self.hal.write_command(command)
+            }
+            fn poll_detection(&mut self) -> Option<BallDetection> {
+                self.hal.poll_detection()
+            }
+            fn poll_remote(&mut self) -> Option<RemoteInput> {
+                self.hal.poll_remote()
+            }
+        }
+    };
+}
+
 /// The LCM backend, with the emulated bridge when configured.
 struct LcmPlant {
     hal: LcmHal,
@@ -415,26 +441,7 @@ fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
     })
 }
 
-impl Hal for LcmPlant {
-    fn spec(&self) -> &RobotSpec {
-        self.hal.spec()
-    }
-    fn now_ns(&self) -> u64 {
-        self.hal.now_ns()
-    }
-    fn read_state(&mut self) -> Result<LowState, HalError> {
-        self.hal.read_state()
-    }
-    fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError> {
-        self.hal.write_command(command)
-    }
-    fn poll_detection(&mut self) -> Option<BallDetection> {
-        self.hal.poll_detection()
-    }
-    fn poll_remote(&mut self) -> Option<RemoteInput> {
-        self.hal.poll_remote()
-    }
-}
+delegate_hal!(LcmPlant);
 
 impl Plant for LcmPlant {
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
@@ -598,26 +605,7 @@ fn build_socketcan<'o>(
     })
 }
 
-impl<T: CanTransport, I: ImuSource, C: HalClock> Hal for CanPlant<T, I, C> {
-    fn spec(&self) -> &RobotSpec {
-        self.hal.spec()
-    }
-    fn now_ns(&self) -> u64 {
-        self.hal.now_ns()
-    }
-    fn read_state(&mut self) -> Result<LowState, HalError> {
-        self.hal.read_state()
-    }
-    fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError> {
-        self.hal.write_command(command)
-    }
-    fn poll_detection(&mut self) -> Option<BallDetection> {
-        self.hal.poll_detection()
-    }
-    fn poll_remote(&mut self) -> Option<RemoteInput> {
-        self.hal.poll_remote()
-    }
-}
+delegate_hal!(CanPlant<T, I, C>, T: CanTransport, I: ImuSource, C: HalClock);
 
 impl<T: CanTransport, I: ImuSource, C: HalClock> Plant for CanPlant<T, I, C> {
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {

@@ -389,7 +389,7 @@ impl fmt::Display for JitterSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "period jitter over {} ticks: p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+            "over {} samples: p50 {:.1} us, p99 {:.1} us, max {:.1} us",
             self.count,
             self.p50_ns as f64 / 1e3,
             self.p99_ns as f64 / 1e3,

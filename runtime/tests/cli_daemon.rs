@@ -31,15 +31,32 @@ fn a_sim_run_replays_byte_for_byte_and_a_tampered_log_is_caught() {
     let dir = scratch("replay");
     let log = dir.join("run.tlm");
     let out = binary()
-        .args(["run", "--terrain", "flat", "--duration", "3", "--seed", "3", "--force"])
+        .args([
+            "run",
+            "--terrain",
+            "flat",
+            "--duration",
+            "3",
+            "--seed",
+            "3",
+            "--force",
+        ])
         .arg("--telemetry")
         .arg(&log)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let replay = binary().arg("replay").arg(&log).output().unwrap();
     let stdout = String::from_utf8_lossy(&replay.stdout);
-    assert!(replay.status.success(), "{stdout}{}", String::from_utf8_lossy(&replay.stderr));
+    assert!(
+        replay.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
     assert!(stdout.contains("logs are byte-identical"), "{stdout}");
     assert!(stdout.contains("1500 records"), "{stdout}");
 
@@ -64,7 +81,11 @@ fn a_sim_run_replays_byte_for_byte_and_a_tampered_log_is_caught() {
 fn wait_for(path: &Path, limit: Duration) {
     let started = Instant::now();
     while !path.exists() {
-        assert!(started.elapsed() < limit, "{} never appeared", path.display());
+        assert!(
+            started.elapsed() < limit,
+            "{} never appeared",
+            path.display()
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -82,7 +103,16 @@ fn sigterm_damps_flushes_the_log_and_exits_zero() {
     let dir = scratch("sigterm");
     let (log, socket) = (dir.join("run.tlm"), dir.join("ctl.sock"));
     let child = binary()
-        .args(["run", "--terrain", "flat", "--duration", "60", "--realtime", "--force", "--json"])
+        .args([
+            "run",
+            "--terrain",
+            "flat",
+            "--duration",
+            "60",
+            "--realtime",
+            "--force",
+            "--json",
+        ])
         .arg("--telemetry")
         .arg(&log)
         .arg("--control-socket")
@@ -129,40 +159,23 @@ fn ask(socket: &Path, line: &[u8]) -> Option<Value> {
     serde_json::from_str(&reply).ok()
 }
 
-#[test]
-fn the_control_socket_survives_abuse_while_the_daemon_keeps_its_rate_and_estops() {
-    let dir = scratch("socket");
-    let socket = dir.join("ctl.sock");
-    let config = dir.join("daemon.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "hal = \"sim\"\nskills_dir = \"skills/packages\"\nduration_s = 400.0\nforce = true\nwatch_skills = false\ncontrol_socket = \"{}\"\n[sim]\nterrain = \"flat\"\nseed = 6\n",
-            socket.display()
-        ),
-    )
-    .unwrap();
-    let child = binary()
-        .arg("run")
-        .arg("--config")
-        .arg(&config)
-        .arg("--json")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_for(&socket, Duration::from_secs(60));
-    let meta = std::fs::metadata(&socket).unwrap();
-    assert!(meta.file_type().is_socket());
-    assert_eq!(meta.permissions().mode() & 0o777, 0o600);
-
+/// Malformed and unknown requests, a 1 MiB line, 20 abrupt disconnects and 100 connections at
+/// once: each gets an error line or a clean close, and the socket answers afterwards.
+fn abuse(socket: &Path) {
+    let socket = socket.to_path_buf();
     let status = ask(&socket, b"{\"cmd\":\"status\"}\n").expect("status");
     assert_eq!(status["ok"], true, "{status}");
     let malformed = ask(&socket, b"{\"cmd\": \"status\"\n").expect("reply");
     assert_eq!(malformed["ok"], false);
-    assert!(malformed["error"].as_str().unwrap().contains("line 1"), "{malformed}");
+    assert!(
+        malformed["error"].as_str().unwrap().contains("line 1"),
+        "{malformed}"
+    );
     let unknown = ask(&socket, b"{\"cmd\":\"fly\"}\n").expect("reply");
-    assert!(unknown["error"].as_str().unwrap().contains("fly"), "{unknown}");
+    assert!(
+        unknown["error"].as_str().unwrap().contains("fly"),
+        "{unknown}"
+    );
     // A 1 MiB line: an error, then the connection is closed.
     let mut stream = UnixStream::connect(&socket).unwrap();
     stream
@@ -194,11 +207,43 @@ fn the_control_socket_survives_abuse_while_the_daemon_keeps_its_rate_and_estops(
         .iter()
         .filter(|r| r.as_ref().is_some_and(|v| v["ok"] == false))
         .count();
-    eprintln!("storm: {served} served, {refused} refused, {} closed", 100 - served - refused);
+    eprintln!(
+        "storm: {served} served, {refused} refused, {} closed",
+        100 - served - refused
+    );
     assert!(served >= 16, "{served}");
-    // Still answering, then the e-stop.
     let status = ask(&socket, b"{\"cmd\":\"status\"}\n").expect("status after the storm");
     assert_eq!(status["ok"], true);
+}
+
+#[test]
+fn the_control_socket_survives_abuse_while_the_daemon_keeps_its_rate_and_estops() {
+    let dir = scratch("socket");
+    let socket = dir.join("ctl.sock");
+    let config = dir.join("daemon.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "hal = \"sim\"\nskills_dir = \"skills/packages\"\nduration_s = 400.0\nforce = true\nwatch_skills = false\ncontrol_socket = \"{}\"\n[sim]\nterrain = \"flat\"\nseed = 6\n",
+            socket.display()
+        ),
+    )
+    .unwrap();
+    let child = binary()
+        .arg("run")
+        .arg("--config")
+        .arg(&config)
+        .arg("--json")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(&socket, Duration::from_secs(60));
+    let meta = std::fs::metadata(&socket).unwrap();
+    assert!(meta.file_type().is_socket());
+    assert_eq!(meta.permissions().mode() & 0o777, 0o600);
+
+    abuse(&socket);
     let estop = ask(&socket, b"{\"cmd\":\"estop\"}\n").expect("estop reply");
     assert_eq!(estop["ok"], true, "{estop}");
     let rc = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
@@ -227,7 +272,7 @@ fn realtime_config(dir: &Path, name: &str, socket: Option<&Path>) -> PathBuf {
     std::fs::write(
         &path,
         format!(
-            "hal = \"sim\"\nskills_dir = \"skills/packages\"\nduration_s = 14.0\nrealtime = true\nforce = true\nwatch_skills = false\n{socket}[sim]\nterrain = \"flat\"\nseed = 8\n"
+            "hal = \"sim\"\nskills_dir = \"skills/packages\"\nduration_s = 16.0\nrealtime = true\nforce = true\nwatch_skills = false\n{socket}[sim]\nterrain = \"flat\"\nseed = 8\n"
         ),
     )
     .unwrap();
@@ -235,24 +280,19 @@ fn realtime_config(dir: &Path, name: &str, socket: Option<&Path>) -> PathBuf {
 }
 
 /// Two wall-clock daemons at once on the same host (so both see the same host noise): one takes
-/// 100 swaps of its active skill over its control socket at 10 Hz, the other none.
+/// 100 swaps of its active skill over its control socket at 10 Hz and then the socket abuse of
+/// the virtual-time test, the other nothing.
 #[test]
-fn a_hundred_wall_clock_swaps_cost_no_more_misses_than_none_side_by_side() {
+fn wall_clock_swaps_and_socket_abuse_cost_no_more_misses_than_nothing_side_by_side() {
     let dir = scratch("wall-swaps");
-    let v1 = dribble_skills::bundled::write_go2_package_versions(
-        &dir.join("v1"),
-        1,
-        Some("loco_rough"),
-    )
-    .unwrap()
-    .remove(0);
-    let v0 = dribble_skills::bundled::write_go2_package_versions(
-        &dir.join("v0"),
-        0,
-        Some("loco_rough"),
-    )
-    .unwrap()
-    .remove(0);
+    let v1 =
+        dribble_skills::bundled::write_go2_package_versions(&dir.join("v1"), 1, Some("loco_rough"))
+            .unwrap()
+            .remove(0);
+    let v0 =
+        dribble_skills::bundled::write_go2_package_versions(&dir.join("v0"), 0, Some("loco_rough"))
+            .unwrap()
+            .remove(0);
     let socket = dir.join("ctl.sock");
     let spawn = |config: PathBuf| {
         binary()
@@ -281,6 +321,7 @@ fn a_hundred_wall_clock_swaps_cost_no_more_misses_than_none_side_by_side() {
         replies += 1;
         std::thread::sleep(Duration::from_millis(100));
     }
+    abuse(&socket);
     let (code, swapped, stderr) = finish(with_swaps);
     assert_eq!(code, 0, "{stderr}");
     let (code, plain, stderr) = finish(without);
@@ -300,13 +341,12 @@ fn a_hundred_wall_clock_swaps_cost_no_more_misses_than_none_side_by_side() {
         .unwrap()
         .iter()
         .map(|r| {
-            (r["activated_ns"].as_u64().unwrap() - r["requested_ns"].as_u64().unwrap()) as f64
-                / 1e6
+            (r["activated_ns"].as_u64().unwrap() - r["requested_ns"].as_u64().unwrap()) as f64 / 1e6
         })
         .collect();
     delays_ms.sort_by(f64::total_cmp);
     eprintln!(
-        "misses with 100 swaps: {}, without: {}; request to active (last {}): median {:.1} ms, max {:.1} ms",
+        "misses with 100 swaps and the socket abuse: {}, undisturbed: {}; request to active (last {}): median {:.1} ms, max {:.1} ms",
         misses(&swapped),
         misses(&plain),
         delays_ms.len(),

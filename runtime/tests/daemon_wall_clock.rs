@@ -26,15 +26,9 @@ fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
     config.sim.seed = 2;
     let summary = run(&config, None, RunControl::default()).unwrap();
     assert!(!summary.virtual_time);
-    println!("{}", summary.loop_jitter);
+    println!("loop wake-up lateness {}", summary.loop_jitter);
     for t in &summary.start_lateness {
-        println!(
-            "{:10} start lateness p50 {:.1} us, p99 {:.1} us, max {:.1} us",
-            t.task,
-            t.jitter.p50_ns as f64 / 1e3,
-            t.jitter.p99_ns as f64 / 1e3,
-            t.jitter.max_ns as f64 / 1e3
-        );
+        println!("{:10} start lateness: {}", t.task, t.jitter);
     }
     for m in &summary.deadline_misses {
         println!(

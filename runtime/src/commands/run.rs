@@ -193,15 +193,9 @@ pub fn print_report(s: &RunSummary) {
     if !s.virtual_time {
         println!("start lateness per task (release -> job start):");
         for t in &s.start_lateness {
-            println!(
-                "  {:12} p50 {:.1} us, p99 {:.1} us, max {:.1} us",
-                t.task,
-                t.jitter.p50_ns as f64 / 1e3,
-                t.jitter.p99_ns as f64 / 1e3,
-                t.jitter.max_ns as f64 / 1e3
-            );
+            println!("  {:12} {}", t.task, t.jitter);
         }
-        println!("{}", s.loop_jitter);
+        println!("loop wake-up lateness {}", s.loop_jitter);
     }
     println!("longest execution per task (wall clock):");
     for t in &s.max_execution_wall {
