@@ -14,11 +14,17 @@ STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)
 CARGO_CONFIG := .cargo/config.toml
 CARGO        ?= cargo
 
-.PHONY: all setup build test demo bench fuzz check-can lint clean
+.PHONY: all setup build test demo eval bench fuzz check-can lint clean
 
 all: build
 
-setup: $(STAMP) $(CARGO_CONFIG)
+# The evaluation bench's figures draw text with this font (read at run time, no fontconfig).
+FONT         := /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf
+
+setup: $(STAMP) $(CARGO_CONFIG) $(FONT)
+
+$(FONT):
+	apt-get update -qq && apt-get install -y -qq fonts-dejavu-core
 
 # The wheel's library is libmujoco.so.$(MUJOCO_VER); the linker wants libmujoco.so beside it.
 $(STAMP):
@@ -59,6 +65,13 @@ demo: build
 	./target/release/dribble-rt check skills/packages
 	$(CARGO) run --release --quiet -p dribble-skills --example generate_packages -- out/swap --version 1 --only loco_rough
 	./target/release/dribble-rt run --config runtime/config/demo.toml
+
+# The paper's evaluation, short: 10 trials per terrain and one course run with the bundled
+# skills; results.json, report.md and figures in out/eval. Full protocol: --trials 100.
+eval: build
+	./target/release/dribble-rt eval --skills skills/packages --robot go2 --terrain all \
+	    --trials 10 --course-trials 1 --seed 1 --out out/eval
+	@echo "report: out/eval/report.md"
 
 # Real-time factor of physics plus sensors and cameras, Go2 standing on the course, pinned to
 # one core; the 2 ms physics step is printed beside the default 1 ms one.

@@ -1081,7 +1081,7 @@ fn run_loop(
             let _ = sup.request(now_ns, Mode::Running, OperatorSource::Runtime);
         }
         for r in &tick.releases {
-            let wall = Instant::now();
+            let mut wall = Instant::now();
             let job_start_ns = clock.now_ns();
             lateness.per_task[r.task].record(job_start_ns.saturating_sub(r.release_ns));
             if let Some((task, at_ns, stall_ns)) = stall_pending
@@ -1201,6 +1201,7 @@ fn run_loop(
                     && r.release_ns - origin >= (due.at_s * 1e9).round() as u64
                 {
                     next_scheduled += 1;
+                    let waited = Instant::now();
                     // Virtual time only (checked at start-up): the bench path may allocate and
                     // block; it waits for the verdict so the run stays deterministic.
                     if let Some((ticket, staged)) = scheduled_swap(swap, due, r.release_ns - origin)
@@ -1213,6 +1214,8 @@ fn run_loop(
                         // the history are settled at the same point of every run.
                         swap.wait_recorded(ticket);
                     }
+                    // The wait for the stager is the bench's, not the skill task's time.
+                    wall += waited.elapsed();
                 }
                 while let Some(staged) = swap.handle.take_ready() {
                     if let Some(slot) =

@@ -10,6 +10,8 @@ pub mod config;
 #[cfg(feature = "sim")]
 pub mod daemon;
 #[cfg(feature = "sim")]
+pub mod evaluation;
+#[cfg(feature = "sim")]
 pub mod plant;
 
 #[cfg(test)]

@@ -24,6 +24,9 @@ enum Command {
     /// Re-simulate a recorded sim run from its log and compare the logs byte for byte.
     #[cfg(feature = "sim")]
     Replay(commands::replay::ReplayArgs),
+    /// Evaluate the skills on the simulated terrains (the paper's protocol) and report.
+    #[cfg(feature = "sim")]
+    Eval(commands::eval::EvalArgs),
     /// Validate a directory of skill packages without running the robot.
     Check(commands::check::CheckArgs),
 }
@@ -37,6 +40,8 @@ fn main() -> ExitCode {
         Command::Run(args) => commands::run::run_command(args),
         #[cfg(feature = "sim")]
         Command::Replay(args) => commands::replay::run_command(args),
+        #[cfg(feature = "sim")]
+        Command::Eval(args) => commands::eval::run(args),
         Command::Check(args) => commands::check::run(args),
     };
     match result {

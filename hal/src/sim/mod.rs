@@ -33,6 +33,12 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use terrain::{Terrain, TerrainKind, TerrainParams};
 
+/// [`BallPlacement::WithinTwoMetres`]: distance from the robot's start, m (the paper's protocol
+/// places the ball within 2 m; nearer than 0.5 m it would start under the robot).
+pub const BALL_PLACEMENT_DISTANCE_M: [f64; 2] = [0.5, 2.0];
+/// [`BallPlacement::WithinTwoMetres`]: largest bearing off the robot's heading, rad (45°).
+pub const BALL_PLACEMENT_BEARING_RAD: f64 = std::f64::consts::FRAC_PI_4;
+
 /// Where the ball starts.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -563,9 +569,10 @@ fn ball_start_m(config: &SimConfig, terrain: &Terrain) -> [f64; 3] {
         BallPlacement::At(xy) => xy,
         BallPlacement::WithinTwoMetres => {
             let mut placement = NoiseSource::new(config.seed, Stream::Placement);
-            let distance = placement.uniform_in(0.5, 2.0);
+            let [near, far] = BALL_PLACEMENT_DISTANCE_M;
+            let distance = placement.uniform_in(near, far);
             let bearing =
-                placement.uniform_in(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
+                placement.uniform_in(-BALL_PLACEMENT_BEARING_RAD, BALL_PLACEMENT_BEARING_RAD);
             [
                 config.start_x_m + distance * bearing.cos(),
                 distance * bearing.sin(),

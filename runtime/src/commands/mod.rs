@@ -2,6 +2,8 @@
 
 pub mod check;
 #[cfg(feature = "sim")]
+pub mod eval;
+#[cfg(feature = "sim")]
 pub mod replay;
 #[cfg(feature = "sim")]
 pub mod run;

@@ -1,0 +1,122 @@
+//! `dribble-rt eval`: the evaluation bench (DESIGN.md §9) — trials of the daemon's control
+//! stack on the simulated terrains, in parallel, with `results.json`, a Markdown report and
+//! PNG figures in `--out` (see `dribble_runtime::evaluation`).
+
+use dribble_hal::RobotKind;
+use dribble_hal::sim::terrain::TerrainKind;
+use dribble_runtime::evaluation::report::write_outputs;
+use dribble_runtime::evaluation::{EvalConfig, run_eval};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `dribble-rt eval`.
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// Directory of skill packages.
+    #[arg(long, default_value = "skills/packages")]
+    pub skills: PathBuf,
+    /// Robot: go2 or go1.
+    #[arg(long, default_value = "go2", value_parser = super::sim::parse_robot)]
+    pub robot: RobotKind,
+    /// Terrains: `all` (flat, ramp_up, ramp_down, rough, stairs and the course) or a
+    /// comma-separated list of them.
+    #[arg(long, default_value = "all", value_parser = parse_terrains)]
+    pub terrain: TerrainList,
+    /// Trials per single terrain.
+    #[arg(long, default_value_t = 100)]
+    pub trials: usize,
+    /// Trials on the course (five tiles long, so counted apart).
+    #[arg(long, default_value_t = 1)]
+    pub course_trials: usize,
+    /// Running time allowed per 10 m tile, s.
+    #[arg(long, default_value_t = 20.0)]
+    pub time_limit: f64,
+    /// Worker threads (default: the cores available).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Seed of the whole evaluation.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory.
+    #[arg(long, default_value = "out/eval")]
+    pub out: PathBuf,
+}
+
+/// The terrains chosen on the command line.
+#[derive(Clone, Debug)]
+pub struct TerrainList(pub Vec<TerrainKind>);
+
+/// Parse `all` or a comma-separated list of terrain names for clap.
+pub fn parse_terrains(text: &str) -> Result<TerrainList, String> {
+    if text == "all" {
+        let mut all = TerrainKind::SINGLE.to_vec();
+        all.push(TerrainKind::Course);
+        return Ok(TerrainList(all));
+    }
+    text.split(',')
+        .map(|name| super::sim::parse_terrain(name.trim()))
+        .collect::<Result<Vec<_>, _>>()
+        .map(TerrainList)
+}
+
+/// Run the evaluation and write its outputs.
+pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let config = EvalConfig {
+        skills_dir: args.skills,
+        robot: args.robot,
+        terrains: args.terrain.0,
+        trials: args.trials,
+        course_trials: args.course_trials,
+        time_limit_per_tile_s: args.time_limit,
+        jobs,
+        seed: args.seed,
+    };
+    let total: usize = config.terrains.iter().map(|&t| config.trials_on(t)).sum();
+    // Hidden when stderr is not a terminal.
+    let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} trials, eta {eta}, last: {msg}",
+        )?
+        .progress_chars("=> "),
+    );
+    let run = run_eval(&config, &|record| {
+        bar.set_message(format!("{} {}", record.terrain, record.outcome.name()));
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let outputs = write_outputs(&args.out, &run.results)?;
+    for t in &run.results.terrains {
+        println!(
+            "{:10} {:3} trials: success {:5.1} % (95 % {:.1}–{:.1}); fall {}, ball lost {}, out of bounds {}, timeout {}",
+            t.terrain,
+            t.trials,
+            t.success_rate_pct,
+            t.ci95_low_pct,
+            t.ci95_high_pct,
+            t.outcomes.fall,
+            t.outcomes.ball_lost,
+            t.outcomes.out_of_bounds,
+            t.outcomes.timeout
+        );
+    }
+    println!(
+        "{} trials in {:.1} s on {} workers: {:.1} trials/min, real-time factor {:.1} ({:.0} s simulated)",
+        run.results.trials.len(),
+        run.wall_s,
+        jobs,
+        run.trials_per_minute(),
+        run.real_time_factor(),
+        run.simulated_s
+    );
+    println!(
+        "wrote {}, {}",
+        outputs.results.display(),
+        outputs.report.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,288 @@
+//! `dribble-rt eval` end to end on a small run (one trial on each terrain and on the course,
+//! 3 s per tile): the same command gives a byte-identical `results.json` whatever the number
+//! of workers, and every number of the report and the figures is one `results.json` holds.
+
+use dribble_runtime::evaluation::figures::{skill_usage_cells, success_table_cells};
+use dribble_runtime::evaluation::outcome::Outcome;
+use dribble_runtime::evaluation::{EvalResults, Z_95, wilson_interval};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dribble-eval-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Run the small evaluation into `out` with `jobs` workers.
+fn eval(out: &Path, jobs: usize) {
+    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .args(["eval", "--skills"])
+        .arg(&packages)
+        .args([
+            "--robot",
+            "go2",
+            "--terrain",
+            "all",
+            "--trials",
+            "1",
+            "--course-trials",
+            "1",
+            "--time-limit",
+            "3",
+            "--seed",
+            "7",
+            "--jobs",
+            &jobs.to_string(),
+            "--out",
+        ])
+        .arg(out)
+        .output()
+        .expect("dribble-rt runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+#[test]
+fn the_same_command_gives_identical_results_with_any_number_of_workers() {
+    let (a, b) = (scratch_dir("seed-a"), scratch_dir("seed-b"));
+    eval(&a, 2);
+    eval(&b, 1);
+    let ra = std::fs::read(a.join("results.json")).unwrap();
+    let rb = std::fs::read(b.join("results.json")).unwrap();
+    assert!(!ra.is_empty());
+    assert!(
+        ra == rb,
+        "results.json differs between two runs of one seed"
+    );
+    // The report is made from results.json alone, so it is identical too.
+    assert_eq!(
+        std::fs::read(a.join("report.md")).unwrap(),
+        std::fs::read(b.join("report.md")).unwrap()
+    );
+}
+
+/// The numeric tokens of a text: runs of `[0-9A-Za-z_.]` starting with a digit (with a `-`
+/// sign when one stands right before them after a non-word character), trailing dots cut.
+fn numbers(text: &str) -> Vec<f64> {
+    let chars: Vec<char> = text.chars().collect();
+    let word = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '.';
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < chars.len() {
+        if !word(chars[i]) {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        while i < chars.len() && word(chars[i]) {
+            i += 1;
+        }
+        let token: String = chars[start..i].iter().collect();
+        let token = token.trim_end_matches('.');
+        if !token.starts_with(|c: char| c.is_ascii_digit()) {
+            continue;
+        }
+        let Ok(value) = token.parse::<f64>() else {
+            continue;
+        };
+        let signed =
+            start >= 1 && chars[start - 1] == '-' && (start < 2 || !word(chars[start - 2]));
+        out.push(if signed { -value } else { value });
+    }
+    out
+}
+
+/// The cells of the Markdown table row starting with `| {first} |`.
+fn row<'a>(md: &'a str, first: &str) -> Vec<&'a str> {
+    let prefix = format!("| {first} |");
+    let line = md
+        .lines()
+        .find(|l| l.starts_with(&prefix))
+        .unwrap_or_else(|| panic!("no row '{first}' in the report"));
+    line.trim_matches('|').split('|').map(str::trim).collect()
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
+    let be = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+    // A drawn figure compresses to well over a blank page's few hundred bytes.
+    assert!(
+        bytes.len() > 10_000,
+        "{}: {} bytes",
+        path.display(),
+        bytes.len()
+    );
+    (be(16), be(20))
+}
+
+#[test]
+fn every_number_of_the_report_and_the_figures_is_in_results_json() {
+    let out = scratch_dir("report");
+    eval(&out, 2);
+    let text = std::fs::read_to_string(out.join("results.json")).unwrap();
+    let json: Value = serde_json::from_str(&text).unwrap();
+    let results: EvalResults = serde_json::from_str(&text).unwrap();
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+
+    // Every number in the report is one results.json holds.
+    let known = numbers(&text);
+    let stated = numbers(&md);
+    // Protocol, tables and causes: dozens of numbers.
+    assert!(stated.len() > 80, "{} numbers in the report", stated.len());
+    for n in stated {
+        assert!(
+            known.contains(&n),
+            "report number {n} is not in results.json"
+        );
+    }
+
+    // The tables, cell by cell, against the raw JSON.
+    let terrains = json["terrains"].as_array().unwrap();
+    assert_eq!(terrains.len(), 6);
+    let rates = row(&md, "success %");
+    let intervals = row(&md, "95 % interval");
+    let trials = row(&md, "trials");
+    for (k, t) in terrains.iter().enumerate() {
+        let num = |key: &str| t[key].as_f64().unwrap();
+        assert_eq!(
+            rates[k + 1].parse::<f64>().unwrap(),
+            num("success_rate_pct")
+        );
+        assert_eq!(
+            intervals[k + 1],
+            format!("{}–{}", num("ci95_low_pct"), num("ci95_high_pct"))
+        );
+        assert_eq!(trials[k + 1].parse::<f64>().unwrap(), num("trials"));
+        let name = t["terrain"].as_str().unwrap();
+        let outcomes = row(&md, name);
+        // | terrain | boundary | limit | 5 outcomes | mean time | mean distance |
+        assert_eq!(outcomes[1].parse::<f64>().unwrap(), num("boundary_x_m"));
+        assert_eq!(outcomes[2].parse::<f64>().unwrap(), num("time_limit_s"));
+        for (j, o) in Outcome::ALL.iter().enumerate() {
+            assert_eq!(
+                outcomes[3 + j].parse::<u64>().unwrap(),
+                t["outcomes"][o.name()].as_u64().unwrap()
+            );
+        }
+        assert_eq!(outcomes[8].parse::<f64>().unwrap(), num("mean_time_s"));
+        assert_eq!(outcomes[9].parse::<f64>().unwrap(), num("mean_distance_m"));
+        // The success rate and its interval follow from the counts.
+        let n = t["trials"].as_u64().unwrap() as usize;
+        let s = t["outcomes"]["success"].as_u64().unwrap() as usize;
+        let (lo, hi) = wilson_interval(s, n, Z_95);
+        assert_eq!(num("ci95_low_pct"), (lo * 1000.0).round() / 10.0);
+        assert_eq!(num("ci95_high_pct"), (hi * 1000.0).round() / 10.0);
+        let counted: u64 = Outcome::ALL
+            .iter()
+            .map(|o| t["outcomes"][o.name()].as_u64().unwrap())
+            .sum();
+        assert_eq!(counted as usize, n);
+        // Heat-map row: the report's cells and the figure's cells are the JSON fractions.
+        let heat = &t["heat_map"];
+        let fractions: Vec<f64> = heat["fractions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f.as_f64().unwrap())
+            .collect();
+        let usage = md
+            .lines()
+            .filter(|l| l.starts_with(&format!("| {name} |")))
+            .nth(1)
+            .expect("a skill-usage row");
+        let cells: Vec<f64> = usage
+            .trim_matches('|')
+            .split('|')
+            .skip(3)
+            .map(|c| c.trim().parse().unwrap())
+            .collect();
+        assert_eq!(cells, fractions);
+        assert_eq!(skill_usage_cells(&results)[k], fractions);
+        let steps: u64 = heat["counts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_u64().unwrap())
+            .sum();
+        assert_eq!(steps, heat["steps"].as_u64().unwrap());
+    }
+    // The success-table figure shows the report's table.
+    let cells = success_table_cells(&results);
+    assert_eq!(cells[1], rates);
+    assert_eq!(cells[2], intervals);
+    assert_eq!(cells[3], trials);
+
+    // Trials: one record per trial, outcomes and skill steps consistent with the summaries.
+    let records = json["trials"].as_array().unwrap();
+    assert_eq!(records.len(), 6);
+    for r in records {
+        let outcome = r["outcome"].as_str().unwrap();
+        assert!(
+            Outcome::ALL.iter().any(|o| o.name() == outcome),
+            "{outcome}"
+        );
+        assert_eq!(r["skill_steps"].as_array().unwrap().len(), 4);
+        // Running time never exceeds the terrain's limit (3 s per tile).
+        let limit = if r["terrain"] == "course" { 15.0 } else { 3.0 };
+        assert!(r["time_s"].as_f64().unwrap() <= limit + 1e-9, "{r}");
+    }
+    // The course trace covers Running every 0.1 s up to the decision.
+    let course = results.course.as_ref().expect("the course was run");
+    let decided = results
+        .trials
+        .iter()
+        .find(|t| t.terrain == "course")
+        .unwrap();
+    let expected = (decided.time_s / 0.1).floor() as usize + 1;
+    assert!(
+        course.points.len().abs_diff(expected) <= 1,
+        "{} points for {} s",
+        course.points.len(),
+        decided.time_s
+    );
+    assert_eq!(course.tiles.len(), 5);
+
+    // The figures exist, are PNGs of the sizes drawn and are linked from the report.
+    for (file, size) in [
+        ("success_table.png", (190 + 200 * 6, 70 + 4 * 44 + 20)),
+        ("skill_usage.png", (240 + 150 * 4, 90 + 56 * 6 + 50)),
+        ("course.png", (1400, 900)),
+    ] {
+        assert_eq!(png_size(&out.join(file)), size, "{file}");
+        assert!(md.contains(&format!("]({file})")), "{file} not linked");
+    }
+}
+
+#[test]
+fn bad_arguments_fail_clearly_before_any_trial() {
+    let out = scratch_dir("bad");
+    let run = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+            .arg("eval")
+            .args(args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "{args:?} succeeded");
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let missing = run(&["--skills", "/nonexistent/skills"]);
+    assert!(missing.contains("/nonexistent/skills"), "{missing}");
+    let terrain = run(&["--terrain", "flat,moon"]);
+    assert!(terrain.contains("unknown terrain 'moon'"), "{terrain}");
+    let trials = run(&["--terrain", "flat", "--trials", "0"]);
+    assert!(
+        trials.contains("trials: must be ≥ 1 to run flat"),
+        "{trials}"
+    );
+    // Nothing was written.
+    assert!(!out.join("results.json").exists());
+}
