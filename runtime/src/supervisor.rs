@@ -427,11 +427,14 @@ impl Supervisor {
             self.last_state = Some(*state);
         }
         let now_ns = input.now_ns;
+        // Passive: zero gains and feed-forward (no torque), and position targets at the default
+        // pose rather than 0, so even a limp command's targets lie within the joint limits.
+        let passive = LowCommand::hold(self.spec.default_position_rad, 0.0, 0.0);
         let Some(state) = self.last_state else {
-            return LowCommand::PASSIVE;
+            return passive;
         };
         match self.mode {
-            Mode::Passive => LowCommand::PASSIVE,
+            Mode::Passive => passive,
             Mode::Damping => damping_command(&self.spec, &state),
             Mode::StandUp => {
                 let stand = *self.stand_up.get_or_insert_with(|| {

@@ -69,16 +69,14 @@ fn a_wild_action_never_leaves_the_position_limits_or_the_torque_bound() {
         }
         let tau = fixtures::commanded_torque(r);
         if r.mode == PASSIVE {
-            // Passive writes `LowCommand::PASSIVE`: zero gains and feed-forward, so no torque
-            // whatever its (all-zero, for the calves outside the limits) position targets.
+            // Passive: zero gains and feed-forward (no torque), targets at the default pose.
             assert_eq!(
                 r.command,
-                LowCommand::PASSIVE,
+                LowCommand::hold(GO2.default_position_rad, 0.0, 0.0),
                 "record at {} ns",
                 r.stamp_ns
             );
             passive_periods += 1;
-            continue;
         }
         for (j, &tau_j) in tau.iter().enumerate() {
             let q_des = r.command.position_rad[j];
