@@ -108,8 +108,7 @@ fn sigterm_damps_flushes_the_log_and_exits_zero() {
             "--terrain",
             "flat",
             "--duration",
-            "60",
-            "--realtime",
+            "1000",
             "--force",
             "--json",
         ])
@@ -121,9 +120,10 @@ fn sigterm_damps_flushes_the_log_and_exits_zero() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // The socket appears when the loop is about to start; 3 s later the robot stands.
+    // In virtual time (so no host stall can damp the robot first): the socket appears when the
+    // loop is about to start; 2 s of wall time later the robot has long been standing.
     wait_for(&socket, Duration::from_secs(60));
-    std::thread::sleep(Duration::from_secs(3));
+    std::thread::sleep(Duration::from_secs(2));
     let rc = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
     assert_eq!(rc, 0);
     let (code, summary, stderr) = finish(child);
@@ -132,13 +132,13 @@ fn sigterm_damps_flushes_the_log_and_exits_zero() {
     let last = summary["transitions"].as_array().unwrap().last().unwrap();
     assert_eq!(last["to"], "Damping");
     assert_eq!(last["cause"], "operator (Signal)");
-    // Damping for stop_damping_s (0.5 s) after the signal, then the end: well before 60 s (a
-    // host stall at the end can carry the last tick a little further on the wall clock).
+    // Damping for exactly stop_damping_s (0.5 s) after the signal, then the end, long before
+    // the 1000 s the run was given.
     let simulated_s = summary["simulated_s"].as_f64().unwrap();
     let damped_at = last["time_s"].as_f64().unwrap();
-    let damping_s = simulated_s - damped_at;
-    assert!((0.498..0.6).contains(&damping_s), "{damping_s} s: {summary:#}");
-    assert!(simulated_s < 30.0, "{simulated_s}");
+    assert!(damped_at > 3.0, "{summary:#}");
+    assert!((simulated_s - damped_at - 0.5).abs() < 1e-9, "{summary:#}");
+    assert!(simulated_s < 1000.0, "{simulated_s}");
     // The log is complete: every record written, none dropped, Damping at the end.
     let written = summary["telemetry_records_written"].as_u64().unwrap();
     assert_eq!(summary["telemetry_records_dropped"], 0);
