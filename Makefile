@@ -63,7 +63,7 @@ test: setup
 # second version of the active skill, then 30 s on the course with a live swap at 15 s.
 demo: build
 	./target/release/dribble-rt check skills/packages
-	$(CARGO) run --release --quiet -p dribble-skills --example generate_packages -- out/swap --version 1 --only loco_rough
+	./target/release/dribble-rt placeholders out/swap --version 1 --only loco_rough
 	./target/release/dribble-rt run --config runtime/config/demo.toml
 
 # The paper's evaluation, short: 10 trials per terrain and one course run with the bundled

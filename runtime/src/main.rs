@@ -27,6 +27,8 @@ enum Command {
     /// Evaluate the skills on the simulated terrains (the paper's protocol) and report.
     #[cfg(feature = "sim")]
     Eval(commands::eval::EvalArgs),
+    /// Write the bundled placeholder skill packages, or another version of them.
+    Placeholders(commands::placeholders::PlaceholdersArgs),
     /// Validate a directory of skill packages without running the robot.
     Check(commands::check::CheckArgs),
 }
@@ -42,6 +44,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => commands::replay::run_command(args),
         #[cfg(feature = "sim")]
         Command::Eval(args) => commands::eval::run(args),
+        Command::Placeholders(args) => commands::placeholders::run(args),
         Command::Check(args) => commands::check::run(args),
     };
     match result {

@@ -376,7 +376,7 @@ fn bundled_packages_are_reproducible_and_load_together() {
                 .unwrap_or_else(|_| panic!("{} is not generated", path.display()));
             assert!(
                 std::fs::read(&path).unwrap() == regenerated,
-                "{} differs from the generator: rerun generate_packages",
+                "{} differs from the generator: rerun `dribble-rt placeholders skills/packages`",
                 path.display()
             );
         }

@@ -3,6 +3,7 @@
 pub mod check;
 #[cfg(feature = "sim")]
 pub mod eval;
+pub mod placeholders;
 #[cfg(feature = "sim")]
 pub mod replay;
 #[cfg(feature = "sim")]
