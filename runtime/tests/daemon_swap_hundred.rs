@@ -150,17 +150,14 @@ fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
     let live_growth = live_at(100) - live_at(10);
     eprintln!("live heap growth from swap 10 to 100: {live_growth:+} bytes");
     assert!(live_growth.abs() < 64 << 10, "a leak: {live_growth} bytes");
-    // The level around swap 10 and around swap 100: medians of ten samples each, since the
-    // allocator's arenas move a sample by a MiB or two either way.
-    let median = |ks: std::ops::RangeInclusive<u64>| {
-        let mut v: Vec<u64> = ks.map(settled).collect();
-        v.sort_unstable();
-        v[v.len() / 2]
-    };
-    let (m10, m100) = (median(10..=19), median(91..=100));
+    // The level around swap 10 and around swap 100: the lowest of ten samples each — the
+    // allocator's arenas lift single samples by a MiB or two (a candidate's load buffers not yet
+    // returned), never lower them below what the process really holds.
+    let level = |ks: std::ops::RangeInclusive<u64>| ks.map(settled).min().unwrap();
+    let (m10, m100) = (level(10..=19), level(91..=100));
     let growth = m100 as i64 - m10 as i64;
     eprintln!(
-        "resident memory (median of 10 samples): {:.3} MiB at swaps 10-19, {:.3} MiB at swaps 91-100 ({:+.3} MiB)",
+        "resident memory (lowest of 10 samples): {:.3} MiB at swaps 10-19, {:.3} MiB at swaps 91-100 ({:+.3} MiB)",
         m10 as f64 / 1048576.0,
         m100 as f64 / 1048576.0,
         growth as f64 / 1048576.0
