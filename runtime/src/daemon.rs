@@ -285,8 +285,9 @@ pub struct RunSummary {
     pub start_lateness: Vec<TaskJitter>,
     /// Longest wall-clock execution per task during the run, ns.
     pub max_execution_wall: Vec<TaskTime>,
-    /// Real-time hygiene on the wall clock: what was applied, or the warning why not.
-    pub hygiene: Vec<String>,
+    /// Real-time hygiene steps that could not be applied on the wall clock, with why (empty
+    /// when all were, and in virtual time).
+    pub hygiene_warnings: Vec<String>,
     /// Where the simulated robot ended up (sim-backed backends only).
     pub ground_truth: Option<GroundTruth>,
     /// Skill swaps activated.
@@ -886,15 +887,15 @@ pub fn run(
     // otherwise), is pinned to `cpu` when configured, and goes back to time sharing afterwards
     // (the pinning stays: the thread is the caller's). Memory locking is process-wide and
     // left to the daemon binary.
-    let hygiene = if backend.virtual_time {
+    let hygiene_warnings: Vec<String> = if backend.virtual_time {
         Vec::new()
     } else {
         let fifo = crate::realtime::fifo_priority_for_rank(0);
-        let mut steps = vec![crate::realtime::set_current_thread_fifo(fifo).to_string()];
-        if let Some(cpu) = config.cpu {
-            steps.push(crate::realtime::pin_current_thread(cpu).to_string());
-        }
-        steps
+        std::iter::once(crate::realtime::set_current_thread_fifo(fifo))
+            .chain(config.cpu.map(crate::realtime::pin_current_thread))
+            .filter(|step| !step.applied())
+            .map(|step| step.to_string())
+            .collect()
     };
     let mut lateness = TaskLateness {
         per_task: (0..tasks.len()).map(|_| JitterHistogram::new()).collect(),
@@ -927,7 +928,7 @@ pub fn run(
     summary.ground_truth = ground_truth;
     summary.virtual_time = backend.virtual_time;
     summary.swaps = swap.finish();
-    summary.hygiene = hygiene;
+    summary.hygiene_warnings = hygiene_warnings;
     summary.start_lateness = tasks
         .iter()
         .zip(&lateness.per_task)
@@ -1157,22 +1158,25 @@ fn run_loop(
                     ring_overflow += 1;
                 }
                 let _ = ring.push_back(record);
-                let mut status = StatusSnapshot {
-                    time_ns: elapsed_ns,
-                    mode,
-                    last_fault_code: record.fault,
-                    active_skill: record.skill,
-                    user_command: UserCommand::from_array(user_command),
-                    skill_switches: switches,
-                    telemetry_dropped: tx.dropped() + ring_overflow,
-                    ..StatusSnapshot::EMPTY
-                };
-                status.set_tasks(&sched);
-                if let Some(port) = port.as_deref_mut() {
-                    port.publish_status(&status);
-                }
-                if let Some(consume) = control.status.as_mut() {
-                    consume(&status);
+                // The status is built only when someone takes it.
+                if port.is_some() || control.status.is_some() {
+                    let mut status = StatusSnapshot {
+                        time_ns: elapsed_ns,
+                        mode,
+                        last_fault_code: record.fault,
+                        active_skill: record.skill,
+                        user_command: UserCommand::from_array(user_command),
+                        skill_switches: switches,
+                        telemetry_dropped: tx.dropped() + ring_overflow,
+                        ..StatusSnapshot::EMPTY
+                    };
+                    status.set_tasks(&sched);
+                    if let Some(port) = port.as_deref_mut() {
+                        port.publish_status(&status);
+                    }
+                    if let Some(consume) = control.status.as_mut() {
+                        consume(&status);
+                    }
                 }
             } else if r.task == est_task {
                 let snapshot = io_cell.read(r.release_ns);
@@ -1438,7 +1442,7 @@ fn run_loop(
                 ns: wall_max[i],
             })
             .collect(),
-        hygiene: Vec::new(),
+        hygiene_warnings: Vec::new(),
         ground_truth: None,
         swaps_activated,
         swaps: Vec::new(),

@@ -396,7 +396,6 @@ struct LcmPlant {
     hal: LcmHal,
     bridge: Option<BridgeHandle<SimRobot>>,
     bridge_stops_at_ns: Option<u64>,
-    origin_ns: Option<u64>,
 }
 
 fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
@@ -434,7 +433,6 @@ fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
             hal,
             bridge,
             bridge_stops_at_ns: config.lcm.bridge_stops_at_s.map(|s| (s * 1e9) as u64),
-            origin_ns: None,
         }),
         clock: Box::new(MonotonicClock),
         virtual_time: false,
@@ -445,9 +443,8 @@ delegate_hal!(LcmPlant);
 
 impl Plant for LcmPlant {
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
-        let origin = *self.origin_ns.get_or_insert(view.now_ns);
         if let (Some(bridge), Some(at_ns)) = (&self.bridge, self.bridge_stops_at_ns)
-            && view.now_ns - origin >= at_ns
+            && view.now_ns >= at_ns
         {
             bridge.set_publishing(false);
             self.bridge_stops_at_ns = None;

@@ -324,14 +324,19 @@ pub struct LogHeader {
 }
 
 impl LogHeader {
-    /// The fixed header followed by the run description (truncated to
-    /// [`MAX_DESCRIPTION_LEN`] bytes at a character boundary).
-    fn encode(&self) -> Vec<u8> {
+    /// The run description as written: at most [`MAX_DESCRIPTION_LEN`] bytes, cut at a
+    /// character boundary.
+    fn description_bytes(&self) -> &[u8] {
         let mut end = self.run_description.len().min(MAX_DESCRIPTION_LEN);
         while !self.run_description.is_char_boundary(end) {
             end -= 1;
         }
-        let description = &self.run_description.as_bytes()[..end];
+        &self.run_description.as_bytes()[..end]
+    }
+
+    /// The fixed header followed by the run description.
+    fn encode(&self) -> Vec<u8> {
+        let description = self.description_bytes();
         let mut out = vec![0u8; HEADER_SIZE];
         out[0..8].copy_from_slice(&MAGIC);
         out[8..12].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
@@ -345,7 +350,7 @@ impl LogHeader {
 
     /// Bytes before the first record.
     pub fn encoded_len(&self) -> usize {
-        HEADER_SIZE + self.run_description.len().min(MAX_DESCRIPTION_LEN)
+        HEADER_SIZE + self.description_bytes().len()
     }
 }
 

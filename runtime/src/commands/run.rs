@@ -124,7 +124,7 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
             ..RunControl::default()
         },
     )?;
-    for warning in summary.hygiene.iter().filter(|h| *h != "applied") {
+    for warning in &summary.hygiene_warnings {
         eprintln!("dribble-rt: warning: {warning}");
     }
     if args.json {
