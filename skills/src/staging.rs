@@ -827,6 +827,7 @@ impl Stager {
         let (ready_tx, ready_rx): (Vec<_>, Vec<_>) = (0..handles)
             .map(|_| mpsc::sync_channel(READY_CAPACITY))
             .unzip();
+        fix_mmap_threshold();
         let (retired_tx, retired_rx) = mpsc::sync_channel(RETIRE_CAPACITY);
         let reaper_history = history.clone();
         let reaper_contracts = Arc::clone(&contracts);
@@ -1080,6 +1081,19 @@ impl StagerWorker {
                 self.reject(ticket, "the real-time side has gone".into())
             }
         }
+    }
+}
+
+/// Keep glibc's mmap threshold at its default of 128 KiB instead of letting it rise after a
+/// large buffer is freed: a model's weights and plans (hundreds of KiB each) then always live in
+/// their own mappings, which go back to the OS whole when a replaced version is dropped, so
+/// swapping versions over and over does not fragment the heap. Process-wide; real-time paths
+/// make no allocations, and tract's per-call buffers for these models are far below it.
+fn fix_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes an allocator tunable; any value is valid.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024);
     }
 }
 
