@@ -217,6 +217,7 @@
 //! and 3.46 / 3.56 µs; the confirmation test is one 2 × 2 eigenvalue per accepted update).
 
 pub mod ball_filter;
+pub mod body;
 pub mod chi_square;
 pub mod estimator;
 pub mod evaluation;
@@ -224,6 +225,7 @@ pub mod frames;
 pub mod range;
 
 pub use ball_filter::{BallFilter, BallFilterConfig, FilterCounters, Track};
+pub use body::{BodyEstimate, BodyEstimator, BodyEstimatorConfig};
 pub use estimator::{
     BallEstimate, BallEstimator, BallEstimatorConfig, ConfigError, EstimatorCounters, RobotMotion,
 };

@@ -1,0 +1,258 @@
+//! A stand-in for the Go2's motion controller side of `rt/lowcmd` / `rt/lowstate`, for tests
+//! and the bench: like the LCM bridge emulator (`dribble_hal::lcm::BridgeEmulator`), for any
+//! [`SimulatedRobot`] (the MuJoCo robot in the daemon's bench).
+//!
+//! Every tick (500 Hz) it takes the newest `LowCmd_` whose CRC matches (others are counted and
+//! ignored, as the assumption is that the robot does), applies it with no timeout, advances the
+//! robot and publishes a `LowState_` with the CRC filled in. Until the first command it holds the
+//! pose it measured first with kp 20 / kd 0.5. Foot contacts are published as a raw
+//! `foot_force` of [`CONTACT_FOOT_FORCE`] (0 otherwise), the remote as its 40-byte block.
+
+use crate::convert::{lowcmd_to_command, remote_to_block, state_to_lowstate};
+use crate::dds::{
+    DdsConfig, LOWCMD_TOPIC, LOWSTATE_TOPIC, LowCmdReader, LowStateWriter, UnitreeAdapter,
+    participant, reader_qos, topic, writer_qos,
+};
+use crate::hal::UnitreeError;
+use crate::messages::{LowCmd, LowState as RawState, Message, REMOTE_LEN};
+use dribble_hal::SimulatedRobot;
+use dribble_hal::lcm::{HOLD_KD_NM_S_RAD, HOLD_KP_NM_RAD, monotonic_ns};
+use dribble_hal::{LowCommand, RemoteInput};
+use rustdds::DomainParticipant;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Raw `foot_force` of a foot in contact.
+pub const CONTACT_FOOT_FORCE: i16 = 300;
+/// The emulator's tick rate (the SDK examples' 2 ms loop).
+pub const EMULATOR_RATE_HZ: u32 = 500;
+/// SCHED_FIFO priority of the emulator thread when permitted (as the LCM bridge emulator's).
+const EMULATOR_FIFO_PRIORITY: i32 = 60;
+
+/// What the emulator received.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EmulatorStats {
+    /// Commands applied.
+    pub commands: u64,
+    /// Commands with a wrong CRC (ignored).
+    pub crc_errors: u64,
+    /// Samples that did not decode.
+    pub malformed: u64,
+}
+
+/// The emulated robot side.
+pub struct Emulator<R> {
+    robot: R,
+    reader: LowCmdReader,
+    writer: LowStateWriter,
+    command: Option<LowCommand>,
+    hold: Option<LowCommand>,
+    remote: [u8; REMOTE_LEN],
+    last_command: Option<LowCmd>,
+    stats: EmulatorStats,
+    _participant: DomainParticipant,
+}
+
+impl<R: SimulatedRobot> Emulator<R> {
+    /// An emulator for `robot` in `dds`'s domain.
+    pub fn new(robot: R, dds: &DdsConfig) -> Result<Self, UnitreeError> {
+        let dds_error = |what: &str| {
+            let what = what.to_string();
+            move |e: rustdds::dds::CreateError| UnitreeError::Dds(format!("{what}: {e}"))
+        };
+        let participant = participant(dds).map_err(dds_error("participant"))?;
+        let cmd_topic = topic::<LowCmd>(&participant, LOWCMD_TOPIC).map_err(dds_error(LOWCMD_TOPIC))?;
+        let state_topic =
+            topic::<RawState>(&participant, LOWSTATE_TOPIC).map_err(dds_error(LOWSTATE_TOPIC))?;
+        let reader = participant
+            .create_subscriber(&reader_qos())
+            .and_then(|s| s.create_datareader_no_key::<LowCmd, UnitreeAdapter<LowCmd>>(&cmd_topic, None))
+            .map_err(dds_error("LowCmd_ reader"))?;
+        let writer = participant
+            .create_publisher(&writer_qos())
+            .and_then(|p| {
+                p.create_datawriter_no_key::<RawState, UnitreeAdapter<RawState>>(&state_topic, None)
+            })
+            .map_err(dds_error("LowState_ writer"))?;
+        Ok(Self {
+            robot,
+            reader,
+            writer,
+            command: None,
+            hold: None,
+            remote: [0; REMOTE_LEN],
+            last_command: None,
+            stats: EmulatorStats::default(),
+            _participant: participant,
+        })
+    }
+
+    /// The robot model.
+    pub fn robot(&self) -> &R {
+        &self.robot
+    }
+
+    /// What was received so far.
+    pub fn stats(&self) -> EmulatorStats {
+        self.stats
+    }
+
+    /// The last `LowCmd_` applied, as received.
+    pub fn last_command(&self) -> Option<LowCmd> {
+        self.last_command
+    }
+
+    /// Set the remote-controller input published in `wireless_remote`.
+    pub fn set_remote(&mut self, remote: &RemoteInput) {
+        self.remote = remote_to_block(remote);
+    }
+
+    /// One tick at model time `t_ns`: take the newest valid command, apply it (or hold the first
+    /// pose), advance the model, and publish the state when `publish` is set.
+    pub fn tick(&mut self, t_ns: u64, publish: bool) {
+        self.drain_commands();
+        let command = match self.command {
+            Some(c) => c,
+            None => *self.hold.get_or_insert_with(|| {
+                LowCommand::hold(
+                    self.robot.state().joint_position_rad,
+                    HOLD_KP_NM_RAD,
+                    HOLD_KD_NM_S_RAD,
+                )
+            }),
+        };
+        self.robot.apply(&command);
+        self.robot.step_to(t_ns);
+        if publish {
+            let state = self.robot.state();
+            let force = state.foot_contact.map_or([0; 4], |c| {
+                c.map(|on| if on { CONTACT_FOOT_FORCE } else { 0 })
+            });
+            let raw = state_to_lowstate(&state, force, &self.remote, (t_ns / 1_000_000) as u32);
+            // A full send queue loses this state, as UDP would; the next tick sends another.
+            let _ = self.writer.write(raw, None);
+        }
+    }
+
+    fn drain_commands(&mut self) {
+        for _ in 0..256 {
+            match self.reader.take_next_sample() {
+                Ok(Some(sample)) => {
+                    let cmd = sample.into_value();
+                    if cmd.crc_ok() {
+                        self.command = Some(lowcmd_to_command(&cmd));
+                        self.last_command = Some(cmd);
+                        self.stats.commands += 1;
+                    } else {
+                        self.stats.crc_errors += 1;
+                    }
+                }
+                Ok(None) => break,
+                Err(_) => self.stats.malformed += 1,
+            }
+        }
+    }
+}
+
+/// Shared between a running emulator thread and its handle.
+struct Control {
+    stop: AtomicBool,
+    publishing: AtomicBool,
+    ticks: AtomicU64,
+    remote: Mutex<Option<RemoteInput>>,
+}
+
+/// An emulator running on its own thread at [`EMULATOR_RATE_HZ`], in real time.
+pub struct EmulatorHandle<R> {
+    control: Arc<Control>,
+    thread: Option<JoinHandle<Emulator<R>>>,
+}
+
+impl<R: SimulatedRobot + Send + 'static> Emulator<R> {
+    /// Run on a thread, ticking every 2 ms with model time = time since start.
+    pub fn spawn(self) -> Result<EmulatorHandle<R>, UnitreeError> {
+        let control = Arc::new(Control {
+            stop: AtomicBool::new(false),
+            publishing: AtomicBool::new(true),
+            ticks: AtomicU64::new(0),
+            remote: Mutex::new(None),
+        });
+        let shared = Arc::clone(&control);
+        let mut emulator = self;
+        let thread = std::thread::Builder::new()
+            .name("unitree-emulator".into())
+            .spawn(move || {
+                let param = libc::sched_param {
+                    sched_priority: EMULATOR_FIFO_PRIORITY,
+                };
+                // SAFETY: `param` is a valid sched_param; pid 0 is this thread. Without the
+                // permission the thread runs at normal priority.
+                let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+                let period_ns = 1_000_000_000 / u64::from(EMULATOR_RATE_HZ);
+                let start = monotonic_ns();
+                let mut next = start;
+                while !shared.stop.load(Ordering::Relaxed) {
+                    let remote = shared
+                        .remote
+                        .lock()
+                        .unwrap_or_else(PoisonError::into_inner)
+                        .take();
+                    if let Some(remote) = remote {
+                        emulator.set_remote(&remote);
+                    }
+                    emulator.tick(next - start, shared.publishing.load(Ordering::Relaxed));
+                    shared.ticks.fetch_add(1, Ordering::Relaxed);
+                    next += period_ns;
+                    let now = monotonic_ns();
+                    if next > now {
+                        std::thread::sleep(Duration::from_nanos(next - now));
+                    } else {
+                        next = now;
+                    }
+                }
+                emulator
+            })?;
+        Ok(EmulatorHandle {
+            control,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl<R> EmulatorHandle<R> {
+    /// Stop or resume publishing state (the model keeps running): the dead-link bench.
+    pub fn set_publishing(&self, on: bool) {
+        self.control.publishing.store(on, Ordering::Relaxed);
+    }
+
+    /// Publish `remote` from the next tick on.
+    pub fn set_remote(&self, remote: RemoteInput) {
+        *self
+            .control
+            .remote
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner) = Some(remote);
+    }
+
+    /// Ticks run so far.
+    pub fn ticks(&self) -> u64 {
+        self.control.ticks.load(Ordering::Relaxed)
+    }
+
+    /// Stop the thread and return the emulator; `None` if its thread panicked.
+    pub fn stop(mut self) -> Option<Emulator<R>> {
+        self.control.stop.store(true, Ordering::Relaxed);
+        self.thread.take().and_then(|t| t.join().ok())
+    }
+}
+
+impl<R> Drop for EmulatorHandle<R> {
+    fn drop(&mut self) {
+        self.control.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
