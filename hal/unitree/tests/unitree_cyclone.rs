@@ -1,0 +1,172 @@
+//! Interoperability with Cyclone DDS, the Go2's middleware: a peer written with the PyPI
+//! `cyclonedds` package (`tests/peer/`, the `unitree_go` types declared in Python, its own C
+//! layout and CRC) on the loopback interface with multicast off. The peer reads the LowCmd_
+//! the backend writes (fields and CRC checked on its side) and publishes LowState_ samples the
+//! backend must decode exactly; one with a wrong CRC and one with a NaN are counted and ignored.
+
+use dribble_hal::robot::GO2;
+use dribble_hal::types::button;
+use dribble_hal::{Hal, LowCommand, LowState};
+use dribble_hal_unitree::{DdsConfig, UnitreeHal, UnitreeHalConfig};
+use serde_json::{Value, json};
+use std::io::{BufRead, BufReader, Write};
+use std::net::{IpAddr, Ipv4Addr};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Cyclone DDS pinned to 127.0.0.1, no multicast, unicast discovery of peers on 127.0.0.1.
+const CYCLONE_LOOPBACK: &str = "<CycloneDDS><Domain id=\"any\"><General>\
+    <Interfaces><NetworkInterface address=\"127.0.0.1\"/></Interfaces>\
+    <AllowMulticast>false</AllowMulticast></General><Discovery>\
+    <ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>20</MaxAutoParticipantIndex>\
+    <Peers><Peer address=\"127.0.0.1\"/></Peers></Discovery></Domain></CycloneDDS>";
+
+fn python() -> String {
+    std::env::var("DRIBBLE_PYTHON").unwrap_or_else(|_| {
+        panic!("DRIBBLE_PYTHON is not set: run `make setup` (it installs cyclonedds into .venv)")
+    })
+}
+
+/// A state with values exact in f32, so the decode can be compared bit for bit.
+fn state_spec(tick: u32, crc: &str, q0: Value) -> Value {
+    let motors: Vec<Value> = (0..12)
+        .map(|j| {
+            let q = if j == 0 {
+                q0.clone()
+            } else {
+                json!(f64::from(j) / 16.0 - 0.5)
+            };
+            json!({"q": q, "dq": f64::from(j) / 32.0, "tau_est": -f64::from(j) / 8.0})
+        })
+        .collect();
+    let mut remote = vec![0u8; 40];
+    remote[2..4].copy_from_slice(&(button::L2 | button::A).to_le_bytes());
+    remote[4..8].copy_from_slice(&0.25f32.to_le_bytes());
+    remote[20..24].copy_from_slice(&(-0.5f32).to_le_bytes());
+    json!({
+        "motors": motors,
+        "quaternion": [0.6, 0.0, 0.0, 0.8],
+        "gyroscope": [0.125, -0.25, 0.5],
+        "accelerometer": [0.0, 0.5, 9.75],
+        "foot_force": [300, 5, 300, -1],
+        "tick": tick,
+        "wireless_remote": remote,
+        "crc": crc,
+    })
+}
+
+fn check_state(s: &LowState) {
+    for j in 0..12 {
+        let q = if j == 0 { 0.75 } else { j as f64 / 16.0 - 0.5 };
+        assert_eq!(s.joint_position_rad[j], q, "joint {j}");
+        assert_eq!(s.joint_velocity_rad_s[j], j as f64 / 32.0);
+        assert_eq!(s.joint_torque_estimate_nm[j], -(j as f64) / 8.0);
+    }
+    let q = s.imu.quaternion_wxyz;
+    let expect = [0.6f32, 0.0, 0.0, 0.8];
+    for k in 0..4 {
+        assert!((q[k] - f64::from(expect[k])).abs() < 1e-6, "{q:?}");
+    }
+    assert_eq!(s.imu.gyro_rad_s, [0.125, -0.25, 0.5]);
+    assert_eq!(s.imu.accel_m_s2, [0.0, 0.5, 9.75]);
+    assert_eq!(s.foot_contact, Some([true, false, true, false]));
+}
+
+#[test]
+fn cyclone_peer_reads_our_lowcmd_and_we_decode_its_lowstate() {
+    let domain = 91;
+    let period_s = 0.01;
+    let mut states: Vec<Value> = (0..10).map(|k| state_spec(k, "bad", json!(9.0))).collect();
+    states.extend((0..10).map(|k| state_spec(100 + k, "good", json!("nan"))));
+    states.extend((0..40).map(|k| state_spec(200 + k, "good", json!(0.75))));
+    let request = json!({"commands": 50, "states": states, "period_s": period_s});
+    let peer_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peer");
+    let mut peer = Command::new(python())
+        .arg(format!("{peer_dir}/cyclone_peer.py"))
+        .arg(domain.to_string())
+        .env("CYCLONEDDS_URI", CYCLONE_LOOPBACK)
+        .env("PYTHONPATH", peer_dir)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start the Cyclone DDS peer");
+    peer.stdin
+        .take()
+        .unwrap()
+        .write_all(request.to_string().as_bytes())
+        .unwrap();
+    let mut lines = BufReader::new(peer.stdout.take().unwrap()).lines();
+    let ready: Value = serde_json::from_str(&lines.next().unwrap().unwrap()).unwrap();
+    assert_eq!(ready["ready"], true);
+
+    let config = UnitreeHalConfig {
+        dds: DdsConfig {
+            domain_id: domain,
+            interface: Some(IpAddr::V4(Ipv4Addr::LOCALHOST)),
+        },
+        discovery_wait_s: 0.5,
+        ..UnitreeHalConfig::default()
+    };
+    let mut hal = UnitreeHal::connect(&GO2, &config).expect("no motion service on the peer");
+    let q: [f64; 12] = core::array::from_fn(|j| j as f64 / 8.0 - 0.75);
+    let mut command = LowCommand::hold(q, 20.0, 0.5);
+    command.torque_ff_nm[5] = 1.5;
+    command.velocity_rad_s[11] = -2.0;
+
+    let start = Instant::now();
+    let mut good = None;
+    let mut saw_marker = false;
+    let mut remote = None;
+    while start.elapsed() < Duration::from_secs(25) {
+        hal.write_command(&command).unwrap();
+        if let Ok(s) = hal.read_state() {
+            saw_marker |= s.joint_position_rad[0] == 9.0 || s.joint_position_rad[0].is_nan();
+            if s.joint_position_rad[0] == 0.75 {
+                good = Some(s);
+            }
+        }
+        remote = hal.poll_remote().or(remote);
+        if good.is_some() && hal.stats().states >= 20 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let result: Value = serde_json::from_str(&lines.next().expect("peer result").unwrap()).unwrap();
+    assert!(peer.wait().unwrap().success());
+    let stats = hal.stats();
+    eprintln!("unitree backend vs Cyclone DDS: {stats:?}, peer took {} commands", result["count"]);
+
+    // Our LowCmd as Cyclone decoded it.
+    assert!(result["count"].as_u64().unwrap() >= 50, "{result}");
+    for c in result["commands"].as_array().unwrap() {
+        assert_eq!(c["crc_ok"], true, "{c}");
+        assert_eq!(c["head"], json!([0xFE, 0xEF]));
+        assert_eq!(c["level_flag"], 0xFF);
+        let motors = c["motors"].as_array().unwrap();
+        for (j, m) in motors.iter().enumerate() {
+            assert_eq!(m["mode"], 1);
+            if j < 12 {
+                assert_eq!(m["q"].as_f64().unwrap(), f64::from(q[j] as f32), "{m}");
+                assert_eq!(m["kp"].as_f64().unwrap(), 20.0);
+                assert_eq!(m["kd"].as_f64().unwrap(), 0.5);
+                let tau = if j == 5 { 1.5 } else { 0.0 };
+                assert_eq!(m["tau"].as_f64().unwrap(), tau);
+                let dq = if j == 11 { -2.0 } else { 0.0 };
+                assert_eq!(m["dq"].as_f64().unwrap(), dq);
+            } else {
+                assert_eq!(m["q"].as_f64().unwrap(), f64::from(2.146e9f32));
+                assert_eq!(m["dq"].as_f64().unwrap(), 16000.0);
+                assert_eq!(m["kp"].as_f64().unwrap(), 0.0);
+            }
+        }
+    }
+    // Their LowState as we decoded it; the wrong-CRC and NaN samples never became the state.
+    check_state(&good.expect("a LowState_ from the Cyclone peer"));
+    assert!(!saw_marker, "a wrong-CRC or NaN state was accepted");
+    assert!(stats.crc_errors >= 5, "{stats:?}");
+    assert!(stats.invalid >= 5, "{stats:?}");
+    assert_eq!(stats.malformed, 0, "{stats:?}");
+    let remote = remote.expect("the wireless remote");
+    assert_eq!(remote.buttons, button::L2 | button::A);
+    assert_eq!(remote.left_stick, [0.25, -0.5]);
+}
