@@ -52,6 +52,9 @@ pub struct BodyEstimatorConfig {
     pub foot_height_m: f64,
     /// Factor on the noise of a swinging foot (its states and measurements).
     pub swing_inflation: f64,
+    /// A stance foot whose velocity innovation exceeds this chi-square quantile (3 dof) is
+    /// treated as slipping for that update: its velocity measurement is not used.
+    pub slip_gate_probability: f64,
 }
 
 impl Default for BodyEstimatorConfig {
@@ -64,6 +67,7 @@ impl Default for BodyEstimatorConfig {
             kinematic_velocity_m_s: 0.1,
             foot_height_m: 0.01,
             swing_inflation: 1e3,
+            slip_gate_probability: 0.999,
         }
     }
 }
@@ -91,6 +95,8 @@ pub struct BodyEstimator {
     p: SMatrix<f64, N, N>,
     last_stamp_ns: Option<u64>,
     estimate: BodyEstimate,
+    slip_gate: f64,
+    slips: u64,
 }
 
 /// Rotation matrix of a unit quaternion (w, x, y, z).
@@ -132,7 +138,10 @@ fn foot_velocity_base(spec: &RobotSpec, leg: usize, q: [f64; 3], dq: [f64; 3]) -
         let (mut a, mut b) = (q, q);
         a[k] += H;
         b[k] -= H;
-        let (pa, pb) = (foot_position_base(spec, leg, a), foot_position_base(spec, leg, b));
+        let (pa, pb) = (
+            foot_position_base(spec, leg, a),
+            foot_position_base(spec, leg, b),
+        );
         v += Vector3::new(pa[0] - pb[0], pa[1] - pb[1], pa[2] - pb[2]) * (dq[k] / (2.0 * H));
     }
     v
@@ -152,7 +161,15 @@ impl BodyEstimator {
             p: SMatrix::identity(),
             last_stamp_ns: None,
             estimate: BodyEstimate::default(),
+            slip_gate: crate::chi_square::chi_square_quantile(3, config.slip_gate_probability)
+                .unwrap_or(f64::INFINITY),
+            slips: 0,
         }
+    }
+
+    /// Stance-foot velocity measurements rejected as slips so far.
+    pub fn slips(&self) -> u64 {
+        self.slips
     }
 
     /// The latest estimate.
@@ -208,7 +225,8 @@ impl BodyEstimator {
     fn predict(&mut self, state: &LowState, r: &Matrix3<f64>, dt: f64, contacts: [bool; 4]) {
         let a = r * Vector3::from(state.imu.accel_m_s2) - Vector3::new(0.0, 0.0, GRAVITY_M_S2);
         let mut f = SMatrix::<f64, N, N>::identity();
-        f.fixed_view_mut::<3, 3>(0, 3).copy_from(&(Matrix3::identity() * dt));
+        f.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(Matrix3::identity() * dt));
         self.x = f * self.x;
         for k in 0..3 {
             self.x[3 + k] += a[k] * dt;
@@ -236,8 +254,14 @@ impl BodyEstimator {
         let mut y = SVector::<f64, M>::zeros();
         let mut h = SMatrix::<f64, M, N>::zeros();
         let mut noise = SVector::<f64, M>::zeros();
+        let v = self.x.fixed_rows::<3>(3).into_owned();
+        let p_vv = self.p.fixed_view::<3, 3>(3, 3).into_owned();
         for leg in 0..4 {
-            let inflate = if contacts[leg] { 1.0 } else { c.swing_inflation };
+            let inflate = if contacts[leg] {
+                1.0
+            } else {
+                c.swing_inflation
+            };
             let rel = feet[leg];
             let foot_v = foot_velocity_base(
                 self.spec,
@@ -245,16 +269,26 @@ impl BodyEstimator {
                 leg_joints(&state.joint_position_rad, leg),
                 leg_joints(&state.joint_velocity_rad_s, leg),
             );
+            let v_leg = -(r * (omega.cross(&rel) + foot_v));
+            let nu = v_leg - v;
+            let s_leg = p_vv + Matrix3::identity() * c.kinematic_velocity_m_s.powi(2);
+            let slipping = contacts[leg]
+                && s_leg
+                    .try_inverse()
+                    .is_some_and(|s_inv| (nu.transpose() * s_inv * nu)[0] > self.slip_gate);
+            if slipping {
+                self.slips += 1;
+            }
+            let inflate_v = if slipping { c.swing_inflation } else { inflate };
             y.fixed_rows_mut::<3>(3 * leg).copy_from(&(-(r * rel)));
-            y.fixed_rows_mut::<3>(12 + 3 * leg)
-                .copy_from(&(-(r * (omega.cross(&rel) + foot_v))));
+            y.fixed_rows_mut::<3>(12 + 3 * leg).copy_from(&v_leg);
             y[24 + leg] = self.spec.foot_radius_m;
             for k in 0..3 {
                 h[(3 * leg + k, k)] = 1.0;
                 h[(3 * leg + k, 6 + 3 * leg + k)] = -1.0;
                 h[(12 + 3 * leg + k, 3 + k)] = 1.0;
                 noise[3 * leg + k] = c.kinematic_position_m.powi(2) * inflate;
-                noise[12 + 3 * leg + k] = c.kinematic_velocity_m_s.powi(2) * inflate;
+                noise[12 + 3 * leg + k] = c.kinematic_velocity_m_s.powi(2) * inflate_v;
             }
             h[(24 + leg, 6 + 3 * leg + 2)] = 1.0;
             noise[24 + leg] = c.foot_height_m.powi(2) * inflate;
@@ -328,7 +362,10 @@ mod tests {
         }
         let e = est.estimate();
         assert!(e.velocity_world_m_s.iter().all(|v| v.abs() < 1e-3), "{e:?}");
-        assert!((e.base_height_m - first.base_height_m).abs() < 1e-3, "{e:?}");
+        assert!(
+            (e.base_height_m - first.base_height_m).abs() < 1e-3,
+            "{e:?}"
+        );
         assert!(e.base_height_m > 0.25 && e.base_height_m < 0.4, "{e:?}");
     }
 }

@@ -4,7 +4,9 @@
 //! thigh, calf) for `i < 12`; slots 12..19 are unused on the Go2 and sent as unitree_sdk2's
 //! `InitLowCmd` leaves them (servo mode, `PosStopF` / `VelStopF`, zero gains).
 
-use crate::messages::{HEAD, LEVEL_LOW, LowCmd, LowState as RawState, MODE_SERVO, Message, REMOTE_LEN};
+use crate::messages::{
+    HEAD, LEVEL_LOW, LowCmd, LowState as RawState, MODE_SERVO, Message, REMOTE_LEN,
+};
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState, RemoteInput};
 
 /// A `LowState_` that cannot be used as the robot's state.
@@ -69,7 +71,10 @@ pub fn lowstate_to_state(
 ) -> Result<LowState, InvalidState> {
     let m = &raw.motor_state[..JOINT_COUNT];
     for (field, get) in [
-        ("motor_state.q", (|s| s.q) as fn(&crate::messages::MotorState) -> f32),
+        (
+            "motor_state.q",
+            (|s| s.q) as fn(&crate::messages::MotorState) -> f32,
+        ),
         ("motor_state.dq", |s| s.dq),
         ("motor_state.tau_est", |s| s.tau_est),
     ] {
@@ -138,7 +143,8 @@ pub fn state_to_lowstate(
 /// u16 at 2, then lx, rx, ry, L2, ly as f32 at 4, 8, 12, 16, 20), stamped `stamp_ns`; `None`
 /// when a stick value is not finite.
 pub fn remote_from_block(block: &[u8; REMOTE_LEN], stamp_ns: u64) -> Option<RemoteInput> {
-    let f = |at: usize| f32::from_le_bytes([block[at], block[at + 1], block[at + 2], block[at + 3]]);
+    let f =
+        |at: usize| f32::from_le_bytes([block[at], block[at + 1], block[at + 2], block[at + 3]]);
     let [lx, rx, ry, ly] = [f(4), f(8), f(12), f(20)];
     if ![lx, rx, ry, ly].iter().all(|v| v.is_finite()) {
         return None;

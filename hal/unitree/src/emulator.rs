@@ -63,12 +63,15 @@ impl<R: SimulatedRobot> Emulator<R> {
             move |e: rustdds::dds::CreateError| UnitreeError::Dds(format!("{what}: {e}"))
         };
         let participant = participant(dds).map_err(dds_error("participant"))?;
-        let cmd_topic = topic::<LowCmd>(&participant, LOWCMD_TOPIC).map_err(dds_error(LOWCMD_TOPIC))?;
+        let cmd_topic =
+            topic::<LowCmd>(&participant, LOWCMD_TOPIC).map_err(dds_error(LOWCMD_TOPIC))?;
         let state_topic =
             topic::<RawState>(&participant, LOWSTATE_TOPIC).map_err(dds_error(LOWSTATE_TOPIC))?;
         let reader = participant
             .create_subscriber(&reader_qos())
-            .and_then(|s| s.create_datareader_no_key::<LowCmd, UnitreeAdapter<LowCmd>>(&cmd_topic, None))
+            .and_then(|s| {
+                s.create_datareader_no_key::<LowCmd, UnitreeAdapter<LowCmd>>(&cmd_topic, None)
+            })
             .map_err(dds_error("LowCmd_ reader"))?;
         let writer = participant
             .create_publisher(&writer_qos())

@@ -132,14 +132,20 @@ pub struct UnitreeHal {
 
 impl UnitreeHal {
     /// Join the domain, refuse if a motion service is active, and start both threads.
-    pub fn connect(spec: &'static RobotSpec, config: &UnitreeHalConfig) -> Result<Self, UnitreeError> {
+    pub fn connect(
+        spec: &'static RobotSpec,
+        config: &UnitreeHalConfig,
+    ) -> Result<Self, UnitreeError> {
         let participant = participant(&config.dds).map_err(dds_error("participant"))?;
-        let cmd_topic = topic::<LowCmd>(&participant, LOWCMD_TOPIC).map_err(dds_error(LOWCMD_TOPIC))?;
+        let cmd_topic =
+            topic::<LowCmd>(&participant, LOWCMD_TOPIC).map_err(dds_error(LOWCMD_TOPIC))?;
         let state_topic =
             topic::<RawState>(&participant, LOWSTATE_TOPIC).map_err(dds_error(LOWSTATE_TOPIC))?;
         let writer: LowCmdWriter = participant
             .create_publisher(&writer_qos())
-            .and_then(|p| p.create_datawriter_no_key::<LowCmd, UnitreeAdapter<LowCmd>>(&cmd_topic, None))
+            .and_then(|p| {
+                p.create_datawriter_no_key::<LowCmd, UnitreeAdapter<LowCmd>>(&cmd_topic, None)
+            })
             .map_err(dds_error("LowCmd_ writer"))?;
         let reader: LowStateReader = participant
             .create_subscriber(&reader_qos())

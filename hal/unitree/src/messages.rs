@@ -210,7 +210,9 @@ impl Message for LowCmd {
         c.u8("level_flag", &mut self.level_flag)?;
         c.u8("frame_reserve", &mut self.frame_reserve)?;
         self.sn.iter_mut().try_for_each(|x| c.u32("sn", x))?;
-        self.version.iter_mut().try_for_each(|x| c.u32("version", x))?;
+        self.version
+            .iter_mut()
+            .try_for_each(|x| c.u32("version", x))?;
         c.u16("bandwidth", &mut self.bandwidth)?;
         c.struct_array("motor_cmd", MOTOR_SLOTS, MotorCmd::LEN)?;
         for m in &mut self.motor_cmd {
@@ -478,7 +480,9 @@ impl Message for LowState {
         c.u8("level_flag", &mut self.level_flag)?;
         c.u8("frame_reserve", &mut self.frame_reserve)?;
         self.sn.iter_mut().try_for_each(|x| c.u32("sn", x))?;
-        self.version.iter_mut().try_for_each(|x| c.u32("version", x))?;
+        self.version
+            .iter_mut()
+            .try_for_each(|x| c.u32("version", x))?;
         c.u16("bandwidth", &mut self.bandwidth)?;
         self.imu_state.walk(c)?;
         c.struct_array("motor_state", MOTOR_SLOTS, MotorState::LEN)?;
@@ -546,7 +550,10 @@ mod tests {
         state.crc = 0xA1B2_C3D4;
         assert_eq!(state.encode(&mut buf, Encoding::C), Ok(1180));
         assert_eq!(buf[76], 9);
-        assert_eq!(&buf[80 + 2 * 48 + 36..80 + 2 * 48 + 40], &7u32.to_le_bytes());
+        assert_eq!(
+            &buf[80 + 2 * 48 + 36..80 + 2 * 48 + 40],
+            &7u32.to_le_bytes()
+        );
         assert_eq!(&buf[1040 + 42..1040 + 44], &0x1122u16.to_le_bytes());
         assert_eq!(&buf[1090..1092], &(-2i16).to_le_bytes());
         assert_eq!(&buf[1100..1104], &5u32.to_le_bytes());

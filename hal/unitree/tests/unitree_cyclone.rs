@@ -134,7 +134,10 @@ fn cyclone_peer_reads_our_lowcmd_and_we_decode_its_lowstate() {
     let result: Value = serde_json::from_str(&lines.next().expect("peer result").unwrap()).unwrap();
     assert!(peer.wait().unwrap().success());
     let stats = hal.stats();
-    eprintln!("unitree backend vs Cyclone DDS: {stats:?}, peer took {} commands", result["count"]);
+    eprintln!(
+        "unitree backend vs Cyclone DDS: {stats:?}, peer took {} commands",
+        result["count"]
+    );
 
     // Our LowCmd as Cyclone decoded it.
     assert!(result["count"].as_u64().unwrap() >= 50, "{result}");

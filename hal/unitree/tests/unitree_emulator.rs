@@ -60,9 +60,7 @@ fn stand(hal: &mut UnitreeHal, s: f64) -> Option<LowState> {
         if let Ok(state) = hal.read_state() {
             let from = *from.get_or_insert(state.joint_position_rad);
             let a = (start.elapsed().as_secs_f64() / 1.0).min(1.0);
-            let q = core::array::from_fn(|j| {
-                from[j] + a * (GO2.default_position_rad[j] - from[j])
-            });
+            let q = core::array::from_fn(|j| from[j] + a * (GO2.default_position_rad[j] - from[j]));
             hal.write_command(&LowCommand::hold(q, 40.0, 1.0)).unwrap();
             last = Some(state);
         }
@@ -92,12 +90,16 @@ fn the_go2_stands_up_through_the_emulator_and_a_silent_link_freezes_the_stamp() 
     );
     assert!(robot.base_height_m() > 0.22, "{}", robot.base_height_m());
     assert!(stats.states > 1000, "{stats:?}");
-    assert_eq!((stats.crc_errors, stats.invalid, stats.malformed), (0, 0, 0));
+    assert_eq!(
+        (stats.crc_errors, stats.invalid, stats.malformed),
+        (0, 0, 0)
+    );
     assert!(emulator.stats().commands > 1000);
     assert_eq!(emulator.stats().crc_errors, 0);
     // The decoded state is the simulator's, to f32 precision.
     let truth = robot.state();
-    let max = |a: &[f64; 12], b: &[f64; 12]| (0..12).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max);
+    let max =
+        |a: &[f64; 12], b: &[f64; 12]| (0..12).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max);
     let lag = max(&last.joint_position_rad, &truth.joint_position_rad);
     let pose = max(&last.joint_position_rad, &GO2.default_position_rad);
     eprintln!("state vs simulator {lag:.4} rad, vs the default pose {pose:.3} rad");
@@ -199,7 +201,8 @@ fn stand_once(hal: &mut UnitreeHal) -> Option<LowState> {
 fn a_foreign_lowcmd_writer_means_a_motion_service_and_is_refused() {
     let domain = 94;
     let other = participant(&dds(domain)).unwrap();
-    let t = topic::<dribble_hal_unitree::LowCmd>(&other, dribble_hal_unitree::LOWCMD_TOPIC).unwrap();
+    let t =
+        topic::<dribble_hal_unitree::LowCmd>(&other, dribble_hal_unitree::LOWCMD_TOPIC).unwrap();
     let _writer = other
         .create_publisher(&writer_qos())
         .unwrap()
@@ -209,6 +212,9 @@ fn a_foreign_lowcmd_writer_means_a_motion_service_and_is_refused() {
         Err(e) => e,
         Ok(_) => panic!("connected beside another LowCmd_ writer"),
     };
-    assert!(matches!(err, UnitreeError::MotionServiceActive { .. }), "{err}");
+    assert!(
+        matches!(err, UnitreeError::MotionServiceActive { .. }),
+        "{err}"
+    );
     assert!(err.to_string().contains("rt/lowcmd"), "{err}");
 }
