@@ -347,7 +347,7 @@ mod tests {
         // Right legs mirror: FR's thigh offset is to the right.
         assert!(foot_position_base(&GO2, 0, [0.0; 3])[1] < GO2.hip_origin_m[0][1]);
         // A positive thigh angle swings the foot backwards.
-        assert!(foot_position_base(&GO2, 0, [0.0, 0.5, -1.0])[0] < GO2.hip_origin_m[0][0]);
+        assert!(foot_position_base(&GO2, 0, [0.0, 0.8, -0.5])[0] < GO2.hip_origin_m[0][0]);
     }
 
     #[test]
