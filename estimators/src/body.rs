@@ -119,7 +119,8 @@ fn rotation(q: [f64; 4]) -> Matrix3<f64> {
 /// (hip, thigh, calf): hip about x at the hip origin, thigh about y after the hip offset, calf
 /// about y, both links along −z at zero angles.
 pub fn foot_position_base(spec: &RobotSpec, leg: usize, q: [f64; 3]) -> [f64; 3] {
-    let side = if leg % 2 == 0 { -1.0 } else { 1.0 };
+    // Legs in SDK order alternate right, left.
+    let side = if leg.is_multiple_of(2) { -1.0 } else { 1.0 };
     let (l1, l2) = (spec.thigh_length_m, spec.calf_length_m);
     let x = -l1 * q[1].sin() - l2 * (q[1] + q[2]).sin();
     let z = -l1 * q[1].cos() - l2 * (q[1] + q[2]).cos();

@@ -42,8 +42,8 @@ pub const LOWSTATE_TOPIC: &str = "rt/lowstate";
 /// service's state and anyone else commanding the motors.
 pub const MOTION_SERVICE_TOPICS: [&str; 2] = ["rt/sportmodestate", LOWCMD_TOPIC];
 
-/// Which DDS domain and network.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+/// Which DDS domain and network (default: domain 0, every interface).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DdsConfig {
     /// The DDS domain (the robot: 0; unitree_mujoco's default: 1).
@@ -51,15 +51,6 @@ pub struct DdsConfig {
     /// The address of the network interface to use (the robot's network: the host's
     /// 192.168.123.x address; tests: 127.0.0.1). `None`: every interface.
     pub interface: Option<IpAddr>,
-}
-
-impl Default for DdsConfig {
-    fn default() -> Self {
-        Self {
-            domain_id: 0,
-            interface: None,
-        }
-    }
 }
 
 /// A participant in `config`'s domain on `config`'s interface.

@@ -73,8 +73,8 @@ fn vector_b_default_pose_through_the_hal_conversion() {
     a.crc = a.compute_crc();
     assert_eq!(c_bytes(&a), c_bytes(&cmd));
     let back = lowcmd_to_command(&cmd);
-    for j in 0..JOINT_COUNT {
-        assert_eq!(back.position_rad[j], f64::from(q[j] as f32));
+    for (j, &qj) in q.iter().enumerate() {
+        assert_eq!(back.position_rad[j], f64::from(qj as f32));
         assert_eq!((back.kp_nm_rad[j], back.kd_nm_s_rad[j]), (20.0, 0.5));
     }
 }
