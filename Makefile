@@ -1,6 +1,6 @@
 # dribble-rt — the two commands that work on a fresh machine are `make demo` and `make test`.
 # Everything they need is installed here: a Python virtualenv in .venv holding the MuJoCo wheel
-# (its libmujoco is what the simulator links against) and the reference LCM implementation used
+# (its libmujoco is what the simulator links against) and the reference LCM and Cyclone DDS used
 # by the interop tests. `.cargo/config.toml` is generated so plain `cargo` commands work too.
 
 SHELL        := /bin/bash
@@ -8,9 +8,11 @@ PYTHON       ?= python3
 VENV         := .venv
 MUJOCO_VER   := 3.17.0
 LCM_VER      := 1.5.3
+# The reference Cyclone DDS (the Go2's middleware) for the unitree backend's interop test.
+CYCLONE_VER  := 11.0.1
 ORT_VER      := 1.23.2
 MUJOCO_LIB   := $(CURDIR)/$(VENV)/mujoco-lib
-STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)
+STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)-$(CYCLONE_VER)
 CARGO_CONFIG := .cargo/config.toml
 CARGO        ?= cargo
 
@@ -30,7 +32,7 @@ $(FONT):
 $(STAMP):
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check \
-	    "mujoco==$(MUJOCO_VER)" "lcm==$(LCM_VER)"
+	    "mujoco==$(MUJOCO_VER)" "lcm==$(LCM_VER)" "cyclonedds==$(CYCLONE_VER)"
 	mkdir -p $(MUJOCO_LIB)
 	lib=$$(ls $(VENV)/lib/python3*/site-packages/mujoco/libmujoco.so.$(MUJOCO_VER)) && \
 	    ln -sf "$(CURDIR)/$$lib" $(MUJOCO_LIB)/libmujoco.so.$(MUJOCO_VER) && \
