@@ -22,7 +22,7 @@ pub mod sim;
 pub use robot::{RobotKind, RobotSpec};
 pub use types::{
     BallDetection, CameraId, HalError, ImuSample, JOINT_COUNT, JointArray, LowCommand, LowState,
-    RemoteInput,
+    RemoteInput, StateField,
 };
 
 /// A robot as the runtime sees it: read the latest state, write a command, collect ball

@@ -81,6 +81,56 @@ impl LowState {
             foot_contact: None,
         }
     }
+
+    /// The first field holding a NaN or an infinity, in declaration order, or `None` when the
+    /// whole state is finite. A backend can deliver such a value (a decoding fault, a sensor
+    /// glitch); no controller may act on it, so the supervisor faults on it by name.
+    pub fn first_non_finite(&self) -> Option<StateField> {
+        let first = |values: &[f64], field: fn(u8) -> StateField| {
+            values
+                .iter()
+                .position(|v| !v.is_finite())
+                .map(|i| field(i as u8))
+        };
+        first(&self.joint_position_rad, StateField::JointPosition)
+            .or_else(|| first(&self.joint_velocity_rad_s, StateField::JointVelocity))
+            .or_else(|| first(&self.joint_torque_estimate_nm, StateField::JointTorque))
+            .or_else(|| first(&self.imu.quaternion_wxyz, StateField::ImuQuaternion))
+            .or_else(|| first(&self.imu.gyro_rad_s, StateField::ImuGyro))
+            .or_else(|| first(&self.imu.accel_m_s2, StateField::ImuAccel))
+    }
+}
+
+/// One numeric field of a [`LowState`], with its index, as faults and telemetry name it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "field", content = "index")]
+pub enum StateField {
+    /// `joint_position_rad[i]`.
+    JointPosition(u8),
+    /// `joint_velocity_rad_s[i]`.
+    JointVelocity(u8),
+    /// `joint_torque_estimate_nm[i]`.
+    JointTorque(u8),
+    /// `imu.quaternion_wxyz[i]`.
+    ImuQuaternion(u8),
+    /// `imu.gyro_rad_s[i]`.
+    ImuGyro(u8),
+    /// `imu.accel_m_s2[i]`.
+    ImuAccel(u8),
+}
+
+impl core::fmt::Display for StateField {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let (name, i) = match *self {
+            StateField::JointPosition(i) => ("joint_position_rad", i),
+            StateField::JointVelocity(i) => ("joint_velocity_rad_s", i),
+            StateField::JointTorque(i) => ("joint_torque_estimate_nm", i),
+            StateField::ImuQuaternion(i) => ("imu.quaternion_wxyz", i),
+            StateField::ImuGyro(i) => ("imu.gyro_rad_s", i),
+            StateField::ImuAccel(i) => ("imu.accel_m_s2", i),
+        };
+        write!(f, "{name}[{i}]")
+    }
 }
 
 /// A command to every motor. The motor law, as on the robot's drivers:
@@ -100,6 +150,19 @@ pub struct LowCommand {
 }
 
 impl LowCommand {
+    /// Whether every field of every joint is finite (what may go on the wire).
+    pub fn is_finite(&self) -> bool {
+        [
+            &self.position_rad,
+            &self.velocity_rad_s,
+            &self.kp_nm_rad,
+            &self.kd_nm_s_rad,
+            &self.torque_ff_nm,
+        ]
+        .iter()
+        .all(|field| field.iter().all(|v| v.is_finite()))
+    }
+
     /// Zero torque on every joint (kp = kd = 0): the motors go limp.
     pub const PASSIVE: Self = Self {
         position_rad: [0.0; JOINT_COUNT],

@@ -138,3 +138,79 @@ fn a_user_mjcf_with_the_same_joint_names_runs() {
         "the user's 'ball' body is the ball"
     );
 }
+
+/// The generated scene with its foot geoms renamed as `rename` says, written to a user file.
+fn user_scene_with_feet(tag: &str, rename: impl Fn(&str) -> String) -> std::path::PathBuf {
+    let spec = RobotKind::Go2.spec();
+    let terrain = Terrain::build(TerrainKind::Flat, Default::default());
+    let mut xml = mjcf::scene(
+        spec,
+        &terrain,
+        &BallParams::default(),
+        0.002,
+        [0.0, 0.0, 0.4],
+        [1.0, 0.0, 0.1],
+    );
+    for leg in ["FR", "FL", "RR", "RL"] {
+        xml = xml.replace(
+            &format!("name=\"{leg}_foot\""),
+            &format!("name=\"{}\"", rename(leg)),
+        );
+    }
+    let path = std::env::temp_dir().join(format!("dribble-{tag}-{}.xml", std::process::id()));
+    std::fs::write(&path, xml).unwrap();
+    path
+}
+
+/// Foot contact after 1 s standing on `config`'s user model.
+fn contact_after_standing(config: SimConfig) -> Option<[bool; 4]> {
+    let spec = RobotKind::Go2.spec();
+    let mut robot = SimRobot::new(config).unwrap();
+    let hold = LowCommand::hold(spec.default_position_rad, 20.0, 0.5);
+    for k in 1..=500 {
+        robot.write_command(&hold).unwrap();
+        robot.step_to(k * 2 * MS);
+    }
+    robot.read_state().unwrap().foot_contact
+}
+
+#[test]
+fn menagerie_foot_names_report_contact_and_others_can_be_named() {
+    // MuJoCo Menagerie's Go2 names its foot geoms FR, FL, RR, RL.
+    let menagerie = user_scene_with_feet("menagerie", |leg| leg.to_string());
+    let contact = contact_after_standing(SimConfig {
+        mjcf: Some(menagerie.clone()),
+        ..SimConfig::default()
+    });
+    assert_eq!(
+        contact,
+        Some([true; 4]),
+        "menagerie-named feet on the ground"
+    );
+    // Names no pattern knows: reported once named in the config; a wrong name is an error.
+    let odd = user_scene_with_feet("odd-feet", |leg| format!("toe_{leg}"));
+    let named = ["toe_FR", "toe_FL", "toe_RR", "toe_RL"].map(String::from);
+    let contact = contact_after_standing(SimConfig {
+        mjcf: Some(odd.clone()),
+        foot_geoms: Some(named),
+        ..SimConfig::default()
+    });
+    assert_eq!(contact, Some([true; 4]), "configured feet on the ground");
+    let unnamed = contact_after_standing(SimConfig {
+        mjcf: Some(odd.clone()),
+        ..SimConfig::default()
+    });
+    assert_eq!(unnamed, None, "no foot geom found: no contact claimed");
+    let err = SimRobot::new(SimConfig {
+        mjcf: Some(odd.clone()),
+        foot_geoms: Some(["toe_FR", "toe_FL", "toe_RR", "nope"].map(String::from)),
+        ..SimConfig::default()
+    })
+    .err()
+    .expect("a missing configured foot geom is an error")
+    .to_string();
+    assert!(err.contains("no geom named 'nope'"), "{err}");
+    for path in [menagerie, odd] {
+        std::fs::remove_file(path).unwrap();
+    }
+}

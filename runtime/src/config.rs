@@ -10,12 +10,30 @@
 //! hal = "sim"                 # "sim" | "lcm" | "can"
 //! skills_dir = "skills/packages"
 //! telemetry_path = "out/telemetry.log"
-//! duration_s = 30.0           # omit: run until SIGINT / SIGTERM
+//! duration_s = 30.0           # or "until_stopped"
+//! passive_s = 0.5             # or "operator"
 //! [sim]
 //! robot = "go2"
 //! terrain = "course"
 //! seed = 1
 //! ```
+//!
+//! # How long, and when to stand up
+//!
+//! `duration_s` is a number of seconds or `"until_stopped"` (SIGINT / SIGTERM, the control
+//! socket); `passive_s` is the time in Passive before the daemon itself requests the stand-up,
+//! or `"operator"`: wait for the remote controller, the control socket or a test harness.
+//! Omitted, they take the backend's default: on the simulator 30 s and 0.5 s (a bench run
+//! ends by itself), on the hardware backends (`lcm`, `can`) `"until_stopped"` and
+//! `"operator"` — a robot never stands up, and never stops, on a default. Whatever ends a run
+//! (the duration, a signal) starts the same stop sequence: Damping for `stop_damping_s`, then
+//! one period of Passive (zero gains) as the last command, then the logs are flushed.
+//!
+//! # Values
+//!
+//! Every number is checked against an allowed range when the file is read (see
+//! [`validate`]); an error names the file, line and column, the field and the range. NaN and
+//! infinities are refused anywhere in the file.
 //!
 //! # Clocks
 //!
@@ -32,6 +50,97 @@ use dribble_hal::lcm::{DEFAULT_URL, LcmChannels};
 use dribble_hal::sim::SimConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+pub mod validate;
+
+pub use validate::Invalid;
+
+/// How long a run lasts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RunLength {
+    /// This long on the daemon's clock, s (then the stop sequence).
+    Seconds(f64),
+    /// Until a signal or the control socket stops it.
+    UntilStopped,
+}
+
+impl From<f64> for RunLength {
+    fn from(seconds: f64) -> Self {
+        RunLength::Seconds(seconds)
+    }
+}
+
+/// When the daemon leaves Passive.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StandUpTrigger {
+    /// The daemon itself requests the stand-up this long after start, s.
+    AfterSeconds(f64),
+    /// Only an operator's request (remote controller, control socket) stands the robot up.
+    Operator,
+}
+
+impl From<f64> for StandUpTrigger {
+    fn from(seconds: f64) -> Self {
+        StandUpTrigger::AfterSeconds(seconds)
+    }
+}
+
+impl StandUpTrigger {
+    /// The time of the daemon's own stand-up request, s (`None`: the operator's).
+    pub fn after_s(self) -> Option<f64> {
+        match self {
+            StandUpTrigger::AfterSeconds(s) => Some(s),
+            StandUpTrigger::Operator => None,
+        }
+    }
+}
+
+/// A number of seconds, or one word: the TOML (and JSON) form of [`RunLength`] and
+/// [`StandUpTrigger`].
+macro_rules! seconds_or_word {
+    ($ty:ident, $seconds:ident, $word_variant:ident, $word:literal) => {
+        impl Serialize for $ty {
+            fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+                match *self {
+                    $ty::$seconds(s) => serializer.serialize_f64(s),
+                    $ty::$word_variant => serializer.serialize_str($word),
+                }
+            }
+        }
+
+        impl<'de> Deserialize<'de> for $ty {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                struct Visitor;
+                impl serde::de::Visitor<'_> for Visitor {
+                    type Value = $ty;
+                    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                        write!(f, "a number of seconds or \"{}\"", $word)
+                    }
+                    fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<$ty, E> {
+                        Ok($ty::$seconds(v))
+                    }
+                    fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<$ty, E> {
+                        Ok($ty::$seconds(v as f64))
+                    }
+                    fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<$ty, E> {
+                        Ok($ty::$seconds(v as f64))
+                    }
+                    fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<$ty, E> {
+                        if v == $word {
+                            Ok($ty::$word_variant)
+                        } else {
+                            Err(E::invalid_value(serde::de::Unexpected::Str(v), &self))
+                        }
+                    }
+                }
+                d.deserialize_any(Visitor)
+            }
+        }
+    };
+}
+
+seconds_or_word!(RunLength, Seconds, UntilStopped, "until_stopped");
+seconds_or_word!(StandUpTrigger, AfterSeconds, Operator, "operator");
 
 /// Which robot backend the daemon drives.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -54,6 +163,12 @@ impl HalKind {
             HalKind::Lcm => "lcm",
             HalKind::Can => "can",
         }
+    }
+
+    /// Whether this backend drives a robot (even when the robot behind it is emulated): its
+    /// defaults wait for the operator and run until stopped.
+    pub fn drives_hardware(self) -> bool {
+        !matches!(self, HalKind::Sim)
     }
 }
 
@@ -210,11 +325,12 @@ pub struct DaemonConfig {
     /// Where the telemetry log is written (`None`: records are encoded and discarded, e.g. for
     /// evaluation trials, so the loop does the same work either way).
     pub telemetry_path: Option<PathBuf>,
-    /// How long to run, s of the daemon's clock; `None`: until SIGINT / SIGTERM.
-    pub duration_s: Option<f64>,
-    /// Time in Passive before the stand-up is requested, s; `None`: wait for an operator
-    /// (control socket or remote controller).
-    pub passive_s: Option<f64>,
+    /// How long to run (see the module docs); `None`: the backend's default
+    /// ([`DaemonConfig::run_length`]).
+    pub duration_s: Option<RunLength>,
+    /// When to leave Passive (see the module docs); `None`: the backend's default
+    /// ([`DaemonConfig::stand_up`]).
+    pub passive_s: Option<StandUpTrigger>,
     /// Operator command at start: vx, vy (m/s), yaw rate (rad/s); the paper's terrain protocol
     /// holds (1.0, 0.0). The control socket changes it.
     pub user_command: [f32; 3],
@@ -263,8 +379,8 @@ impl Default for DaemonConfig {
             hal: HalKind::Sim,
             skills_dir: PathBuf::from("skills/packages"),
             telemetry_path: None,
-            duration_s: Some(30.0),
-            passive_s: Some(0.5),
+            duration_s: None,
+            passive_s: None,
             user_command: [1.0, 0.0, 0.0],
             realtime: false,
             cpu: None,
@@ -297,7 +413,8 @@ pub enum ConfigFileError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// The TOML is malformed or a field is unknown or of the wrong type.
+    /// The TOML is malformed, a field is unknown or of the wrong type, or a value is outside
+    /// its allowed range.
     #[error("{path}:{line}:{column}: {message}")]
     Syntax {
         /// The file.
@@ -312,6 +429,31 @@ pub enum ConfigFileError {
 }
 
 impl DaemonConfig {
+    /// The simulator's default run length.
+    pub const SIM_DURATION_S: f64 = 30.0;
+    /// The simulator's default time in Passive before the stand-up.
+    pub const SIM_PASSIVE_S: f64 = 0.5;
+
+    /// How long this run lasts: the configured value, or the backend's default (the simulator
+    /// [`Self::SIM_DURATION_S`], hardware until stopped).
+    pub fn run_length(&self) -> RunLength {
+        self.duration_s.unwrap_or(if self.hal.drives_hardware() {
+            RunLength::UntilStopped
+        } else {
+            RunLength::Seconds(Self::SIM_DURATION_S)
+        })
+    }
+
+    /// When this run leaves Passive: the configured trigger, or the backend's default (the
+    /// simulator after [`Self::SIM_PASSIVE_S`], hardware on the operator's request).
+    pub fn stand_up(&self) -> StandUpTrigger {
+        self.passive_s.unwrap_or(if self.hal.drives_hardware() {
+            StandUpTrigger::Operator
+        } else {
+            StandUpTrigger::AfterSeconds(Self::SIM_PASSIVE_S)
+        })
+    }
+
     /// The demo configuration on the simulator: 0.5 s passive, user command (1.0, 0.0), 300
     /// timed calls per task, an 8192-record telemetry queue (16 s of IO periods: the writer may
     /// stall that long before anything is lost), default supervisor and estimator.
@@ -325,7 +467,8 @@ impl DaemonConfig {
             sim,
             skills_dir,
             telemetry_path,
-            duration_s: Some(duration_s),
+            duration_s: Some(RunLength::Seconds(duration_s)),
+            passive_s: Some(StandUpTrigger::AfterSeconds(Self::SIM_PASSIVE_S)),
             ..Self::default()
         }
     }
@@ -340,19 +483,35 @@ impl DaemonConfig {
         Self::parse(path, &text)
     }
 
-    /// Parse `text`; `path` names it in errors.
+    /// Parse `text` and check every value's range ([`validate`]); `path` names it in errors.
     pub fn parse(path: &Path, text: &str) -> Result<Self, ConfigFileError> {
-        toml::from_str(text).map_err(|e| {
-            let (line, column) = e.span().map_or((1, 1), |span| {
-                dribble_skills::manifest::line_column(text, span.start)
-            });
+        let at = |offset: usize, message: String| {
+            let (line, column) = dribble_skills::manifest::line_column(text, offset);
             ConfigFileError::Syntax {
                 path: path.to_path_buf(),
                 line,
                 column,
-                message: e.message().to_string(),
+                message,
             }
-        })
+        };
+        let config: Self = toml::from_str(text).map_err(|e| {
+            at(
+                e.span().map_or(0, |span| span.start),
+                e.message().to_string(),
+            )
+        })?;
+        validate::non_finite_literal(text)
+            .map_or(Ok(()), |(offset, message)| Err(at(offset, message)))?;
+        config.validate().map_err(|invalid| {
+            let offset = validate::locate(text, &invalid.field).unwrap_or(0);
+            at(offset, invalid.to_string())
+        })?;
+        Ok(config)
+    }
+
+    /// Check every value against its allowed range (see [`validate`]).
+    pub fn validate(&self) -> Result<(), Invalid> {
+        validate::daemon(self)
     }
 
     /// Whether this run is paced by the daemon's virtual clock.

@@ -67,12 +67,14 @@
 pub use crate::config::DaemonConfig;
 pub use crate::plant::{GroundTruth, PeriodView};
 
+use crate::config::RunLength;
 use crate::control::{
     ControlHandlers, ControlPort, ControlServer, NATIVE_SKILL_INDEX as NATIVE_SKILL,
     OperatorRequest, StatusSnapshot, UserCommand,
 };
 use crate::pd::Gains;
 use crate::plant::{BackendError, LoopView, Observer, Plant, build_backend};
+use crate::remote::RemoteOperator;
 use crate::schedule::{
     BASE_TICK_NS, Clock, JitterHistogram, JitterSummary, JobOutcome, LetCell, MAX_TASKS, RtaTable,
     ScheduleError, Scheduler, TaskSpec, dribble_tasks, response_time_analysis,
@@ -120,10 +122,19 @@ pub enum DaemonError {
     #[error("daemon config: {field}: {message}")]
     Config {
         /// The field.
-        field: &'static str,
+        field: String,
         /// What is wrong.
         message: String,
     },
+    /// A stop was requested (SIGINT / SIGTERM) before the loop started: no command was sent.
+    #[error("stopped during start-up, before any command was sent")]
+    StoppedDuringStartUp,
+    /// Another daemon holds a file this run would write (its telemetry log or control socket).
+    #[error(transparent)]
+    Instance(#[from] crate::instance::InstanceError),
+    /// The loop panicked (a bug); the robot was damped, then left passive.
+    #[error("the control loop panicked ({0}); the robot was damped, then left passive")]
+    Panicked(String),
     /// The skill packages did not load.
     #[error("{0}")]
     Skills(#[from] RegistryError),
@@ -448,13 +459,31 @@ fn load_skills(config: &DaemonConfig) -> Result<SkillSet, DaemonError> {
     Ok(SkillSet { high_level, low })
 }
 
-/// Max over timed calls of `job`, after [`WARM_UP_CALLS`] un-timed ones.
-fn max_ns<E>(calls: usize, mut job: impl FnMut() -> Result<(), E>) -> Result<u64, E> {
+/// A stop request as the start-up sees it (none when the run is not steered from outside).
+type StopProbe<'a> = Option<&'a dyn Fn() -> bool>;
+
+/// [`DaemonError::StoppedDuringStartUp`] when a stop was requested.
+fn check_stop(stop: StopProbe<'_>) -> Result<(), DaemonError> {
+    if stop.is_some_and(|stop| stop()) {
+        Err(DaemonError::StoppedDuringStartUp)
+    } else {
+        Ok(())
+    }
+}
+
+/// Max over timed calls of `job`, after [`WARM_UP_CALLS`] un-timed ones; a stop request is
+/// honoured between calls (SIGTERM within one call of any task, whatever `calls` is).
+fn max_ns(
+    calls: usize,
+    stop: StopProbe<'_>,
+    mut job: impl FnMut() -> Result<(), DaemonError>,
+) -> Result<u64, DaemonError> {
     for _ in 0..WARM_UP_CALLS {
         job()?;
     }
     let mut max = 0u64;
     for _ in 0..calls {
+        check_stop(stop)?;
         let started = Instant::now();
         job()?;
         max = max.max(started.elapsed().as_nanos() as u64);
@@ -462,11 +491,18 @@ fn max_ns<E>(calls: usize, mut job: impl FnMut() -> Result<(), E>) -> Result<u64
     Ok(max)
 }
 
+/// Skill steps timed per [`Skill::measure`] call: a stop request is looked at between chunks.
+const MEASURE_CHUNK: usize = 50;
+
 /// Measure each task's execution time (max) on scratch copies of the robot, the supervisor,
 /// the estimator and the telemetry channel, and on the real models: `[io, estimator, skill,
 /// high_level, telemetry]`, the order of [`dribble_tasks`]. Skills are reset afterwards, the
 /// high level reseeded, so the run that follows is unaffected.
-fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5], DaemonError> {
+fn measure_wcets(
+    config: &DaemonConfig,
+    skills: &mut SkillSet,
+    stop: StopProbe<'_>,
+) -> Result<[u64; 5], DaemonError> {
     let calls = config.measure_calls.max(1);
     let mut scratch = SimRobot::new(config.sim.clone())?;
     let spec: RobotSpec = scratch.spec().clone();
@@ -487,7 +523,7 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
     sup.step(&step_input(state.stamp_ns, &state, &target));
     // Stand-up runs the full fault check and the bounded PD command, as Running does.
     let _ = sup.request(state.stamp_ns, Mode::StandUp, OperatorSource::Runtime);
-    let io_ns = max_ns(calls, || -> Result<(), DaemonError> {
+    let io_ns = max_ns(calls, stop, || -> Result<(), DaemonError> {
         let s = scratch.read_state()?;
         let command = sup.step(&step_input(s.stamp_ns, &s, &target));
         scratch.write_command(&command)?;
@@ -506,7 +542,7 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
         radius - config.ball_estimator.nominal_base_height_m,
     ];
     let mut now_ns = 1_000_000_000u64;
-    let estimator_ns = max_ns(calls, || -> Result<(), DaemonError> {
+    let estimator_ns = max_ns(calls, stop, || -> Result<(), DaemonError> {
         now_ns += 20_000_000;
         for camera in &config.ball_estimator.cameras {
             if let Some(d) = ideal_detection(camera, now_ns - 40_000_000, ball_base_m, radius) {
@@ -522,12 +558,23 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
     signals.update_from_low_state(&state);
     let mut skill_ns = 0u64;
     let measure = |skill: &mut Skill| -> Result<u64, DaemonError> {
-        let mut run = |n| skill.measure(&signals, n).map(|(step, _)| step.max_ns);
-        let result = run(WARM_UP_CALLS).and_then(|_| run(calls));
-        result.map_err(|source| DaemonError::Measure {
-            skill: skill.name().to_string(),
-            source,
-        })
+        let name = skill.name().to_string();
+        let mut run = |n| {
+            skill
+                .measure(&signals, n)
+                .map(|(step, _)| step.max_ns)
+                .map_err(|source| DaemonError::Measure {
+                    skill: name.clone(),
+                    source,
+                })
+        };
+        run(WARM_UP_CALLS)?;
+        let mut max = 0;
+        for chunk_start in (0..calls).step_by(MEASURE_CHUNK) {
+            check_stop(stop)?;
+            max = max.max(run(MEASURE_CHUNK.min(calls - chunk_start))?);
+        }
+        Ok(max)
     };
     for skill in &mut skills.low {
         skill_ns = skill_ns.max(measure(skill)?);
@@ -543,7 +590,7 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
 
     let (mut tx, writer) = spawn_writer(std::io::sink(), LogHeader::default(), 128)?;
     let per_job = (crate::schedule::HIGH_LEVEL_PERIOD_NS / BASE_TICK_NS) as usize;
-    let telemetry_ns = max_ns(calls, || -> Result<(), DaemonError> {
+    let telemetry_ns = max_ns(calls, stop, || -> Result<(), DaemonError> {
         for k in 0..per_job {
             tx.record(TelemetryRecord::empty(k as u64));
         }
@@ -780,46 +827,20 @@ pub fn run_sim_observed(
     run(&config, Some(observer), RunControl::default())
 }
 
+/// The checks of [`DaemonConfig::validate`] (configurations built in code, the command line's
+/// overrides) and those that need the task set.
 fn check_config(config: &DaemonConfig) -> Result<(), DaemonError> {
-    let bad = |field: &'static str, message: String| Err(DaemonError::Config { field, message });
-    if let Some(d) = config.duration_s
-        && !(d.is_finite() && d > 0.0)
+    config.validate().map_err(|invalid| DaemonError::Config {
+        field: invalid.field,
+        message: invalid.message,
+    })?;
+    if let Some(stall) = &config.stall
+        && !TASK_NAMES.contains(&stall.task.as_str())
     {
-        return bad("duration_s", format!("must be finite and > 0, got {d}"));
-    }
-    if let Some(p) = config.passive_s
-        && !(p.is_finite() && p >= 0.0)
-    {
-        return bad("passive_s", format!("must be finite and ≥ 0, got {p}"));
-    }
-    if !(config.wcet_margin.is_finite() && config.wcet_margin >= 1.0) {
-        return bad(
-            "wcet_margin",
-            format!("must be finite and ≥ 1, got {}", config.wcet_margin),
-        );
-    }
-    if !(config.stop_damping_s.is_finite() && config.stop_damping_s >= 0.0) {
-        return bad(
-            "stop_damping_s",
-            format!("must be finite and ≥ 0, got {}", config.stop_damping_s),
-        );
-    }
-    if config.user_command.iter().any(|v| !v.is_finite()) {
-        return bad("user_command", "must be finite".into());
-    }
-    if let Some(stall) = &config.stall {
-        if !TASK_NAMES.contains(&stall.task.as_str()) {
-            return bad(
-                "stall.task",
-                format!("'{}' is not one of {TASK_NAMES:?}", stall.task),
-            );
-        }
-        if !(stall.at_s.is_finite() && stall.duration_s.is_finite() && stall.duration_s >= 0.0) {
-            return bad(
-                "stall",
-                "at_s and duration_s must be finite, duration ≥ 0".into(),
-            );
-        }
+        return Err(DaemonError::Config {
+            field: "stall.task".into(),
+            message: format!("'{}' is not one of {TASK_NAMES:?}", stall.task),
+        });
     }
     Ok(())
 }
@@ -834,8 +855,18 @@ pub fn run(
     control: RunControl<'_>,
 ) -> Result<RunSummary, DaemonError> {
     check_config(config)?;
+    // Before any file is opened: a second instance must not truncate the first's log.
+    let _instance = crate::instance::InstanceLock::acquire(
+        config
+            .telemetry_path
+            .iter()
+            .chain(&config.control_socket)
+            .map(PathBuf::as_path),
+    )?;
+    let stop = control.stop_requested;
+    check_stop(stop)?;
     let mut skills = load_skills(config)?;
-    let wcet = measure_wcets(config, &mut skills)?
+    let wcet = measure_wcets(config, &mut skills, stop)?
         .map(|ns| (ns as f64 * config.wcet_margin).ceil() as u64);
     let tasks = dribble_tasks(wcet[0], wcet[1], wcet[2], wcet[3], wcet[4]);
     let table: RtaTable = response_time_analysis(&tasks);
@@ -859,20 +890,21 @@ pub fn run(
         ..config.clone()
     };
     let config_json = serde_json::to_string(&recorded).map_err(|e| DaemonError::Config {
-        field: "config",
+        field: "config".into(),
         message: format!("cannot be recorded: {e}"),
     })?;
     let header = LogHeader {
         tick_ns: BASE_TICK_NS,
         run_description: config_json,
     };
+    check_stop(stop)?;
     let (tx, writer) = match &config.telemetry_path {
         Some(path) => create_log(path, header, config.telemetry_capacity)?,
         None => spawn_writer(std::io::sink(), header, config.telemetry_capacity)?,
     };
     if !config.swaps.is_empty() && !config.virtual_time() {
         return Err(DaemonError::Config {
-            field: "swaps",
+            field: "swaps".into(),
             message: "scheduled swaps need the virtual clock; on the wall clock swap through the control socket or the skills directory".into(),
         });
     }
@@ -900,18 +932,28 @@ pub fn run(
     let mut lateness = TaskLateness {
         per_task: (0..tasks.len()).map(|_| JitterHistogram::new()).collect(),
     };
-    let outcome = run_loop(
-        config,
-        &tasks,
-        &mut skills,
-        backend.plant.as_mut(),
-        backend.clock.as_mut(),
-        tx,
-        &mut lateness,
-        &mut swap,
-        socket.as_mut().map(|(_, port)| port),
-        control,
-    );
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        run_loop(
+            config,
+            &tasks,
+            &mut skills,
+            backend.plant.as_mut(),
+            backend.clock.as_mut(),
+            tx,
+            &mut lateness,
+            &mut swap,
+            socket.as_mut().map(|(_, port)| port),
+            control,
+        )
+    }))
+    .unwrap_or_else(|panic| {
+        emergency_stop(
+            backend.plant.as_mut(),
+            backend.clock.as_mut(),
+            config.stop_damping_s,
+        );
+        Err(DaemonError::Panicked(panic_message(panic.as_ref())))
+    });
     if let Some((server, _)) = socket {
         server.shutdown();
     }
@@ -938,6 +980,36 @@ pub fn run(
         })
         .collect();
     Ok(summary)
+}
+
+/// The way out of a loop that panicked (a bug): the stop sequence without the scheduler —
+/// damping commands every IO period for `damping_s`, then one passive command.
+fn emergency_stop(plant: &mut dyn Plant, clock: &mut dyn Clock, damping_s: f64) {
+    let spec = plant.spec().clone();
+    let start_ns = clock.now_ns();
+    let end_ns = start_ns + (damping_s * 1e9).round() as u64;
+    let mut next_ns = start_ns;
+    while next_ns < end_ns {
+        if let Ok(state) = plant.read_state() {
+            let _ = plant.write_command(&crate::pd::damping_command(&spec, &state));
+        }
+        next_ns += BASE_TICK_NS;
+        clock.sleep_until(next_ns);
+    }
+    let _ = plant.write_command(&dribble_hal::LowCommand::hold(
+        spec.default_position_rad,
+        0.0,
+        0.0,
+    ));
+}
+
+/// The text a panic carried.
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".into())
 }
 
 /// The five tasks on one scheduler until the duration, a stop request or the plant ends it.
@@ -1031,11 +1103,16 @@ fn run_loop(
         )
     });
 
-    let passive_ns = config.passive_s.map(|s| (s * 1e9).round() as u64);
-    let total_ticks = config
-        .duration_s
-        .map(|d| ((d * 1e9).round() as u64).div_ceil(BASE_TICK_NS));
+    let passive_ns = config
+        .stand_up()
+        .after_s()
+        .map(|s| (s * 1e9).round() as u64);
+    let total_ticks = match config.run_length() {
+        RunLength::Seconds(d) => Some(((d * 1e9).round() as u64).div_ceil(BASE_TICK_NS)),
+        RunLength::UntilStopped => None,
+    };
     let stop_damping_ns = (config.stop_damping_s * 1e9).round() as u64;
+    let mut remote = RemoteOperator::default();
     let started = Instant::now();
     let mut origin_ns: Option<u64> = None;
     let mut last_tick_ns;
@@ -1045,21 +1122,57 @@ fn run_loop(
         let now_ns = tick.tick_ns;
         let elapsed_ns = now_ns - origin;
         swap.now_ns.store(elapsed_ns, Ordering::Relaxed);
-        if stop_at_ns.is_none() && control.stop_requested.is_some_and(|stop| stop()) {
-            let _ = sup.request(now_ns, Mode::Damping, OperatorSource::Signal);
-            stop_at_ns = Some(now_ns + stop_damping_ns);
+        // The stop sequence (a signal, or the duration ran out): Damping for
+        // `stop_damping_s`, then Passive for this one last IO period, then the loop ends.
+        if stop_at_ns.is_none() {
+            let source = if control.stop_requested.is_some_and(|stop| stop()) {
+                Some(OperatorSource::Signal)
+            } else if total_ticks.is_some_and(|n| tick.index >= n) {
+                Some(OperatorSource::Duration)
+            } else {
+                None
+            };
+            if let Some(source) = source {
+                let _ = sup.request(now_ns, Mode::Damping, source);
+                stop_at_ns = Some(now_ns + stop_damping_ns);
+            }
+        }
+        if let Some(at) = stop_at_ns
+            && now_ns >= at
+        {
+            let _ = sup.request(now_ns, Mode::Passive, OperatorSource::Runtime);
         }
         if control.rescan_requested.is_some_and(|rescan| rescan()) {
             swap.rescan();
         }
         while let Some(request) = control.operator.as_mut().and_then(|next| next()) {
-            if apply_operator(&mut sup, now_ns, request, &mut user_command).is_err() {
+            if stop_at_ns.is_some()
+                || apply_operator(&mut sup, now_ns, request, &mut user_command).is_err()
+            {
                 operator_refusals += 1;
             }
         }
+        if stop_at_ns.is_none()
+            && let Some(mode) = plant.poll_remote().and_then(|input| remote.request(&input))
+            && sup
+                .request(now_ns, mode, OperatorSource::RemoteController)
+                .is_err()
+        {
+            operator_refusals += 1;
+        }
         if let Some(port) = port.as_deref_mut() {
             while let Some(request) = port.try_request() {
-                let verdict = apply_operator(&mut sup, now_ns, request, &mut user_command);
+                let verdict = match (request, stop_at_ns) {
+                    // Stopping: Damping (an e-stop) is where the run already is.
+                    (OperatorRequest::Mode(to), Some(_)) if to != Mode::Damping => {
+                        Err(crate::supervisor::TransitionRefused {
+                            from: sup.mode(),
+                            to,
+                            reason: ": the daemon is stopping",
+                        })
+                    }
+                    _ => apply_operator(&mut sup, now_ns, request, &mut user_command),
+                };
                 if verdict.is_err() {
                     operator_refusals += 1;
                 }
@@ -1366,10 +1479,8 @@ fn run_loop(
             ball_estimate: &ball_cell.read(now_ns),
         };
         last_tick_ns = elapsed_ns;
-        if plant.after_period(&view).is_break()
-            || total_ticks.is_some_and(|n| tick.index + 1 >= n)
-            || stop_at_ns.is_some_and(|at| now_ns + BASE_TICK_NS >= at)
-        {
+        let stopped = stop_at_ns.is_some_and(|at| now_ns >= at) && mode == Mode::Passive;
+        if plant.after_period(&view).is_break() || stopped {
             break;
         }
     }

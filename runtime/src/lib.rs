@@ -17,8 +17,10 @@ pub mod plant;
 #[cfg(test)]
 mod alloc_probe;
 pub mod control;
+pub mod instance;
 pub mod pd;
 pub mod realtime;
+pub mod remote;
 pub mod schedule;
 pub mod shutdown;
 pub mod supervisor;

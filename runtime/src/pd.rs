@@ -60,9 +60,12 @@ pub fn bounded_command(
             state.joint_velocity_rad_s[i],
             target_rad[i],
             gains,
-            spec.position_min_rad[i],
-            spec.position_max_rad[i],
-            spec.torque_limit_nm[i],
+            JointBounds {
+                min_rad: spec.position_min_rad[i],
+                max_rad: spec.position_max_rad[i],
+                torque_nm: spec.torque_limit_nm[i],
+                fallback_rad: spec.default_position_rad[i],
+            },
         )
     });
     LowCommand {
@@ -74,19 +77,40 @@ pub fn bounded_command(
     }
 }
 
-/// One joint of [`bounded_command`]: (q_des, dq_des, tau_ff, kp, kd).
+/// One joint's limits for [`bound_joint`].
+#[derive(Clone, Copy)]
+struct JointBounds {
+    min_rad: f64,
+    max_rad: f64,
+    torque_nm: f64,
+    /// The position target sent when neither the measurement nor the target is finite (the
+    /// default pose: inside the limits, and irrelevant under the zero gains sent with it).
+    fallback_rad: f64,
+}
+
+/// One joint of [`bounded_command`]: (q_des, dq_des, tau_ff, kp, kd), every one finite.
 fn bound_joint(
     q: f64,
     dq: f64,
     target: f64,
     gains: Gains,
-    min: f64,
-    max: f64,
-    limit: f64,
+    bounds: JointBounds,
 ) -> (f64, f64, f64, f64, f64) {
+    let JointBounds {
+        min_rad: min,
+        max_rad: max,
+        torque_nm: limit,
+        fallback_rad,
+    } = bounds;
     let (kp, kd) = (gains.kp_nm_rad.max(0.0), gains.kd_nm_s_rad.max(0.0));
     if !(q.is_finite() && dq.is_finite() && kp.is_finite() && kd.is_finite()) {
-        return (q.clamp(min, max), 0.0, 0.0, 0.0, 0.0);
+        // Limp joint: no gains, and a finite target inside the limits (NaN never reaches the
+        // wire, whatever was measured).
+        let q_des = [q, target, fallback_rad]
+            .into_iter()
+            .find(|v| v.is_finite())
+            .unwrap_or(fallback_rad);
+        return (q_des.clamp(min, max), 0.0, 0.0, 0.0, 0.0);
     }
     let target = if target.is_finite() {
         target

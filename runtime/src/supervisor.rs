@@ -7,6 +7,7 @@
 //! [`Supervisor::step`] is already the damping command. Faults are checked in `StandUp` and
 //! `Running` (in `Passive` the motors are limp and a robot lying on its side is normal):
 //! - the state is older than [`SupervisorConfig::max_state_age_ns`] (or missing);
+//! - a NaN or infinite value in any field of the state (named: `joint_velocity_rad_s[3]`);
 //! - |roll| or |pitch| beyond [`SupervisorConfig::tilt_limit_rad`];
 //! - a skill output that is NaN or infinite (`Running`; the last finite target is held);
 //! - [`SupervisorConfig::miss_limit`] consecutive deadline misses;
@@ -15,10 +16,11 @@
 //! - an estimated joint torque beyond [`SupervisorConfig::torque_fault_ratio`] × the bound.
 //!
 //! Every transition goes into a fixed-size [`TransitionLog`] with its cause; nothing in
-//! [`Supervisor::step`] allocates.
+//! [`Supervisor::step`] allocates, and every command it returns is finite in every field
+//! (checked last, whatever the mode: a non-finite command is replaced by the limp one).
 
 use crate::pd::{GainRamp, Gains, StandUp, bounded_command, damping_command};
-use dribble_hal::{JointArray, LowCommand, LowState, RobotSpec};
+use dribble_hal::{JointArray, LowCommand, LowState, RobotSpec, StateField};
 use serde::{Deserialize, Serialize};
 
 /// The supervisor's modes.
@@ -47,6 +49,8 @@ pub enum OperatorSource {
     Signal = 2,
     /// The runtime itself (start-up, tests, benches).
     Runtime = 3,
+    /// The configured run duration elapsed (the stop sequence: damping, then passive).
+    Duration = 4,
 }
 
 /// A fault that forces damping.
@@ -57,6 +61,12 @@ pub enum Fault {
     StaleState {
         /// Age of the newest state, ns (`u64::MAX` when none ever arrived).
         age_ns: u64,
+    },
+    /// A NaN or infinite value in the robot state.
+    #[error("robot state field {field} is not finite")]
+    NonFiniteState {
+        /// The first such field.
+        field: StateField,
     },
     /// The body tilted beyond the limit.
     #[error("body tilt roll {roll_rad:.3} rad, pitch {pitch_rad:.3} rad beyond limit")]
@@ -106,6 +116,7 @@ impl Fault {
             Fault::DeadlineMisses { .. } => 4,
             Fault::JointPosition { .. } => 5,
             Fault::JointTorque { .. } => 6,
+            Fault::NonFiniteState { .. } => 7,
         }
     }
 }
@@ -318,6 +329,13 @@ impl Supervisor {
             (Mode::Passive, Mode::StandUp) if self.last_state.is_none() => {
                 return refuse(": no robot state yet");
             }
+            (Mode::Passive, Mode::StandUp)
+                if self
+                    .last_state
+                    .is_some_and(|s| s.first_non_finite().is_some()) =>
+            {
+                return refuse(": the robot state is not finite");
+            }
             (Mode::StandUp, Mode::Running) if !self.stand_up_complete(now_ns) => {
                 return refuse(": stand-up not complete");
             }
@@ -367,6 +385,9 @@ impl Supervisor {
         if age_ns > self.config.max_state_age_ns {
             return Some(Fault::StaleState { age_ns });
         }
+        if let Some(field) = state.first_non_finite() {
+            return Some(Fault::NonFiniteState { field });
+        }
         let [roll_rad, pitch_rad, _] = state.imu.roll_pitch_yaw();
         let limit = self.config.tilt_limit_rad;
         if roll_rad.is_nan()
@@ -415,8 +436,19 @@ impl Supervisor {
     }
 
     /// Run one IO period: check faults (a fault switches to `Damping` now), then build the
-    /// bounded command for the mode. Allocation-free.
+    /// bounded command for the mode. Allocation-free; the command is finite in every field.
     pub fn step(&mut self, input: &CycleInput) -> LowCommand {
+        let command = self.command(input);
+        if command.is_finite() {
+            command
+        } else {
+            // Unreachable through the PD stage (it never emits a non-finite field); kept so
+            // the guarantee does not rest on every path below.
+            LowCommand::hold(self.spec.default_position_rad, 0.0, 0.0)
+        }
+    }
+
+    fn command(&mut self, input: &CycleInput) -> LowCommand {
         if matches!(self.mode, Mode::StandUp | Mode::Running)
             && let Some(fault) = self.detect(input)
         {
@@ -710,6 +742,93 @@ mod tests {
             assert_within_bounds(&GO2, &s, &cmd);
         }
         assert_eq!(sup.mode(), Mode::Running);
+    }
+
+    /// A state field by flat index (46 numbers: q, dq, tau, quaternion, gyro, accel).
+    fn field_mut(state: &mut LowState, k: usize) -> (&mut f64, StateField) {
+        let i = (k % JOINT_COUNT) as u8;
+        match k {
+            0..12 => (
+                &mut state.joint_position_rad[k],
+                StateField::JointPosition(i),
+            ),
+            12..24 => (
+                &mut state.joint_velocity_rad_s[k - 12],
+                StateField::JointVelocity(i),
+            ),
+            24..36 => (
+                &mut state.joint_torque_estimate_nm[k - 24],
+                StateField::JointTorque(i),
+            ),
+            36..40 => {
+                let i = k - 36;
+                (
+                    &mut state.imu.quaternion_wxyz[i],
+                    StateField::ImuQuaternion(i as u8),
+                )
+            }
+            40..43 => (
+                &mut state.imu.gyro_rad_s[k - 40],
+                StateField::ImuGyro((k - 40) as u8),
+            ),
+            _ => (
+                &mut state.imu.accel_m_s2[k - 43],
+                StateField::ImuAccel((k - 43) as u8),
+            ),
+        }
+    }
+
+    #[test]
+    fn a_non_finite_state_faults_by_name_and_no_command_carries_one() {
+        let (running, start) = running();
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let mut unit = move || (next() >> 11) as f64 / (1u64 << 53) as f64;
+        let bad = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
+        for trial in 0..100_000u64 {
+            let now = start + IO_NS;
+            let mut state = standing(now);
+            for j in 0..JOINT_COUNT {
+                state.joint_position_rad[j] += 0.2 * (unit() - 0.5);
+                state.joint_velocity_rad_s[j] = 10.0 * (unit() - 0.5);
+                state.joint_torque_estimate_nm[j] = 20.0 * (unit() - 0.5);
+            }
+            state.imu.gyro_rad_s = [unit() - 0.5, unit() - 0.5, unit() - 0.5];
+            let k = (unit() * 46.0) as usize;
+            let (value, field) = field_mut(&mut state, k);
+            *value = bad[(trial % 3) as usize];
+            let mut sup = running.clone();
+            for period in 0..3u64 {
+                let cmd = sup.step(&CycleInput {
+                    now_ns: now + period * IO_NS,
+                    state: Some(&state),
+                    skill: &SKILL,
+                    consecutive_misses: 0,
+                });
+                assert!(cmd.is_finite(), "trial {trial}, {field}: {cmd:?}");
+            }
+            assert_eq!(sup.mode(), Mode::Damping, "trial {trial}, {field}");
+            assert_eq!(sup.last_fault(), Some(Fault::NonFiniteState { field }));
+            // Passive: the limp command stays finite, and no stand-up on such a state.
+            let mut passive = Supervisor::new(&GO2, SupervisorConfig::default());
+            let cmd = passive.step(&CycleInput {
+                now_ns: now,
+                state: Some(&state),
+                skill: &SKILL,
+                consecutive_misses: 0,
+            });
+            assert!(cmd.is_finite(), "passive, {field}: {cmd:?}");
+            assert!(
+                passive
+                    .request(now, Mode::StandUp, OperatorSource::ControlSocket)
+                    .is_err()
+            );
+        }
     }
 
     #[test]

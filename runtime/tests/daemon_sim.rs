@@ -194,8 +194,9 @@ fn an_unschedulable_task_set_refuses_to_start_unless_forced() {
     let log = std::env::temp_dir().join(format!("dribble-unsched-{}.tlm", std::process::id()));
     let mut cfg = config(TerrainKind::Flat, 0, 0.1, log.clone());
     cfg.measure_calls = 5;
-    // Every measured time × 10⁶: the skill's ≥ 1 µs becomes ≥ 1 s, beyond its 20 ms deadline.
-    cfg.wcet_margin = 1e6;
+    // Every measured time × 1000 (the largest margin allowed): the high level's ≥ 100 µs step
+    // becomes ≥ 100 ms, beyond its 100 ms deadline with the rest of the set.
+    cfg.wcet_margin = 1000.0;
     cfg.force = false;
     let err = run_sim(cfg.clone()).unwrap_err().to_string();
     assert!(err.contains("not schedulable"), "{err}");
@@ -224,7 +225,7 @@ fn a_missing_package_directory_is_a_clear_error() {
         f64::NAN,
         std::env::temp_dir().join("unused.tlm"),
     );
-    cfg.duration_s = Some(f64::NAN);
+    cfg.duration_s = Some(f64::NAN.into());
     let err = run_sim(cfg).unwrap_err().to_string();
     assert!(err.contains("duration_s"), "{err}");
 }

@@ -12,7 +12,7 @@ use std::path::Path;
 fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
     let mut config = DaemonConfig {
         skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
-        duration_s: Some(10.0),
+        duration_s: Some(10.0.into()),
         realtime: true,
         measure_calls: 50,
         force: true,

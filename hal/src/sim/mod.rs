@@ -60,6 +60,10 @@ pub struct SimConfig {
     /// is not `ball`); a body named `ball` is used as the ball if present. The user's scene
     /// brings its own ground: `terrain` is then only used for height queries.
     pub mjcf: Option<PathBuf>,
+    /// The user MJCF's foot geoms in leg order (FR, FL, RR, RL), for foot contact; `None`:
+    /// found by name ([`FOOT_GEOM_PATTERNS`]: the generated `FR_foot`, MuJoCo Menagerie's
+    /// `FR`, ...). Named geoms that do not exist are an error.
+    pub foot_geoms: Option<[String; 4]>,
     /// Which terrain.
     pub terrain: TerrainKind,
     /// Terrain parameters.
@@ -92,6 +96,7 @@ impl Default for SimConfig {
         Self {
             robot: RobotKind::Go2,
             mjcf: None,
+            foot_geoms: None,
             terrain: TerrainKind::Flat,
             terrain_params: TerrainParams::default(),
             ball: BallParams::default(),
@@ -266,12 +271,15 @@ impl SimRobot {
         let ball_geom = ball.and_then(|b| {
             (0..model.ffi().ngeom as usize).find(|&g| model.geom_bodyid()[g] as usize == b.body)
         });
-        let foot_geoms = core::array::from_fn(|leg| {
-            model.name_to_id(
-                MjtObjBase::mjOBJ_GEOM,
-                &format!("{}_foot", crate::robot::LEG_NAMES[leg]),
-            )
-        });
+        let foot_geoms = find_foot_geoms(&model, config.foot_geoms.as_ref())
+            .map_err(|message| file_error(&origin, message))?;
+        if config.mjcf.is_some() && foot_geoms.iter().all(Option::is_none) {
+            eprintln!(
+                "dribble-rt: warning: {origin}: no foot geoms found (tried {}; name them with \
+                 sim.foot_geoms): foot contact will not be reported",
+                FOOT_GEOM_PATTERNS.join(", ")
+            );
+        }
         let mut data = MjData::new(model.clone());
         // Start in the default pose, at rest.
         {
@@ -550,6 +558,37 @@ impl SimRobot {
         }
         state
     }
+}
+
+/// How foot geoms are named, `{leg}` standing for FR, FL, RR, RL: the generated models'
+/// `FR_foot`, MuJoCo Menagerie's Go2/Go1 `FR`, and lower-case variants.
+pub const FOOT_GEOM_PATTERNS: [&str; 4] =
+    ["{leg}_foot", "{leg}", "{leg_lower}_foot", "{leg_lower}"];
+
+/// The foot geom of each leg: the configured names (each must exist), or the first name of
+/// [`FOOT_GEOM_PATTERNS`] the model has.
+fn find_foot_geoms(
+    model: &MjModel,
+    configured: Option<&[String; 4]>,
+) -> Result<[Option<usize>; 4], String> {
+    let id = |name: &str| model.name_to_id(MjtObjBase::mjOBJ_GEOM, name);
+    if let Some(names) = configured {
+        let mut found = [None; 4];
+        for (leg, name) in names.iter().enumerate() {
+            found[leg] =
+                Some(id(name).ok_or_else(|| format!("sim.foot_geoms: no geom named '{name}'"))?);
+        }
+        return Ok(found);
+    }
+    Ok(core::array::from_fn(|leg| {
+        let upper = crate::robot::LEG_NAMES[leg];
+        let lower = upper.to_lowercase();
+        FOOT_GEOM_PATTERNS.iter().find_map(|pattern| {
+            id(&pattern
+                .replace("{leg_lower}", &lower)
+                .replace("{leg}", upper))
+        })
+    }))
 }
 
 /// Base height at which the default pose's lowest foot touches flat ground.

@@ -4,7 +4,8 @@
 
 use dribble_hal::RobotKind;
 use dribble_hal::sim::terrain::TerrainKind;
-use dribble_runtime::daemon::{DaemonConfig, RunControl, RunSummary, run};
+use dribble_runtime::config::{RunLength, StandUpTrigger};
+use dribble_runtime::daemon::{DaemonConfig, DaemonError, RunControl, RunSummary, run};
 use dribble_runtime::shutdown::ShutdownSignals;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -27,9 +28,15 @@ pub struct RunArgs {
     /// Telemetry log to write.
     #[arg(long)]
     pub telemetry: Option<PathBuf>,
-    /// Duration, s of the daemon's clock.
-    #[arg(long)]
-    pub duration: Option<f64>,
+    /// Duration, s of the daemon's clock, or `until_stopped` [default: 30 s on the simulator,
+    /// until stopped on hardware].
+    #[arg(long, value_parser = parse_run_length, allow_hyphen_values = true)]
+    pub duration: Option<RunLength>,
+    /// Seconds in Passive before the daemon stands the robot up, or `operator` to wait for
+    /// the remote controller or the control socket [default: 0.5 s on the simulator, the
+    /// operator on hardware].
+    #[arg(long, value_parser = parse_stand_up, allow_hyphen_values = true)]
+    pub stand_up_after: Option<StandUpTrigger>,
     /// Seed of every random stream.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -76,6 +83,9 @@ pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error
     if let Some(duration) = args.duration {
         config.duration_s = Some(duration);
     }
+    if let Some(trigger) = args.stand_up_after {
+        config.passive_s = Some(trigger);
+    }
     if let Some(seed) = args.seed {
         config.sim.seed = seed;
     }
@@ -85,6 +95,28 @@ pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error
     config.realtime |= args.realtime;
     config.force |= args.force;
     Ok(config)
+}
+
+/// `--duration`: seconds or `until_stopped` (ranges are checked with the configuration's).
+fn parse_run_length(text: &str) -> Result<RunLength, String> {
+    match text {
+        "until_stopped" => Ok(RunLength::UntilStopped),
+        _ => text
+            .parse()
+            .map(RunLength::Seconds)
+            .map_err(|_| format!("'{text}' is neither a number of seconds nor until_stopped")),
+    }
+}
+
+/// `--stand-up-after`: seconds or `operator`.
+fn parse_stand_up(text: &str) -> Result<StandUpTrigger, String> {
+    match text {
+        "operator" => Ok(StandUpTrigger::Operator),
+        _ => text
+            .parse()
+            .map(StandUpTrigger::AfterSeconds)
+            .map_err(|_| format!("'{text}' is neither a number of seconds nor operator")),
+    }
 }
 
 /// Create the parent folder of a file the daemon writes.
@@ -115,7 +147,7 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     let signals = ShutdownSignals::install()?;
     let stop = || signals.stop_requested();
     let rescan = || signals.take_rescan();
-    let summary = run(
+    let summary = match run(
         &config,
         None,
         RunControl {
@@ -123,7 +155,13 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
             rescan_requested: Some(&rescan),
             ..RunControl::default()
         },
-    )?;
+    ) {
+        Err(DaemonError::StoppedDuringStartUp) => {
+            eprintln!("dribble-rt: stopped during start-up; no command was sent");
+            return Ok(ExitCode::SUCCESS);
+        }
+        result => result?,
+    };
     for warning in &summary.hygiene_warnings {
         eprintln!("dribble-rt: warning: {warning}");
     }

@@ -46,6 +46,7 @@ pub mod figures;
 pub mod outcome;
 pub mod report;
 
+use crate::config::RunLength;
 use crate::daemon::{DaemonConfig, DaemonError, PeriodView, run_sim_observed};
 use dribble_hal::sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_hal::sim::{
@@ -503,12 +504,15 @@ impl EvalConfig {
         // Up to and including the sample at which the time limit expires.
         // Trials never touch the skills directory: no watcher thread per trial.
         daemon.watch_skills = false;
-        daemon.duration_s = Some(
-            daemon.passive_s.unwrap_or(0.0)
+        // A trial ends when its time is up: the stop sequence's damping would only add
+        // periods after the verdict.
+        daemon.stop_damping_s = 0.0;
+        daemon.duration_s = Some(RunLength::Seconds(
+            daemon.stand_up().after_s().unwrap_or(0.0)
                 + daemon.supervisor.stand_up_duration_ns as f64 / 1e9
                 + self.time_limit_s(terrain)
                 + SAMPLE_PERIOD_NS as f64 / 1e9,
-        );
+        ));
         daemon
     }
 
@@ -528,7 +532,7 @@ impl EvalConfig {
             ball_distance_max_m: BALL_PLACEMENT_DISTANCE_M[1],
             ball_bearing_max_deg: BALL_PLACEMENT_BEARING_RAD.to_degrees(),
             start_x_m: sim.start_x_m,
-            passive_s: daemon.passive_s.unwrap_or(0.0),
+            passive_s: daemon.stand_up().after_s().unwrap_or(0.0),
             stand_up_s: daemon.supervisor.stand_up_duration_ns as f64 / 1e9,
             time_limit_per_tile_s: self.time_limit_per_tile_s,
             criteria: Criteria::with_time_limit(self.time_limit_per_tile_s),

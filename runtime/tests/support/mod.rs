@@ -17,7 +17,9 @@ pub fn config(hal: HalKind, duration_s: f64, log: &Path) -> DaemonConfig {
         hal,
         skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
         telemetry_path: Some(log.to_path_buf()),
-        duration_s: Some(duration_s),
+        duration_s: Some(duration_s.into()),
+        // Hardware backends wait for the operator by default; these runs stand up by themselves.
+        passive_s: Some(DaemonConfig::SIM_PASSIVE_S.into()),
         measure_calls: 50,
         // Shared host: a preemption during start-up measurement must not refuse the run.
         force: true,

@@ -24,7 +24,7 @@ pub fn config(duration_s: f64, log: &Path) -> DaemonConfig {
     let mut config = DaemonConfig {
         skills_dir: bundled(),
         telemetry_path: Some(log.to_path_buf()),
-        duration_s: Some(duration_s),
+        duration_s: Some(duration_s.into()),
         measure_calls: 50,
         force: true,
         watch_skills: false,
