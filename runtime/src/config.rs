@@ -7,7 +7,7 @@
 //! in `runtime/config/` (`sim.toml`, `lcm.toml`, `can.toml`).
 //!
 //! ```toml
-//! hal = "sim"                 # "sim" | "lcm" | "can"
+//! hal = "sim"                 # "sim" | "lcm" | "can" | "unitree"
 //! skills_dir = "skills/packages"
 //! telemetry_path = "out/telemetry.log"
 //! duration_s = 30.0           # or "until_stopped"
@@ -39,15 +39,16 @@
 //!
 //! `hal = "sim"` and `hal = "can"` with the simulated bus run in virtual time unless
 //! `realtime = true` (the hardware-in-the-loop mode: the wall clock paces the loop and the
-//! simulator is advanced to the wall time every period). `hal = "lcm"` and `hal = "can"` on
-//! SocketCAN always run on the wall clock: the robot (or the emulated bridge on its own thread)
-//! moves in real time whatever the daemon does.
+//! simulator is advanced to the wall time every period). `hal = "lcm"`, `hal = "unitree"` and
+//! `hal = "can"` on SocketCAN always run on the wall clock: the robot (or the emulated bridge
+//! or robot on its own thread) moves in real time whatever the daemon does.
 
 use crate::supervisor::SupervisorConfig;
-use dribble_estimators::BallEstimatorConfig;
+use dribble_estimators::{BallEstimatorConfig, BodyEstimatorConfig};
 use dribble_hal::can::MotorConfig;
 use dribble_hal::lcm::{DEFAULT_URL, LcmChannels};
 use dribble_hal::sim::SimConfig;
+use dribble_hal_unitree::{DdsConfig, UnitreeHalConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -153,6 +154,8 @@ pub enum HalKind {
     Lcm,
     /// MIT-mode motors on CAN buses ([`DaemonConfig::can`]).
     Can,
+    /// The Go2's own low-level DDS topics ([`DaemonConfig::unitree`]).
+    Unitree,
 }
 
 impl HalKind {
@@ -162,6 +165,7 @@ impl HalKind {
             HalKind::Sim => "sim",
             HalKind::Lcm => "lcm",
             HalKind::Can => "can",
+            HalKind::Unitree => "unitree",
         }
     }
 
@@ -208,6 +212,74 @@ impl Default for LcmSection {
             channels: LcmChannels::default(),
             bridge: BridgeKind::External,
             bridge_stops_at_s: None,
+        }
+    }
+}
+
+/// Who plays the Go2 behind `hal = "unitree"`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnitreeRobot {
+    /// The real robot, on [`UnitreeSection::interface`] in [`UnitreeSection::domain_id`].
+    #[default]
+    External,
+    /// The project's emulator in this process, backed by the simulator
+    /// ([`DaemonConfig::sim`]), in the configured domain on 127.0.0.1 only (the interface is
+    /// then ignored): the end-to-end bench of the unitree backend.
+    Emulated,
+}
+
+/// `hal = "unitree"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UnitreeSection {
+    /// Who plays the robot.
+    pub robot: UnitreeRobot,
+    /// The DDS domain (the robot: 0).
+    pub domain_id: u16,
+    /// Address of the network interface on the robot's network (e.g. `"192.168.123.99"`);
+    /// omitted: every interface.
+    pub interface: Option<std::net::IpAddr>,
+    /// Raw `foot_force` above which a foot counts as in contact.
+    pub contact_force_threshold: i16,
+    /// How long to listen for a running motion service before taking control, s.
+    pub discovery_wait_s: f64,
+    /// Emulated robot only: it stops publishing at this time, s after start (the watchdog
+    /// bench).
+    pub emulator_stops_at_s: Option<f64>,
+    /// The body state estimator (base velocity and height for the skills and the ball filter).
+    pub body_estimator: BodyEstimatorConfig,
+}
+
+impl Default for UnitreeSection {
+    fn default() -> Self {
+        let hal = UnitreeHalConfig::default();
+        Self {
+            robot: UnitreeRobot::External,
+            domain_id: hal.dds.domain_id,
+            interface: hal.dds.interface,
+            contact_force_threshold: hal.contact_force_threshold,
+            discovery_wait_s: hal.discovery_wait_s,
+            emulator_stops_at_s: None,
+            body_estimator: BodyEstimatorConfig::default(),
+        }
+    }
+}
+
+impl UnitreeSection {
+    /// The backend's configuration.
+    pub fn hal_config(&self) -> UnitreeHalConfig {
+        let interface = match self.robot {
+            UnitreeRobot::External => self.interface,
+            UnitreeRobot::Emulated => Some(std::net::Ipv4Addr::LOCALHOST.into()),
+        };
+        UnitreeHalConfig {
+            dds: DdsConfig {
+                domain_id: self.domain_id,
+                interface,
+            },
+            contact_force_threshold: self.contact_force_threshold,
+            discovery_wait_s: self.discovery_wait_s,
         }
     }
 }
@@ -364,6 +436,8 @@ pub struct DaemonConfig {
     pub lcm: LcmSection,
     /// `hal = "can"`.
     pub can: CanSection,
+    /// `hal = "unitree"`.
+    pub unitree: UnitreeSection,
     /// Injected task stall (tests and benches).
     pub stall: Option<TaskStall>,
     /// Watch [`DaemonConfig::skills_dir`] and swap in a package whose files change (the
@@ -395,6 +469,7 @@ impl Default for DaemonConfig {
             sim: SimConfig::default(),
             lcm: LcmSection::default(),
             can: CanSection::default(),
+            unitree: UnitreeSection::default(),
             stall: None,
             watch_skills: true,
             swaps: Vec::new(),
@@ -520,6 +595,7 @@ impl DaemonConfig {
             HalKind::Sim => true,
             HalKind::Lcm => false,
             HalKind::Can => self.can.transport == CanTransportKind::Simulated,
+            HalKind::Unitree => false,
         };
         sim_backed && !self.realtime
     }

@@ -8,14 +8,17 @@
 //! | `lcm`, bridge `emulated` | [`LcmHal`] over loopback to a [`BridgeEmulator`] thread moving the sim in real time | wall |
 //! | `can`, transport `simulated` | [`CanHal`] on in-memory buses to [`SimulatedMotorBench`] controllers moving the sim | virtual, or wall with `realtime` |
 //! | `can`, transport `socketcan` | [`CanHal`] on SocketCAN (feature `socketcan`) | wall |
+//! | `unitree`, robot `external` | `UnitreeHal` on the Go2's `rt/lowcmd` / `rt/lowstate` (DDS) | wall |
+//! | `unitree`, robot `emulated` | `UnitreeHal` over loopback DDS to an emulator thread moving the sim in real time | wall |
 //!
 //! # Body velocity and base height
 //!
 //! The ball estimator needs the body's planar velocity and the base height, and skills that
 //! observe `base_linear_velocity` need the body velocity. On the robot these come from a state
-//! estimator (leg odometry fused with the IMU), which does not exist yet: the `sim` backend
-//! gives the simulator's ground truth, the hardware backends (and their emulators) zero
-//! velocity and no height (the estimator then uses its nominal standing height). The bridge's
+//! estimator (leg odometry fused with the IMU): the `sim` backend gives the simulator's ground
+//! truth; the `unitree` backend runs `dribble_estimators::BodyEstimator` on every state; the
+//! `lcm` and `can` backends (and their emulators) give zero velocity and no height (the ball
+//! estimator then uses its nominal standing height). The bridge's
 //! `state_estimator_lcmt` has velocity fields, but `lcm_position` leaves them unfilled.
 
 use crate::config::{BridgeKind, CanImuSource, CanTransportKind, DaemonConfig, HalKind};
@@ -38,6 +41,8 @@ use serde::Serialize;
 use std::cell::RefCell;
 use std::ops::ControlFlow;
 use std::rc::Rc;
+
+mod unitree;
 
 /// What a state estimator would give the daemon beyond the HAL.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -170,6 +175,7 @@ pub fn build_backend<'o>(
         }
         HalKind::Lcm => build_lcm(config),
         HalKind::Can => build_can(config),
+        HalKind::Unitree => unitree::build_unitree(config),
     }
 }
 

@@ -100,6 +100,25 @@ pub fn daemon(c: &DaemonConfig) -> Result<(), Invalid> {
             " ns",
         )?;
     }
+    // RTPS ports are 7400 + 250 × domain + offsets, which must stay below 65536.
+    count(
+        "unitree.domain_id",
+        u64::from(c.unitree.domain_id),
+        0,
+        231,
+        "",
+    )?;
+    // Discovery of a running motion service takes well under a second on a LAN.
+    range(
+        "unitree.discovery_wait_s",
+        c.unitree.discovery_wait_s,
+        0.0,
+        30.0,
+        " s",
+    )?;
+    if let Some(s) = c.unitree.emulator_stops_at_s {
+        range("unitree.emulator_stops_at_s", s, 0.0, 864_000.0, " s")?;
+    }
     if let Some(stall) = &c.stall {
         range("stall.at_s", stall.at_s, 0.0, 864_000.0, " s")?;
         range("stall.duration_s", stall.duration_s, 0.0, 10.0, " s")?;

@@ -1,0 +1,117 @@
+//! `hal = "unitree"`: the Go2's DDS topics, with the emulator on the simulator when configured,
+//! and the body state estimator giving the skills and the ball filter base velocity and height.
+
+use super::{Backend, BackendError, BodyMotion, GroundTruth, LoopView, Plant, ground_truth};
+use crate::config::{DaemonConfig, UnitreeRobot};
+use crate::schedule::MonotonicClock;
+use dribble_estimators::BodyEstimator;
+use dribble_hal::sim::SimRobot;
+use dribble_hal::{BallDetection, Hal, HalError, LowCommand, LowState, RemoteInput, RobotSpec};
+use dribble_hal_unitree::{Emulator, EmulatorHandle, UnitreeError, UnitreeHal};
+use std::ops::ControlFlow;
+
+impl From<UnitreeError> for BackendError {
+    fn from(e: UnitreeError) -> Self {
+        BackendError::Config {
+            field: "unitree",
+            message: e.to_string(),
+        }
+    }
+}
+
+/// The backend, the emulator behind it (if any), and the body estimator fed with every state
+/// the IO task reads.
+struct UnitreePlant {
+    hal: UnitreeHal,
+    emulator: Option<EmulatorHandle<SimRobot>>,
+    emulator_stops_at_ns: Option<u64>,
+    estimator: BodyEstimator,
+    last_state: Option<LowState>,
+}
+
+pub(super) fn build_unitree<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
+    let spec = config.sim.robot.spec();
+    let section = &config.unitree;
+    let hal_config = section.hal_config();
+    let emulator = match section.robot {
+        UnitreeRobot::External => None,
+        UnitreeRobot::Emulated => {
+            let robot = SimRobot::new(config.sim.clone())?;
+            Some(Emulator::new(robot, &hal_config.dds)?.spawn()?)
+        }
+    };
+    let hal = UnitreeHal::connect(spec, &hal_config)?;
+    Ok(Backend {
+        plant: Box::new(UnitreePlant {
+            hal,
+            emulator,
+            emulator_stops_at_ns: section.emulator_stops_at_s.map(|s| (s * 1e9) as u64),
+            estimator: BodyEstimator::new(spec, section.body_estimator),
+            last_state: None,
+        }),
+        clock: Box::new(MonotonicClock),
+        virtual_time: false,
+    })
+}
+
+impl Hal for UnitreePlant {
+    fn spec(&self) -> &RobotSpec {
+        self.hal.spec()
+    }
+    fn now_ns(&self) -> u64 {
+        self.hal.now_ns()
+    }
+    fn read_state(&mut self) -> Result<LowState, HalError> {
+        let state = self.hal.read_state();
+        self.last_state = state.as_ref().ok().copied();
+        state
+    }
+    fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError> {
+        self.hal.write_command(command)
+    }
+    fn poll_detection(&mut self) -> Option<BallDetection> {
+        self.hal.poll_detection()
+    }
+    fn poll_remote(&mut self) -> Option<RemoteInput> {
+        self.hal.poll_remote()
+    }
+}
+
+impl Plant for UnitreePlant {
+    fn body_motion(&mut self) -> BodyMotion {
+        let Some(state) = self.last_state else {
+            return BodyMotion::default();
+        };
+        // Without foot sensors the feet are taken as standing (the estimate then holds the
+        // kinematic velocity of all four legs).
+        let e = self
+            .estimator
+            .update(&state, state.foot_contact.unwrap_or([true; 4]));
+        BodyMotion {
+            velocity_base_m_s: e.velocity_base_m_s,
+            velocity_heading_m_s: e.velocity_heading_m_s,
+            base_height_m: Some(e.base_height_m),
+        }
+    }
+
+    fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
+        if let (Some(emulator), Some(at_ns)) = (&self.emulator, self.emulator_stops_at_ns)
+            && view.now_ns >= at_ns
+        {
+            emulator.set_publishing(false);
+            self.emulator_stops_at_ns = None;
+        }
+        ControlFlow::Continue(())
+    }
+
+    fn finish(&mut self) -> Option<GroundTruth> {
+        let emulator = self.emulator.take()?.stop()?;
+        let robot = emulator.robot();
+        Some(ground_truth(
+            robot,
+            robot.base_state().position_m,
+            0.0,
+            None,
+        ))
+    }
+}
