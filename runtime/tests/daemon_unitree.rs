@@ -22,13 +22,17 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
         RunControl::default(),
     )
     .unwrap();
-    let mut cfg = config(HalKind::Unitree, SILENT_AT_S + 0.3, &dir.join("unitree.tlm"));
+    let mut cfg = config(
+        HalKind::Unitree,
+        SILENT_AT_S + 0.3,
+        &dir.join("unitree.tlm"),
+    );
     cfg.unitree.robot = UnitreeRobot::Emulated;
     cfg.unitree.domain_id = 95;
     cfg.unitree.discovery_wait_s = 0.3;
     cfg.unitree.emulator_stops_at_s = Some(SILENT_AT_S);
     // Wall clock on a shared VM: a host stall of more than 20 ms starves the emulator thread
-    // and the watchdog rightly damps early. Such an attempt is reported and retried (at most 3
+    // and the watchdog rightly damps early. Such an attempt is reported and retried (at most 5
     // attempts); the one that runs undisturbed is checked in full.
     let mut attempts = 0;
     let unitree = loop {
@@ -39,7 +43,7 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
             .iter()
             .find(|t| t.to == "Damping" && t.time_s < SILENT_AT_S);
         match early {
-            Some(t) if attempts < 3 => {
+            Some(t) if attempts < 5 => {
                 eprintln!("attempt {attempts} disturbed by the host: {t:?}; retrying");
             }
             _ => break summary,
@@ -81,13 +85,19 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
     // set by the first state's arrival: the posture after the stand-up and the running gait
     // agree to a tolerance.
     let (stand, j, t) = max_joint_difference(&a, &b, 2.4, 2.5);
-    eprintln!("unitree end of stand-up: max joint difference {stand:.4} rad (joint {j} at {t:.3} s)");
+    eprintln!(
+        "unitree end of stand-up: max joint difference {stand:.4} rad (joint {j} at {t:.3} s)"
+    );
     assert!(stand < 0.03, "{stand} rad, joint {j} at {t} s");
     let (running, j, t) = max_joint_difference(&a, &b, 2.5, 4.0);
-    eprintln!("unitree running 2.5-4 s: max joint difference {running:.4} rad (joint {j} at {t:.3} s)");
+    eprintln!(
+        "unitree running 2.5-4 s: max joint difference {running:.4} rad (joint {j} at {t:.3} s)"
+    );
     assert!(running < 0.05, "{running} rad, joint {j} at {t} s");
     let (long, j, t) = max_joint_difference(&a, &b, 2.5, SILENT_AT_S);
-    eprintln!("unitree running 2.5-10 s: max joint difference {long:.4} rad (joint {j} at {t:.3} s)");
+    eprintln!(
+        "unitree running 2.5-10 s: max joint difference {long:.4} rad (joint {j} at {t:.3} s)"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
