@@ -296,7 +296,11 @@ fn the_lcm_imu_source_delivers_state_estimator_samples_stamped_on_receipt() {
             .parse()
             .unwrap()
     };
-    let mut source = LcmImuSource::subscribe(&url(1, port), "state_estimator_data").unwrap();
+    // The IMU driver publishes from an ephemeral port of this host.
+    let imu_url = format!("udp://127.0.0.1:1?bind=127.0.0.1:{port}&peer=127.0.0.1:0")
+        .parse()
+        .unwrap();
+    let mut source = LcmImuSource::subscribe(&imu_url, "state_estimator_data").unwrap();
     assert_eq!(source.latest(), None);
     let mut publisher = LcmSocket::open(&url(port, 0)).unwrap();
     let m = StateEstimator {

@@ -32,7 +32,12 @@ fn url(target: u16, bind: u16) -> LcmUrl {
 
 fn start() -> (LcmHal, BridgeHandle<FirstOrderRobot>, u16) {
     let (hal_port, bridge_port) = free_ports();
-    let hal = LcmHal::connect(&GO1, LcmHalConfig::new(url(bridge_port, hal_port))).unwrap();
+    // The bridge and a detector process on this host (any port of 127.0.0.1).
+    let hal_url =
+        format!("udp://127.0.0.1:{bridge_port}?bind=127.0.0.1:{hal_port}&peer=127.0.0.1:0")
+            .parse()
+            .unwrap();
+    let hal = LcmHal::connect(&GO1, LcmHalConfig::new(hal_url)).unwrap();
     let robot = FirstOrderRobot::new(GO1.crouch_position_rad);
     let bridge = BridgeEmulator::new(robot, &url(hal_port, bridge_port), LcmChannels::default())
         .unwrap()
@@ -191,7 +196,21 @@ fn urls_parse_and_bad_ones_are_named() {
             recv_buf_size: Some(2_097_152)
         }
     );
+    assert_eq!(
+        "udp://127.0.0.1:5000?bind=127.0.0.1:5001&peer=127.0.0.1:0&peer=[::1]:7"
+            .parse::<LcmUrl>()
+            .unwrap(),
+        LcmUrl::Unicast {
+            target: "127.0.0.1:5000".parse().unwrap(),
+            bind: "127.0.0.1:5001".parse().unwrap(),
+            peers: vec!["127.0.0.1:0".parse().unwrap(), "[::1]:7".parse().unwrap()],
+        }
+    );
     for (bad, reason) in [
+        (
+            "udp://127.0.0.1:5000?bind=127.0.0.1:5001&peer=me",
+            "peer is not HOST:PORT",
+        ),
         ("udpm://10.0.0.1:7667", "group is not a multicast address"),
         ("udp://127.0.0.1:5000", "missing `bind=HOST:PORT`"),
         ("tcpq://127.0.0.1:5000", "scheme must be udpm or udp"),
@@ -200,4 +219,124 @@ fn urls_parse_and_bad_ones_are_named() {
         let err = bad.parse::<LcmUrl>().unwrap_err();
         assert_eq!(err.to_string(), format!("LCM URL `{bad}`: {reason}"));
     }
+}
+
+/// Local addresses of this process's UDP sockets (from /proc/self/fd and /proc/net/udp).
+fn own_udp_local_addresses() -> Vec<String> {
+    let inodes: Vec<String> = std::fs::read_dir("/proc/self/fd")
+        .unwrap()
+        .filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
+        .filter_map(|target| {
+            let t = target.to_string_lossy().to_string();
+            t.strip_prefix("socket:[")?
+                .strip_suffix(']')
+                .map(str::to_string)
+        })
+        .collect();
+    let table = std::fs::read_to_string("/proc/net/udp").unwrap();
+    table
+        .lines()
+        .skip(1)
+        .filter_map(|row| {
+            let cols: Vec<&str> = row.split_whitespace().collect();
+            inodes
+                .contains(&cols[9].to_string())
+                .then(|| cols[1].to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn unicast_accepts_only_the_peer_and_binds_only_the_configured_address() {
+    let (hal_port, bridge_port) = free_ports();
+    let hal = LcmHal::connect(&GO1, LcmHalConfig::new(url(bridge_port, hal_port))).unwrap();
+    let bridge = BridgeEmulator::new(
+        FirstOrderRobot::new(GO1.crouch_position_rad),
+        &url(hal_port, bridge_port),
+        LcmChannels::default(),
+    )
+    .unwrap()
+    .spawn()
+    .unwrap();
+    let mut hal = hal;
+    wait_for("a state from the bridge", || hal.read_state().ok());
+    // Every UDP socket of this process (HAL, bridge, other tests') is bound to 127.0.0.1
+    // (0100007F in /proc/net/udp), none to 0.0.0.0.
+    let addresses = own_udp_local_addresses();
+    assert!(!addresses.is_empty());
+    for a in &addresses {
+        assert!(a.starts_with("0100007F:"), "{addresses:?}");
+    }
+    // An impostor on the same host, another port: valid messages, counted and ignored.
+    let mut impostor = LcmSocket::open(&url(hal_port, 0)).unwrap();
+    let mut buf = [0u8; 64];
+    let detection = BallDetection {
+        capture_stamp_ns: 1,
+        camera: CameraId::Front,
+        center_px: [1.0, 2.0],
+        diameter_px: 3.0,
+        confidence: 0.5,
+    };
+    let n = detection_to_lcm(&detection, 1).encode(&mut buf).unwrap();
+    for _ in 0..50 {
+        impostor.publish("ball_detection", &buf[..n]).unwrap();
+    }
+    wait_for("the foreign count", || {
+        (hal.stats().foreign == 50).then_some(())
+    });
+    let stats = hal.stats();
+    assert_eq!((stats.detections, stats.malformed), (0, 0), "{stats:?}");
+    assert!(stats.datagrams > 0 && stats.leg_control > 0, "{stats:?}");
+    assert_eq!(hal.poll_detection(), None);
+    drop(bridge.stop().unwrap());
+}
+
+#[test]
+fn datagrams_the_kernel_drops_are_counted_exactly() {
+    use dribble_hal::lcm::{PeerFilter, ReassemblyConfig, ReceiverThread};
+    use std::os::fd::AsRawFd;
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let small: libc::c_int = 4096;
+    // SAFETY: setsockopt with a valid int.
+    let rc = unsafe {
+        libc::setsockopt(
+            socket.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&raw const small).cast(),
+            core::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    assert_eq!(rc, 0);
+    let port = socket.local_addr().unwrap().port();
+    // A slow consumer: 1 ms per message, so a burst overflows the receive queue.
+    let receiver = ReceiverThread::spawn(
+        "slow",
+        socket,
+        PeerFilter::any(),
+        ReassemblyConfig::default(),
+        |_, _, _| {
+            std::thread::sleep(Duration::from_millis(1));
+            true
+        },
+    )
+    .unwrap();
+    let mut sender = LcmSocket::open(&url(port, 0)).unwrap();
+    let payload = [7u8; 200];
+    let burst = 2000u64;
+    for _ in 0..burst {
+        sender.publish("burst", &payload).unwrap();
+    }
+    // The kernel reports its drop count with the next datagram received.
+    std::thread::sleep(Duration::from_millis(500));
+    sender.publish("burst", &payload).unwrap();
+    let counters = receiver.counters();
+    let load = |a: &std::sync::atomic::AtomicU64| a.load(std::sync::atomic::Ordering::Relaxed);
+    wait_for("every datagram accounted for", || {
+        (load(&counters.datagrams) + load(&counters.dropped) == burst + 1).then_some(())
+    });
+    let dropped = load(&counters.dropped);
+    eprintln!("burst of {burst}: {dropped} dropped by the kernel");
+    assert!(dropped > 0);
+    assert_eq!(load(&counters.malformed), 0);
 }

@@ -46,6 +46,7 @@ impl LcmImuSource {
         let receiver = ReceiverThread::spawn(
             "lcm-imu",
             socket.receiver()?,
+            socket.peers().clone(),
             ReassemblyConfig {
                 slots: 1,
                 max_message_len: 4096,

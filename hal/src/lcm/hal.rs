@@ -98,10 +98,15 @@ struct Counters {
 /// A snapshot of what the LCM backend received and dropped.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct LcmStats {
-    /// Datagrams received.
+    /// Datagrams received from an accepted sender.
     pub datagrams: u64,
     /// Datagrams or messages that did not parse or decode (dropped).
     pub malformed: u64,
+    /// Datagrams lost before parsing: kernel receive-queue overflow, oversized fragments,
+    /// partial messages evicted or inconsistent.
+    pub dropped: u64,
+    /// Datagrams from senders other than the configured peers (dropped unread).
+    pub foreign: u64,
     /// Messages on channels this backend does not use.
     pub ignored: u64,
     /// `leg_control_data` messages decoded.
@@ -164,6 +169,7 @@ impl LcmHal {
         let receiver = ReceiverThread::spawn(
             "lcm-receive",
             socket.receiver()?,
+            socket.peers().clone(),
             config.reassembly,
             move |channel, payload, received_ns| dispatcher.dispatch(channel, payload, received_ns),
         )?;
@@ -193,6 +199,8 @@ impl LcmHal {
         LcmStats {
             datagrams: get(&link.datagrams),
             malformed: get(&link.malformed),
+            dropped: get(&link.dropped),
+            foreign: get(&link.foreign),
             ignored: get(&c.ignored),
             leg_control: get(&c.leg_control),
             state_estimator: get(&c.state_estimator),

@@ -55,7 +55,7 @@ pub use hal::{LcmChannels, LcmHal, LcmHalConfig, LcmStats};
 pub use log::{LogEvent, LogReader, LogWriter};
 pub use messages::{BallDetectionMessage, LegControlData, PdTauTargets, RcCommand, StateEstimator};
 pub use reassembly::{Message, RECENTLY_COMPLETED, Reassembler, ReassemblyConfig, ReassemblyStats};
-pub use receiver::{LinkCounters, ReceiverThread};
+pub use receiver::{LinkCounters, PeerFilter, RECEIVER_STACK_BYTES, ReceiverThread};
 pub use transport::{DEFAULT_URL, LcmSocket, LcmUrl};
 
 /// Everything that can go wrong encoding, decoding or moving LCM messages. Offsets are bytes

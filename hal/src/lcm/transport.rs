@@ -5,12 +5,22 @@
 //!   deployment default is [`DEFAULT_URL`], which the `lcm_position` bridge uses). Messages go to
 //!   the group; the receive socket binds `GROUP:PORT` with `SO_REUSEADDR` and joins the group, as
 //!   `lcm_udpm.c` does, so other LCM processes on the host keep working.
-//! * `udp://HOST:PORT?bind=HOST:PORT` — unicast, for tests and point-to-point links: messages are
-//!   sent to `HOST:PORT`, received on `bind`. The datagrams are the same as over multicast.
+//! * `udp://HOST:PORT?bind=HOST:PORT[&peer=HOST:PORT]...` — unicast, for tests and
+//!   point-to-point links: messages are sent to `HOST:PORT` from the one socket bound to `bind`
+//!   (the configured address only, never `0.0.0.0` unless `bind` says so), received on it, and
+//!   accepted only from the peers: `HOST:PORT` itself unless `peer` options name others (port 0
+//!   = any port of that host). Datagrams from anyone else are counted as foreign and dropped.
+//!   The datagrams are the same as over multicast.
+//!
+//! Over multicast the send socket is connected to the group, so it accepts no datagram from
+//! anyone (it is never a second way in). Sends never block: `MSG_DONTWAIT`, a full send buffer
+//! is an error for that message.
 
 use super::LcmError;
 use super::datagram::{FragmentPolicy, MAX_DATAGRAM_LEN, publish_datagrams};
+use super::receiver::PeerFilter;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
+use std::os::fd::AsRawFd;
 use std::str::FromStr;
 
 /// The reference implementation's default provider.
@@ -30,12 +40,14 @@ pub enum LcmUrl {
         /// Requested `SO_RCVBUF`, bytes.
         recv_buf_size: Option<usize>,
     },
-    /// Unicast: send to `target`, receive on `bind`.
+    /// Unicast: send to `target` from `bind`, receive on `bind` from `peers` only.
     Unicast {
         /// Where published messages go.
         target: SocketAddr,
-        /// The local address messages are received on.
+        /// The local address messages are sent from and received on.
         bind: SocketAddr,
+        /// The senders accepted (empty: `target` only); port 0 accepts any port of the host.
+        peers: Vec<SocketAddr>,
     },
 }
 
@@ -106,7 +118,7 @@ impl FromStr for LcmUrl {
                 let target = address
                     .parse()
                     .map_err(|_| url_error(url, "target is not HOST:PORT"))?;
-                let mut bind = None;
+                let (mut bind, mut peers) = (None, Vec::new());
                 for (key, value) in options {
                     match key {
                         "bind" => {
@@ -116,11 +128,20 @@ impl FromStr for LcmUrl {
                                     .map_err(|_| url_error(url, "bind is not HOST:PORT"))?,
                             )
                         }
+                        "peer" => peers.push(
+                            value
+                                .parse()
+                                .map_err(|_| url_error(url, "peer is not HOST:PORT"))?,
+                        ),
                         _ => return Err(url_error(url, "unknown option")),
                     }
                 }
                 let bind = bind.ok_or_else(|| url_error(url, "missing `bind=HOST:PORT`"))?;
-                Ok(LcmUrl::Unicast { target, bind })
+                Ok(LcmUrl::Unicast {
+                    target,
+                    bind,
+                    peers,
+                })
             }
             _ => Err(url_error(url, "scheme must be udpm or udp")),
         }
@@ -181,10 +202,54 @@ fn bind_reusable(addr: SocketAddrV4, recv_buf_size: Option<usize>) -> std::io::R
     }
 }
 
+/// `sendto` without blocking (`MSG_DONTWAIT`), whatever the descriptor's blocking mode: a
+/// unicast socket is shared with a receive thread that blocks with a timeout.
+fn send_dontwait(socket: &UdpSocket, datagram: &[u8], target: SocketAddr) -> std::io::Result<()> {
+    // SAFETY: all-zero is a valid sockaddr_storage; it is filled for the target's family.
+    let mut storage: libc::sockaddr_storage = unsafe { core::mem::zeroed() };
+    let len = match target {
+        SocketAddr::V4(a) => {
+            // SAFETY: sockaddr_storage is large and aligned enough for a sockaddr_in.
+            let sin: &mut libc::sockaddr_in = unsafe { &mut *(&raw mut storage).cast() };
+            sin.sin_family = libc::AF_INET as libc::sa_family_t;
+            sin.sin_port = a.port().to_be();
+            sin.sin_addr.s_addr = u32::from(*a.ip()).to_be();
+            core::mem::size_of::<libc::sockaddr_in>()
+        }
+        SocketAddr::V6(a) => {
+            // SAFETY: sockaddr_storage is large and aligned enough for a sockaddr_in6.
+            let sin6: &mut libc::sockaddr_in6 = unsafe { &mut *(&raw mut storage).cast() };
+            sin6.sin6_family = libc::AF_INET6 as libc::sa_family_t;
+            sin6.sin6_port = a.port().to_be();
+            sin6.sin6_addr.s6_addr = a.ip().octets();
+            sin6.sin6_flowinfo = a.flowinfo();
+            sin6.sin6_scope_id = a.scope_id();
+            core::mem::size_of::<libc::sockaddr_in6>()
+        }
+    };
+    // SAFETY: `datagram` and `storage` are valid for the lengths given.
+    let n = unsafe {
+        libc::sendto(
+            socket.as_raw_fd(),
+            datagram.as_ptr().cast(),
+            datagram.len(),
+            libc::MSG_DONTWAIT | libc::MSG_NOSIGNAL,
+            (&raw const storage).cast(),
+            len as libc::socklen_t,
+        )
+    };
+    if n < 0 {
+        Err(std::io::Error::last_os_error())
+    } else {
+        Ok(())
+    }
+}
+
 /// A publisher and a receive socket for one LCM URL.
 pub struct LcmSocket {
     send: UdpSocket,
     recv: UdpSocket,
+    peers: PeerFilter,
     target: SocketAddr,
     seq: u32,
     policy: FragmentPolicy,
@@ -192,36 +257,45 @@ pub struct LcmSocket {
 }
 
 impl LcmSocket {
-    /// Open the sockets for `url`. The send socket is non-blocking: a full send buffer is an
-    /// error for that message, never a stall of the caller.
+    /// Open the sockets for `url` (see the module docs). Sending never blocks: a full send
+    /// buffer is an error for that message, never a stall of the caller.
     pub fn open(url: &LcmUrl) -> Result<Self, LcmError> {
-        let (send, recv, target) = match *url {
-            LcmUrl::Multicast {
+        let (send, recv, target, peers) = match url {
+            &LcmUrl::Multicast {
                 group,
                 port,
                 ttl,
                 recv_buf_size,
             } => {
+                let target = SocketAddr::V4(SocketAddrV4::new(group, port));
                 let recv = bind_reusable(SocketAddrV4::new(group, port), recv_buf_size)?;
                 recv.join_multicast_v4(&group, &Ipv4Addr::UNSPECIFIED)?;
                 let send = UdpSocket::bind(SocketAddr::from(([0, 0, 0, 0], 0)))?;
                 send.set_multicast_ttl_v4(ttl)?;
                 send.set_multicast_loop_v4(true)?;
-                (send, recv, SocketAddr::V4(SocketAddrV4::new(group, port)))
+                // Connected to the group: no unicast datagram from anyone is ever queued on it.
+                send.connect(target)?;
+                (send, recv, target, PeerFilter::any())
             }
-            LcmUrl::Unicast { target, bind } => {
+            LcmUrl::Unicast {
+                target,
+                bind,
+                peers,
+            } => {
                 let recv = UdpSocket::bind(bind)?;
-                let local = match target {
-                    SocketAddr::V4(_) => SocketAddr::from(([0, 0, 0, 0], 0)),
-                    SocketAddr::V6(_) => SocketAddr::from(([0u16; 8], 0)),
+                let send = recv.try_clone()?;
+                let peers = if peers.is_empty() {
+                    vec![*target]
+                } else {
+                    peers.clone()
                 };
-                (UdpSocket::bind(local)?, recv, target)
+                (send, recv, *target, PeerFilter::only(peers))
             }
         };
-        send.set_nonblocking(true)?;
         Ok(Self {
             send,
             recv,
+            peers,
             target,
             seq: 0,
             policy: FragmentPolicy::default(),
@@ -244,6 +318,11 @@ impl LcmSocket {
         Ok(self.recv.try_clone()?)
     }
 
+    /// The senders this socket's URL accepts (for the receive thread).
+    pub fn peers(&self) -> &PeerFilter {
+        &self.peers
+    }
+
     /// Publish `payload` on `channel` with the next sequence number. Allocation-free.
     pub fn publish(&mut self, channel: &str, payload: &[u8]) -> Result<(), LcmError> {
         let (send, target) = (&self.send, self.target);
@@ -253,7 +332,7 @@ impl LcmSocket {
             channel,
             payload,
             &mut self.scratch,
-            |datagram| send.send_to(datagram, target).map(|_| ()),
+            |datagram| send_dontwait(send, datagram, target),
         )?;
         self.seq = self.seq.wrapping_add(1);
         Ok(())
