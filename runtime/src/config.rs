@@ -225,6 +225,9 @@ pub struct DaemonConfig {
     pub cpu: Option<usize>,
     /// The control socket's path (`None`: no socket).
     pub control_socket: Option<PathBuf>,
+    /// A group (name or gid) whose members may use the control socket besides the daemon's own
+    /// uid (`None`: the daemon's uid only). The socket is then created `0660` in that group.
+    pub control_group: Option<String>,
     /// Start even when the response-time analysis says a deadline can be missed.
     pub force: bool,
     /// Timed calls per task when measuring execution times at start-up.
@@ -269,6 +272,7 @@ impl Default for DaemonConfig {
             realtime: false,
             cpu: None,
             control_socket: None,
+            control_group: None,
             force: false,
             measure_calls: 300,
             wcet_margin: 1.0,
