@@ -50,30 +50,66 @@
 //!
 //! A line longer than [`MAX_LINE_BYTES`] gets an error reply and the connection is closed at
 //! once (the rest is never buffered). At most [`MAX_CONNECTIONS`] connections are served at a
-//! time, each by its own thread; a connection beyond that gets an error line and is closed. A
-//! connection with no complete request for [`IDLE_TIMEOUT`] is closed (with an error line), so
-//! forgotten clients cannot hold the slots. Memory is therefore bounded by
-//! `MAX_CONNECTIONS × (MAX_LINE_BYTES + read chunk)` plus the threads' stacks.
+//! time, each by its own thread. A connection beyond that goes to the e-stop lane, one thread
+//! that waits up to [`OVERFLOW_WAIT`] for its first line: `estop` (or `mode` `damping`) is
+//! served there, anything else gets an error line and the connection is closed; the lane holds
+//! at most [`OVERFLOW_PENDING`] connections and closes the oldest when a new one arrives, so an
+//! operator's `estop` gets through however many connections are open. A connection with no
+//! complete request for [`ControlHandlers::idle_timeout`] ([`IDLE_TIMEOUT`] by default) is
+//! closed (with an error line), so forgotten clients cannot hold the slots. Memory is therefore
+//! bounded by `MAX_CONNECTIONS × (MAX_LINE_BYTES + read chunk)` plus the threads' stacks and
+//! `OVERFLOW_PENDING × OVERFLOW_LINE_BYTES`.
+//!
+//! An `estop` never waits behind other requests: it raises a flag the real-time side looks at
+//! before the queue, so a full queue cannot hold it back, and mode requests queued before it
+//! are dropped when it is taken (their replies say they were superseded), so a `passive` sent
+//! just before an `estop` cannot undo it.
+//!
+//! # Who may connect
+//!
+//! Every accepted connection's peer is checked with `SO_PEERCRED` (and `SO_PEERGROUPS` for its
+//! supplementary groups) before it is served: only the daemon's own uid, or members of
+//! [`PeerAccess::group`] when one is configured, are; anybody else gets an error line naming
+//! their uid and is closed. Duplicate keys in a request (`{"cmd":"status","cmd":"estop"}`, at
+//! any depth) are an error, never "the last one wins".
 //!
 //! # The socket file
 //!
-//! The socket's mode is set with `fchmod(0600)` on the socket before `bind`, so the file is
-//! created owner-only (Linux takes the file's mode from the socket inode) and never exists with
-//! wider permissions; `bind` checks the result with `stat` and fails rather than run with a
-//! wider mode. A socket file left by a dead daemon (nobody accepts on it) is removed; one that
-//! someone still listens on, or a path that is not a socket, is an error. Shutting down removes
-//! the file if it is still the one this server created.
+//! The socket's directory must be one nobody else can write: owned by the daemon's uid or root,
+//! not writable by group or others, and every directory above it owned by the daemon's uid or
+//! root and not writable by others unless sticky ([`check_socket_directory`]). Otherwise another
+//! user could put an impostor socket in its place, so `bind` refuses such a directory. The
+//! socket's mode is set with `fchmod(0600)` on the socket before `bind` (with a group: `chown`
+//! to it and `chmod 0660` after, as the umask applies at bind), so the file is created owner-only (Linux takes the file's mode from the
+//! socket inode) and never exists with wider permissions; `bind` checks the result with `stat`
+//! and fails rather than run with a wider mode. A socket file left by a dead daemon (nobody
+//! accepts on it) is removed; one that someone still listens on, or a path that is not a
+//! socket, is an error. Shutting down removes the file if it is still the one this server
+//! created.
+//!
+//! # Clients
+//!
+//! [`connect`] is the client side of the same checks: it refuses a socket in a directory others
+//! can write and a server whose uid is neither the client's nor root (an impostor).
+
+mod access;
+mod strict_json;
+
+pub use access::{
+    PeerAccess, PeerCredentials, check_socket_directory, connect, peer_credentials, resolve_group,
+};
 
 use crate::schedule::{MAX_TASKS, Scheduler};
 use crate::supervisor::{Mode, TransitionRefused};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
+use std::collections::VecDeque;
 use std::io::{self, Read, Write};
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex, PoisonError, TryLockError};
 use std::thread::JoinHandle;
@@ -100,8 +136,20 @@ const MODE_RESULT_RING: usize = 2 * REQUEST_QUEUE_LEN;
 /// takes requests every 2 ms, so only a stalled or not yet running loop takes this long).
 pub const MODE_ACK_TIMEOUT: Duration = Duration::from_millis(250);
 
-/// A connection that completes no request for this long is closed (60 s).
-pub const IDLE_TIMEOUT: Duration = Duration::from_secs(60);
+/// A connection that completes no request for this long is closed by default (10 s: a console
+/// that polls `status` asks far more often; a forgotten client frees its slot soon).
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Connections the e-stop lane holds while it waits for their first line (64; the oldest is
+/// closed when one more arrives).
+pub const OVERFLOW_PENDING: usize = 64;
+
+/// How long the e-stop lane waits for a connection's first line (1 s: a client that sends
+/// `estop` sends it right after connecting).
+pub const OVERFLOW_WAIT: Duration = Duration::from_secs(1);
+
+/// Longest first line the e-stop lane reads (an `estop` request is 16 bytes).
+const OVERFLOW_LINE_BYTES: usize = 1024;
 
 /// `listen` backlog: pending connections the kernel queues before the server accepts them.
 const LISTEN_BACKLOG: libc::c_int = 128;
@@ -144,13 +192,47 @@ pub enum ControlError {
         /// The limit, bytes.
         max: usize,
     },
-    /// The socket file came out with other permissions than 0600 (it was removed again).
-    #[error("{path}: socket created with mode {mode:04o}, expected 0600 (removed it)")]
+    /// The socket file came out with other permissions than asked (it was removed again).
+    #[error("{path}: socket created with mode {mode:04o}, expected {expected:04o} (removed it)")]
     Permissions {
         /// The path.
         path: PathBuf,
         /// The mode found.
         mode: u32,
+        /// The mode asked for (0600, or 0660 with a control group).
+        expected: u32,
+    },
+    /// The socket's directory (or one above it) lets another user replace the socket.
+    #[error(
+        "{dir}: {reason}; refusing to serve a control socket there (another user could put an impostor in its place)"
+    )]
+    UnsafeDirectory {
+        /// The directory.
+        dir: PathBuf,
+        /// Who can write it, with its owner and mode.
+        reason: String,
+    },
+    /// The process listening on the socket is not the daemon's user (client side).
+    #[error(
+        "{path}: the server is uid {uid} (pid {pid}), neither this user's uid {own_uid} nor root: not talking to an impostor"
+    )]
+    Impostor {
+        /// The socket path.
+        path: PathBuf,
+        /// The server's uid.
+        uid: u32,
+        /// The server's pid.
+        pid: i32,
+        /// The client's uid.
+        own_uid: u32,
+    },
+    /// The configured access group does not exist.
+    #[error("control group \"{name}\": {reason}")]
+    Group {
+        /// The name as configured.
+        name: String,
+        /// Why it cannot be used.
+        reason: String,
     },
     /// A system call failed.
     #[error("{path}: {operation}: {source}")]
@@ -248,6 +330,21 @@ impl TaskStatus {
     };
 }
 
+/// Datagram counters of a networked backend (LCM) since start, for `status`, the run summary
+/// and telemetry.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct LinkCounts {
+    /// Datagrams received from the configured peer.
+    pub received: u64,
+    /// Datagrams lost before they were parsed (receive queue overflow, incomplete or evicted
+    /// fragmented messages).
+    pub dropped: u64,
+    /// Datagrams or messages that did not parse or decode.
+    pub malformed: u64,
+    /// Datagrams from another sender than the configured peer (dropped unread).
+    pub foreign: u64,
+}
+
 /// What the real-time loop publishes for `status`: fixed size and `Copy`, so publishing is a
 /// plain copy.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -271,6 +368,8 @@ pub struct StatusSnapshot {
     pub skill_switches: u64,
     /// Telemetry records dropped since start.
     pub telemetry_dropped: u64,
+    /// The backend's datagram counters (`None` for backends without a network link).
+    pub link: Option<LinkCounts>,
 }
 
 impl StatusSnapshot {
@@ -289,6 +388,7 @@ impl StatusSnapshot {
         tasks: [TaskStatus::EMPTY; MAX_TASKS],
         skill_switches: 0,
         telemetry_dropped: 0,
+        link: None,
     };
 
     /// Copy every task's releases and misses from `scheduler` (allocation-free).
@@ -326,6 +426,10 @@ pub struct ControlHandlers {
     /// How long a `mode` reply waits for [`ControlPort::report_mode_result`] before it says
     /// `"applied":null` (queued, verdict unknown).
     pub mode_ack_timeout: Duration,
+    /// A connection that completes no request for this long is closed.
+    pub idle_timeout: Duration,
+    /// Who may connect (checked on every accepted connection).
+    pub access: PeerAccess,
 }
 
 impl ControlHandlers {
@@ -336,6 +440,8 @@ impl ControlHandlers {
             status_extra,
             user_command_limits: UserCommandLimits::DEFAULT,
             mode_ack_timeout: MODE_ACK_TIMEOUT,
+            idle_timeout: IDLE_TIMEOUT,
+            access: PeerAccess::own_uid(),
         }
     }
 
@@ -357,21 +463,34 @@ struct StatusSlot {
 }
 
 /// The supervisor's verdict on one mode request, by ticket.
-type ModeResult = (u32, Result<(), TransitionRefused>);
+type ModeResult = (u64, Result<(), TransitionRefused>);
 
 /// Recent mode results, written by the real-time side only.
 type ModeResults = Mutex<[Option<ModeResult>; MODE_RESULT_RING]>;
 
 /// A queued request with the ticket its reply waits on (0 for user commands).
-type Ticketed = (u32, OperatorRequest);
+type Ticketed = (u64, OperatorRequest);
+
+/// The e-stop flag, outside the queue so nothing can hold it back.
+#[derive(Default)]
+struct Estop {
+    /// Ticket of the newest `estop` request, 0 before the first.
+    requested: AtomicU64,
+    /// Ticket of the newest `estop` the supervisor applied.
+    applied: AtomicU64,
+    /// False once the [`ControlPort`] is dropped (the runtime stopped taking requests).
+    port_alive: AtomicBool,
+}
 
 /// What every server thread shares.
 struct Shared {
     stop: AtomicBool,
     requests: SyncSender<Ticketed>,
-    next_ticket: AtomicU32,
+    next_ticket: AtomicU64,
     status: Arc<StatusSlot>,
     mode_results: Arc<ModeResults>,
+    estop: Arc<Estop>,
+    refused_peers: AtomicU64,
     handlers: ControlHandlers,
 }
 
@@ -380,8 +499,13 @@ pub struct ControlPort {
     requests: Receiver<Ticketed>,
     status: Arc<StatusSlot>,
     mode_results: Arc<ModeResults>,
+    estop: Arc<Estop>,
+    /// Ticket of the newest `estop` taken; queued mode requests with older tickets are dropped.
+    estop_taken: u64,
+    /// Whether the open ticket is an `estop`.
+    open_is_estop: bool,
     /// Ticket of the mode request `try_request` returned last, until its result is reported.
-    open_ticket: Option<u32>,
+    open_ticket: Option<u64>,
     /// A result not yet stored because a server thread held the ring.
     unsent_result: Option<ModeResult>,
     /// Next ring slot to write.
@@ -394,12 +518,35 @@ impl ControlPort {
     /// [`ControlPort::report_mode_result`] so the operator's reply can say it.
     pub fn try_request(&mut self) -> Option<OperatorRequest> {
         self.flush_result();
-        // Empty, or the server is gone (then no request can ever come): both are "none".
-        let (ticket, request) = self.requests.try_recv().ok()?;
-        if matches!(request, OperatorRequest::Mode(_)) {
-            self.open_ticket = Some(ticket);
+        let estop = self.estop.requested.load(Ordering::Acquire);
+        if estop > self.estop_taken {
+            self.estop_taken = estop;
+            self.open_ticket = Some(estop);
+            self.open_is_estop = true;
+            return Some(OperatorRequest::Mode(Mode::Damping));
         }
-        Some(request)
+        loop {
+            // Empty, or the server is gone (then no request can ever come): both are "none".
+            let (ticket, request) = self.requests.try_recv().ok()?;
+            let OperatorRequest::Mode(mode) = request else {
+                return Some(request);
+            };
+            if ticket < self.estop_taken {
+                // Asked for before the e-stop that was already applied: never undo it.
+                self.store_result((
+                    ticket,
+                    Err(TransitionRefused {
+                        from: Mode::Damping,
+                        to: mode,
+                        reason: ": superseded by a later estop",
+                    }),
+                ));
+                continue;
+            }
+            self.open_ticket = Some(ticket);
+            self.open_is_estop = false;
+            return Some(request);
+        }
     }
 
     /// What `Supervisor::request` answered to the mode request [`ControlPort::try_request`]
@@ -407,11 +554,19 @@ impl ControlPort {
     /// `"applied":null` after [`ControlHandlers::mode_ack_timeout`].
     pub fn report_mode_result(&mut self, result: Result<(), TransitionRefused>) {
         if let Some(ticket) = self.open_ticket.take() {
-            self.flush_result();
-            // A still-unsent older result is superseded; its reply times out to "applied":null.
-            self.unsent_result = Some((ticket, result));
-            self.flush_result();
+            if self.open_is_estop && result.is_ok() {
+                self.estop.applied.fetch_max(ticket, Ordering::Release);
+            }
+            self.store_result((ticket, result));
         }
+    }
+
+    /// Hand `result` to the waiting reply (a still-unsent older result is superseded; its
+    /// reply times out to `"applied":null`).
+    fn store_result(&mut self, result: ModeResult) {
+        self.flush_result();
+        self.unsent_result = Some(result);
+        self.flush_result();
     }
 
     /// Store the unsent result if the ring is free right now.
@@ -448,12 +603,19 @@ impl ControlPort {
     }
 }
 
+impl Drop for ControlPort {
+    fn drop(&mut self) {
+        self.estop.port_alive.store(false, Ordering::Release);
+    }
+}
+
 /// The server side: the accepting thread and its connection threads. Dropping it (or
 /// [`ControlServer::shutdown`]) stops them and removes the socket file.
 pub struct ControlServer {
     path: PathBuf,
     shared: Arc<Shared>,
     acceptor: Option<JoinHandle<()>>,
+    lane: Option<JoinHandle<()>>,
     /// Device and inode of the socket file this server created.
     file_id: (u64, u64),
 }
@@ -499,8 +661,8 @@ fn clear_stale_socket(path: &Path) -> Result<(), ControlError> {
     }
 }
 
-/// `socket`, `fchmod(0600)`, `bind`, `listen`: the file is created owner-only.
-fn bind_owner_only(path: &Path) -> Result<UnixListener, ControlError> {
+/// `socket`, `fchmod(mode)`, `bind`, `listen`: the file is created with `mode` (0600 or 0660).
+fn bind_with_mode(path: &Path, mode: libc::mode_t) -> Result<UnixListener, ControlError> {
     use std::os::unix::ffi::OsStrExt;
     // SAFETY: plain socket(2) call; the result is checked before use.
     let raw = unsafe { libc::socket(libc::AF_UNIX, libc::SOCK_STREAM | libc::SOCK_CLOEXEC, 0) };
@@ -512,7 +674,7 @@ fn bind_owner_only(path: &Path) -> Result<UnixListener, ControlError> {
     // SAFETY: `raw` is a fresh descriptor owned by nobody else.
     let fd = unsafe { OwnedFd::from_raw_fd(raw) };
     // SAFETY: fchmod on a valid descriptor.
-    if unsafe { libc::fchmod(fd.as_raw_fd(), 0o600) } != 0 {
+    if unsafe { libc::fchmod(fd.as_raw_fd(), mode) } != 0 {
         return Err(io_error(path, "fchmod the socket")(
             io::Error::last_os_error(),
         ));
@@ -567,15 +729,32 @@ impl ControlServer {
         path: &Path,
         handlers: ControlHandlers,
     ) -> Result<(ControlServer, ControlPort), ControlError> {
+        check_socket_directory(path, handlers.access.uid)?;
         clear_stale_socket(path)?;
-        let listener = bind_owner_only(path)?;
+        let expected_mode = if handlers.access.group.is_some() {
+            0o660
+        } else {
+            0o600
+        };
+        let listener = bind_with_mode(path, expected_mode)?;
+        // The umask applies at bind, so the group's bits are set afterwards (the directory is
+        // one only this user can write, so the file is still ours).
+        if let Some(gid) = handlers.access.group
+            && let Err(e) = std::os::unix::fs::lchown(path, None, Some(gid)).and_then(|()| {
+                std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660))
+            })
+        {
+            let _ = std::fs::remove_file(path);
+            return Err(io_error(path, "give the socket to the control group")(e));
+        }
         let meta = std::fs::symlink_metadata(path).map_err(io_error(path, "stat the socket"))?;
         let mode = meta.permissions().mode() & 0o7777;
-        if mode != 0o600 {
+        if mode != expected_mode {
             let _ = std::fs::remove_file(path);
             return Err(ControlError::Permissions {
                 path: path.to_path_buf(),
                 mode,
+                expected: expected_mode,
             });
         }
         listener
@@ -588,35 +767,62 @@ impl ControlServer {
             skipped: AtomicU64::new(0),
         });
         let mode_results = Arc::new(Mutex::new([None; MODE_RESULT_RING]));
+        let estop = Arc::new(Estop {
+            port_alive: AtomicBool::new(true),
+            ..Estop::default()
+        });
         let shared = Arc::new(Shared {
             stop: AtomicBool::new(false),
             requests: tx,
-            next_ticket: AtomicU32::new(1),
+            next_ticket: AtomicU64::new(1),
             status: Arc::clone(&status),
             mode_results: Arc::clone(&mode_results),
+            estop: Arc::clone(&estop),
+            refused_peers: AtomicU64::new(0),
             handlers,
         });
+        let (lane_tx, lane_rx) = mpsc::sync_channel(OVERFLOW_PENDING);
+        let spawn = |name: &str, job: Box<dyn FnOnce() + Send>| {
+            std::thread::Builder::new()
+                .name(name.into())
+                .stack_size(CONNECTION_STACK_BYTES)
+                .spawn(job)
+        };
+        let lane_shared = Arc::clone(&shared);
+        let lane = spawn(
+            "dribble-ctl-estop",
+            Box::new(move || estop_lane(&lane_rx, &lane_shared)),
+        );
         let accept_shared = Arc::clone(&shared);
-        let acceptor = std::thread::Builder::new()
-            .name("dribble-control".into())
-            .spawn(move || accept_loop(&listener, &accept_shared));
-        let acceptor = match acceptor {
-            Ok(handle) => handle,
+        let threads = lane.and_then(|lane| {
+            spawn(
+                "dribble-control",
+                Box::new(move || accept_loop(&listener, &lane_tx, &accept_shared)),
+            )
+            .map(|acceptor| (acceptor, lane))
+        });
+        let (acceptor, lane) = match threads {
+            Ok(handles) => handles,
             Err(e) => {
+                shared.stop.store(true, Ordering::Release);
                 let _ = std::fs::remove_file(path);
-                return Err(io_error(path, "spawn the control thread")(e));
+                return Err(io_error(path, "spawn the control threads")(e));
             }
         };
         let server = ControlServer {
             path: path.to_path_buf(),
             shared,
             acceptor: Some(acceptor),
+            lane: Some(lane),
             file_id: (meta.dev(), meta.ino()),
         };
         let port = ControlPort {
             requests: rx,
             status,
             mode_results,
+            estop,
+            estop_taken: 0,
+            open_is_estop: false,
             open_ticket: None,
             unsent_result: None,
             result_at: 0,
@@ -638,6 +844,11 @@ impl ControlServer {
         )
     }
 
+    /// Connections refused because their peer was not allowed ([`PeerAccess`]).
+    pub fn refused_peers(&self) -> u64 {
+        self.shared.refused_peers.load(Ordering::Relaxed)
+    }
+
     /// Stop accepting, end every connection (within about 50 ms, longer while a swap handler
     /// runs), join the threads and remove the socket file.
     pub fn shutdown(mut self) {
@@ -646,8 +857,11 @@ impl ControlServer {
 
     fn stop(&mut self) {
         self.shared.stop.store(true, Ordering::Release);
-        if let Some(acceptor) = self.acceptor.take() {
-            let _ = acceptor.join();
+        for thread in [self.acceptor.take(), self.lane.take()]
+            .into_iter()
+            .flatten()
+        {
+            let _ = thread.join();
         }
         // Remove the file only if it is still ours (not a successor daemon's socket).
         if let Ok(meta) = std::fs::symlink_metadata(&self.path)
@@ -684,7 +898,30 @@ fn refuse(mut stream: UnixStream, message: &str) {
     let _ = stream.write_all(error_line(message).as_bytes());
 }
 
-fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>) {
+/// What a connection that finds every slot taken is told when it asks for more than `estop`.
+fn slots_full_message() -> String {
+    format!(
+        "too many connections (at most {MAX_CONNECTIONS}); only \"estop\" is served until one closes"
+    )
+}
+
+/// Serve the connection only when its peer may use the socket ([`PeerAccess`]).
+fn admit(stream: UnixStream, shared: &Shared) -> Option<UnixStream> {
+    let verdict = match peer_credentials(&stream) {
+        Ok(peer) => shared.handlers.access.check(&peer),
+        Err(e) => Err(format!("cannot read the peer's credentials: {e}")),
+    };
+    match verdict {
+        Ok(()) => Some(stream),
+        Err(message) => {
+            shared.refused_peers.fetch_add(1, Ordering::Relaxed);
+            refuse(stream, &message);
+            None
+        }
+    }
+}
+
+fn accept_loop(listener: &UnixListener, lane: &SyncSender<UnixStream>, shared: &Arc<Shared>) {
     let mut workers: Vec<JoinHandle<()>> = Vec::with_capacity(MAX_CONNECTIONS);
     while !shared.stop.load(Ordering::Acquire) {
         if !wait_readable(listener.as_raw_fd(), POLL_INTERVAL) {
@@ -702,6 +939,9 @@ fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>) {
                     break;
                 }
             };
+            let Some(stream) = admit(stream, shared) else {
+                continue;
+            };
             let (finished, running): (Vec<_>, Vec<_>) =
                 workers.drain(..).partition(JoinHandle::is_finished);
             workers = running;
@@ -709,10 +949,11 @@ fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>) {
                 let _ = handle.join();
             }
             if workers.len() >= MAX_CONNECTIONS {
-                refuse(
-                    stream,
-                    &format!("too many connections (at most {MAX_CONNECTIONS}); try again later"),
-                );
+                if let Err(TrySendError::Full(stream) | TrySendError::Disconnected(stream)) =
+                    lane.try_send(stream)
+                {
+                    refuse(stream, &slots_full_message());
+                }
                 continue;
             }
             let conn_shared = Arc::clone(shared);
@@ -728,6 +969,119 @@ fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>) {
     }
     for handle in workers {
         let _ = handle.join();
+    }
+}
+
+/// A connection waiting in the e-stop lane for its first line.
+struct Pending {
+    stream: UnixStream,
+    line: Vec<u8>,
+    until: Instant,
+}
+
+/// What one look at a pending connection found.
+enum LaneRead {
+    /// Nothing complete yet.
+    Waiting,
+    /// The first line, complete.
+    Line,
+    /// Closed, failed, too long or too late: drop it (with an error line when it is alive).
+    Done(Option<String>),
+}
+
+impl Pending {
+    fn read(&mut self, now: Instant) -> LaneRead {
+        let mut chunk = [0u8; OVERFLOW_LINE_BYTES];
+        loop {
+            match self.stream.read(&mut chunk) {
+                Ok(0) => return LaneRead::Done(None),
+                Ok(n) => {
+                    self.line.extend_from_slice(&chunk[..n]);
+                    if let Some(at) = self.line.iter().position(|&b| b == b'\n') {
+                        self.line.truncate(at);
+                        return LaneRead::Line;
+                    }
+                    if self.line.len() > OVERFLOW_LINE_BYTES {
+                        return LaneRead::Done(Some(slots_full_message()));
+                    }
+                }
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
+                    return if now >= self.until {
+                        LaneRead::Done(Some(slots_full_message()))
+                    } else {
+                        LaneRead::Waiting
+                    };
+                }
+                Err(_) => return LaneRead::Done(None),
+            }
+        }
+    }
+
+    /// Answer the first line: an e-stop is served, anything else refused; then close.
+    fn answer(mut self, shared: &Shared) {
+        let line = self.line.strip_suffix(b"\r").unwrap_or(&self.line);
+        let reply = match parse_request(line, &shared.handlers.user_command_limits) {
+            Ok(Request::Mode(Mode::Damping)) => answer_line(line, shared),
+            Ok(_) => Some(error_line(&slots_full_message())),
+            Err(message) => Some(error_line(&message)),
+        };
+        if let Some(reply) = reply
+            && self.stream.set_nonblocking(false).is_ok()
+            && self.stream.set_write_timeout(Some(WRITE_TIMEOUT)).is_ok()
+        {
+            let _ = self.stream.write_all(reply.as_bytes());
+        }
+    }
+}
+
+/// The e-stop lane: connections that found every slot taken wait here (at most
+/// [`OVERFLOW_PENDING`], the oldest closed first) up to [`OVERFLOW_WAIT`] for their first line.
+fn estop_lane(incoming: &Receiver<UnixStream>, shared: &Shared) {
+    let mut pending: VecDeque<Pending> = VecDeque::with_capacity(OVERFLOW_PENDING + 1);
+    let mut fds: Vec<libc::pollfd> = Vec::with_capacity(OVERFLOW_PENDING);
+    while !shared.stop.load(Ordering::Acquire) {
+        let first = if pending.is_empty() {
+            incoming.recv_timeout(POLL_INTERVAL).ok()
+        } else {
+            None
+        };
+        for stream in first.into_iter().chain(incoming.try_iter()) {
+            if stream.set_nonblocking(true).is_err() {
+                continue;
+            }
+            pending.push_back(Pending {
+                stream,
+                line: Vec::new(),
+                until: Instant::now() + OVERFLOW_WAIT,
+            });
+            if pending.len() > OVERFLOW_PENDING
+                && let Some(oldest) = pending.pop_front()
+            {
+                refuse(oldest.stream, &slots_full_message());
+            }
+        }
+        let now = Instant::now();
+        let mut still = VecDeque::with_capacity(OVERFLOW_PENDING + 1);
+        for mut p in pending.drain(..) {
+            match p.read(now) {
+                LaneRead::Waiting => still.push_back(p),
+                LaneRead::Line => p.answer(shared),
+                LaneRead::Done(Some(message)) => refuse(p.stream, &message),
+                LaneRead::Done(None) => {}
+            }
+        }
+        pending = still;
+        if !pending.is_empty() {
+            fds.clear();
+            fds.extend(pending.iter().map(|p| libc::pollfd {
+                fd: p.stream.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            }));
+            // SAFETY: `fds` holds `fds.len()` valid pollfds.
+            unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, 10) };
+        }
     }
 }
 
@@ -756,10 +1110,11 @@ fn serve_connection(mut stream: UnixStream, shared: &Shared) {
                     io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
                 ) =>
             {
-                if last_request.elapsed() >= IDLE_TIMEOUT {
+                let idle_timeout = shared.handlers.idle_timeout;
+                if last_request.elapsed() >= idle_timeout {
                     let message = format!(
                         "no request for {} s, closing the connection",
-                        IDLE_TIMEOUT.as_secs()
+                        idle_timeout.as_secs_f64()
                     );
                     let _ = stream.write_all(error_line(&message).as_bytes());
                     return;
@@ -818,13 +1173,22 @@ fn answer_line(line: &[u8], shared: &Shared) -> Option<String> {
     Some(text)
 }
 
-/// A parsed request.
+/// A parsed request line ([`parse_request`]).
 #[derive(Debug, PartialEq)]
-enum Request {
+pub enum Request {
+    /// `status`.
     Status,
+    /// `mode` (`estop` is `Mode(Mode::Damping)`).
     Mode(Mode),
+    /// `user_command`, finite and within the limits.
     UserCommand(UserCommand),
-    Swap { skill: String, path: PathBuf },
+    /// `swap`.
+    Swap {
+        /// The running skill to replace.
+        skill: String,
+        /// The new version's package folder.
+        path: PathBuf,
+    },
 }
 
 /// The control-socket name of a mode.
@@ -912,8 +1276,10 @@ fn bounded_field(
     }
 }
 
-fn parse_request(line: &[u8], limits: &UserCommandLimits) -> Result<Request, String> {
-    let value: Value = serde_json::from_slice(line).map_err(|e| format!("malformed JSON: {e}"))?;
+/// Parse one request line (without its newline) against the user-command `limits`; the error
+/// is the text of the reply's `error`.
+pub fn parse_request(line: &[u8], limits: &UserCommandLimits) -> Result<Request, String> {
+    let value = strict_json::from_slice(line).map_err(|e| format!("malformed JSON: {e}"))?;
     let Value::Object(object) = value else {
         return Err(format!("a request must be a JSON object, got {value}"));
     };
@@ -974,6 +1340,7 @@ struct StatusJson<'a> {
     tasks: Vec<TaskJson<'a>>,
     skill_switches: u64,
     telemetry_dropped: u64,
+    link: Option<LinkCounts>,
 }
 
 #[derive(Serialize)]
@@ -1024,6 +1391,7 @@ fn status_json(s: &StatusSnapshot) -> StatusJson<'_> {
             .collect(),
         skill_switches: s.skill_switches,
         telemetry_dropped: s.telemetry_dropped,
+        link: s.link,
     }
 }
 
@@ -1032,7 +1400,7 @@ fn to_line<T: Serialize>(value: &T) -> Result<String, String> {
 }
 
 /// Queue a request for the real-time loop.
-fn enqueue(shared: &Shared, ticket: u32, request: OperatorRequest) -> Result<(), String> {
+fn enqueue(shared: &Shared, ticket: u64, request: OperatorRequest) -> Result<(), String> {
     shared.requests.try_send((ticket, request)).map_err(|e| match e {
         TrySendError::Full(_) => format!(
             "request queue full ({REQUEST_QUEUE_LEN} pending): the real-time loop is not taking requests"
@@ -1041,10 +1409,18 @@ fn enqueue(shared: &Shared, ticket: u32, request: OperatorRequest) -> Result<(),
     })
 }
 
-/// The supervisor's verdict on mode request `ticket`, polled until the ack timeout.
-fn wait_mode_result(shared: &Shared, ticket: u32) -> Option<Result<(), TransitionRefused>> {
+/// The supervisor's verdict on mode request `ticket`, polled until the ack timeout (an
+/// `estop` is also answered by any later `estop` applied).
+fn wait_mode_result(
+    shared: &Shared,
+    ticket: u64,
+    estop: bool,
+) -> Option<Result<(), TransitionRefused>> {
     let until = Instant::now() + shared.handlers.mode_ack_timeout;
     loop {
+        if estop && shared.estop.applied.load(Ordering::Acquire) >= ticket {
+            return Some(Ok(()));
+        }
         let found = shared
             .mode_results
             .lock()
@@ -1083,11 +1459,19 @@ fn handle_request(line: &[u8], shared: &Shared) -> Result<String, String> {
             })
         }
         Request::Mode(mode) => {
-            // Tickets wrap after 4 billion requests; 0 is kept for user commands.
+            // 0 is kept for user commands; 64-bit tickets never wrap.
             let ticket = shared.next_ticket.fetch_add(1, Ordering::Relaxed).max(1);
-            enqueue(shared, ticket, OperatorRequest::Mode(mode))?;
+            let estop = mode == Mode::Damping;
+            if estop {
+                if !shared.estop.port_alive.load(Ordering::Acquire) {
+                    return Err("the runtime has stopped taking requests".to_string());
+                }
+                shared.estop.requested.fetch_max(ticket, Ordering::Release);
+            } else {
+                enqueue(shared, ticket, OperatorRequest::Mode(mode))?;
+            }
             let name = mode_name(mode);
-            match wait_mode_result(shared, ticket) {
+            match wait_mode_result(shared, ticket, estop) {
                 Some(Ok(())) => Ok(
                     json!({"ok": true, "queued": "mode", "mode": name, "applied": true})
                         .to_string(),

@@ -9,8 +9,8 @@ mod alloc_probe;
 use dribble_hal::LowState;
 use dribble_hal::robot::GO2;
 use dribble_runtime::control::{
-    ControlError, ControlHandlers, ControlPort, ControlServer, MAX_CONNECTIONS, MAX_LINE_BYTES,
-    NATIVE_SKILL_INDEX, OperatorRequest, StatusSnapshot, TaskStatus, UserCommand,
+    ControlError, ControlHandlers, ControlPort, ControlServer, LinkCounts, MAX_CONNECTIONS,
+    MAX_LINE_BYTES, NATIVE_SKILL_INDEX, OperatorRequest, StatusSnapshot, TaskStatus, UserCommand,
 };
 use dribble_runtime::pd::Gains;
 use dribble_runtime::supervisor::{
@@ -118,7 +118,9 @@ impl Client {
 /// Ask on a fresh connection, retrying (up to 5 s) while every slot is still held by
 /// connections whose threads have not ended yet.
 fn ask_fresh(path: &Path, line: &str) -> Value {
-    let refused = format!("too many connections (at most {MAX_CONNECTIONS}); try again later");
+    let refused = format!(
+        "too many connections (at most {MAX_CONNECTIONS}); only \"estop\" is served until one closes"
+    );
     let until = Instant::now() + Duration::from_secs(5);
     loop {
         let mut client = Client::connect(path);
@@ -247,6 +249,12 @@ fn status_reflects_the_published_snapshot_and_extra() {
     };
     snapshot.skill_switches = 7;
     snapshot.telemetry_dropped = 11;
+    snapshot.link = Some(LinkCounts {
+        received: 5,
+        dropped: 4,
+        malformed: 3,
+        foreign: 2,
+    });
     port.publish_status(&snapshot);
     let reply = client.ask(r#"{"cmd":"status"}"#);
     assert_eq!(
@@ -264,7 +272,8 @@ fn status_reflects_the_published_snapshot_and_extra() {
                     {"name": "skill", "releases": 600, "misses": 0}
                 ],
                 "skill_switches": 7,
-                "telemetry_dropped": 11
+                "telemetry_dropped": 11,
+                "link": {"received": 5, "dropped": 4, "malformed": 3, "foreign": 2}
             },
             "extra": {"swaps": [{"skill": "dribble_1", "generation": 2}]}
         })
@@ -454,17 +463,24 @@ fn a_full_queue_and_a_stopped_runtime_are_errors() {
     let (_server, port, path) = server("queue", no_wait());
     let mut client = Client::connect(&path);
     for _ in 0..dribble_runtime::control::REQUEST_QUEUE_LEN {
-        assert_eq!(client.ask(r#"{"cmd":"estop"}"#)["ok"], json!(true));
+        assert_eq!(
+            client.ask(r#"{"cmd":"mode","mode":"stand_up"}"#)["ok"],
+            json!(true)
+        );
     }
     assert_eq!(
-        error_of(&client.ask(r#"{"cmd":"estop"}"#)),
+        error_of(&client.ask(r#"{"cmd":"mode","mode":"stand_up"}"#)),
         "request queue full (16 pending): the real-time loop is not taking requests"
     );
+    // An e-stop never waits behind the queue.
+    assert_eq!(client.ask(r#"{"cmd":"estop"}"#)["ok"], json!(true));
     drop(port);
-    assert_eq!(
-        error_of(&client.ask(r#"{"cmd":"mode","mode":"passive"}"#)),
-        "the runtime has stopped taking requests"
-    );
+    for line in [r#"{"cmd":"mode","mode":"passive"}"#, r#"{"cmd":"estop"}"#] {
+        assert_eq!(
+            error_of(&client.ask(line)),
+            "the runtime has stopped taking requests"
+        );
+    }
     // Status is the server's own business and still works.
     assert_eq!(client.ask(r#"{"cmd":"status"}"#)["ok"], json!(true));
 }
@@ -623,7 +639,9 @@ fn a_hundred_connections_at_once_each_get_a_reply_or_a_clean_close() {
         .collect();
     let outcomes: Vec<String> = handles.into_iter().map(|h| h.join().unwrap()).collect();
     let served = outcomes.iter().filter(|o| *o == "served").count();
-    let refused = format!("too many connections (at most {MAX_CONNECTIONS}); try again later");
+    let refused = format!(
+        "too many connections (at most {MAX_CONNECTIONS}); only \"estop\" is served until one closes"
+    );
     for o in &outcomes {
         assert!(o == "served" || *o == refused || o == "closed", "{o}");
     }
@@ -642,7 +660,9 @@ fn a_hundred_open_connections_get_exactly_the_cap_served_and_the_rest_refused() 
     let (_server, _port, path) = server("cap", ControlHandlers::without_swap());
     // All 100 open at once and kept open: the first MAX_CONNECTIONS hold every slot.
     let mut clients: Vec<Client> = (0..100).map(|_| Client::connect(&path)).collect();
-    let refused = format!("too many connections (at most {MAX_CONNECTIONS}); try again later");
+    let refused = format!(
+        "too many connections (at most {MAX_CONNECTIONS}); only \"estop\" is served until one closes"
+    );
     let mut served = 0;
     for client in &mut clients {
         // A refused connection may be closed already: the write may fail, the line is there.
@@ -719,4 +739,329 @@ fn the_real_time_calls_allocate_nothing() {
     assert_eq!((allocations, commands, modes), (0, 4, 4));
     let reply = client.ask(r#"{"cmd":"status"}"#);
     assert_eq!(reply["status"]["time_ns"], json!(9_999u64 * 2_000_000));
+}
+
+/// The uid and gid of `nobody` on Debian-like systems.
+const NOBODY: u32 = 65534;
+
+/// Run `job` on a thread whose credentials are `nobody`'s (raw `setresuid` changes only the
+/// calling thread; glibc's wrapper would change every thread of the test process). `None`
+/// when this process is not root and cannot change credentials.
+fn as_nobody<T: Send + 'static>(job: impl FnOnce() -> T + Send + 'static) -> Option<T> {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("not root: skipping the part that needs another uid");
+        return None;
+    }
+    std::thread::spawn(move || {
+        let id = NOBODY as libc::c_long;
+        // SAFETY: raw credential syscalls on this thread only; the thread ends after `job`.
+        unsafe {
+            assert_eq!(
+                libc::syscall(libc::SYS_setgroups, 0, std::ptr::null::<u32>()),
+                0
+            );
+            assert_eq!(libc::syscall(libc::SYS_setresgid, id, id, id), 0);
+            assert_eq!(libc::syscall(libc::SYS_setresuid, id, id, id), 0);
+        }
+        job()
+    })
+    .join()
+    .ok()
+}
+
+/// Connect as `nobody`, send `status`, and return the one line the server sent back.
+fn ask_as_nobody(path: &Path) -> Option<String> {
+    let path = path.to_path_buf();
+    as_nobody(move || {
+        let mut stream = UnixStream::connect(&path).unwrap();
+        stream
+            .set_read_timeout(Some(Duration::from_secs(5)))
+            .unwrap();
+        let _ = stream.write_all(b"{\"cmd\":\"status\"}\n");
+        let mut reply = String::new();
+        let _ = BufReader::new(stream).read_line(&mut reply);
+        reply
+    })
+}
+
+#[test]
+fn a_peer_with_another_uid_is_refused_and_a_group_member_is_served() {
+    let (first, mut port, path) = server("peer", no_wait());
+    // Widen the file so only the credential check stands between nobody and the daemon.
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o666)).unwrap();
+    let Some(reply) = ask_as_nobody(&path) else {
+        return;
+    };
+    let reply: Value = serde_json::from_str(&reply).unwrap();
+    let own = unsafe { libc::geteuid() };
+    let message = error_of(&reply);
+    assert!(
+        message.starts_with(&format!("peer uid {NOBODY} (pid ")),
+        "{message}"
+    );
+    assert!(
+        message.ends_with(&format!(
+            "may not use this control socket: only uid {own} may"
+        )),
+        "{message}"
+    );
+    assert_eq!(first.refused_peers(), 1);
+    assert_eq!(port.try_request(), None);
+    // The daemon's own uid is served as before.
+    assert_eq!(
+        Client::connect(&path).ask(r#"{"cmd":"status"}"#)["ok"],
+        json!(true)
+    );
+    drop(first);
+
+    // With nobody's group configured, nobody is served, and the socket is 0660 in that group.
+    let mut handlers = no_wait();
+    handlers.access.group = Some(NOBODY);
+    let (server, _port, path) = server("group", handlers);
+    let meta = std::fs::symlink_metadata(&path).unwrap();
+    assert_eq!(meta.permissions().mode() & 0o7777, 0o660);
+    assert_eq!(std::os::unix::fs::MetadataExt::gid(&meta), NOBODY);
+    let reply: Value = serde_json::from_str(&ask_as_nobody(&path).unwrap()).unwrap();
+    assert_eq!(reply["ok"], json!(true), "{reply}");
+    assert_eq!(server.refused_peers(), 0);
+}
+
+#[test]
+fn an_impostor_socket_under_a_foreign_writable_directory_is_refused_at_start() {
+    let path = scratch("impostor");
+    let dir = path.parent().unwrap().to_path_buf();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+    // Another user's socket, live or left behind: neither replaced nor trusted.
+    let impostor = UnixListener::bind(&path).unwrap();
+    let expected = format!(
+        "{}: mode 0777 lets group or others write the socket's directory; refusing to serve a control socket there (another user could put an impostor in its place)",
+        dir.display()
+    );
+    let refused = |p: &Path| match ControlServer::bind(p, ControlHandlers::without_swap()) {
+        Err(e @ ControlError::UnsafeDirectory { .. }) => e.to_string(),
+        Err(other) => panic!("expected UnsafeDirectory, got {other}"),
+        Ok(_) => panic!("a control socket was served from a world-writable directory"),
+    };
+    assert_eq!(refused(&path), expected);
+    drop(impostor);
+    assert_eq!(refused(&path), expected);
+    assert!(
+        std::fs::symlink_metadata(&path)
+            .unwrap()
+            .file_type()
+            .is_socket()
+    );
+    // Group-writable is refused too; sticky does not help the socket's own directory.
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o1770)).unwrap();
+    assert!(refused(&path).contains("mode 1770 lets group or others write"));
+    // A directory owned by another (non-root) user.
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        std::os::unix::fs::chown(&dir, Some(NOBODY), None).unwrap();
+        assert_eq!(
+            refused(&path),
+            format!(
+                "{}: owned by uid {NOBODY}, neither this daemon's uid 0 nor root; refusing to serve a control socket there (another user could put an impostor in its place)",
+                dir.display()
+            )
+        );
+        std::os::unix::fs::chown(&dir, Some(0), None).unwrap();
+    }
+    // The same directory made private serves.
+    let (server, _port) = ControlServer::bind(&path, ControlHandlers::without_swap()).unwrap();
+    drop(server);
+}
+
+#[test]
+fn the_client_refuses_an_impostor_server_and_an_unsafe_directory() {
+    let path = scratch("client");
+    let (server, _port) = ControlServer::bind(&path, ControlHandlers::without_swap()).unwrap();
+    // The genuine daemon: served.
+    let mut stream = dribble_runtime::control::connect(&path).unwrap();
+    stream.write_all(b"{\"cmd\":\"status\"}\n").unwrap();
+    let mut reply = String::new();
+    BufReader::new(stream).read_line(&mut reply).unwrap();
+    assert!(reply.starts_with("{\"ok\":true"), "{reply}");
+    drop(server);
+    // A socket bound in the daemon's place by a process running as nobody (bound as root,
+    // then listening as nobody: the kernel records the listener's credentials at listen).
+    let bound = UnixListener::bind(&path).unwrap();
+    let fd = std::os::fd::AsRawFd::as_raw_fd(&bound);
+    let Some(rc) = as_nobody(move || unsafe { libc::listen(fd, 8) }) else {
+        return;
+    };
+    assert_eq!(rc, 0);
+    let err = dribble_runtime::control::connect(&path).unwrap_err();
+    let message = err.to_string();
+    assert!(
+        message.starts_with(&format!(
+            "{}: the server is uid {NOBODY} (pid ",
+            path.display()
+        )),
+        "{message}"
+    );
+    assert!(message.ends_with("neither this user's uid 0 nor root: not talking to an impostor"));
+    drop(bound);
+    let dir = path.parent().unwrap();
+    std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+    assert!(matches!(
+        dribble_runtime::control::connect(&path),
+        Err(ControlError::UnsafeDirectory { .. })
+    ));
+}
+
+#[test]
+fn duplicate_keys_are_refused_at_any_depth() {
+    let (_server, mut port, path) = server("duplicates", no_wait());
+    let mut client = Client::connect(&path);
+    for (line, expected) in [
+        (
+            r#"{"cmd":"status","cmd":"estop"}"#,
+            "malformed JSON: duplicate key \"cmd\" at line 1 column 21",
+        ),
+        (
+            r#"{"cmd":"estop","cmd":"status"}"#,
+            "malformed JSON: duplicate key \"cmd\" at line 1 column 20",
+        ),
+        (
+            r#"{"cmd":"user_command","vx":0.5,"vy":0,"vx":2,"yaw_rate":0}"#,
+            "malformed JSON: duplicate key \"vx\" at line 1 column 42",
+        ),
+        (
+            r#"{"cmd":"status","x":{"a":[{"b":1,"b":2}]}}"#,
+            "malformed JSON: duplicate key \"b\" at line 1 column 36",
+        ),
+    ] {
+        assert_eq!(error_of(&client.ask(line)), expected, "for {line}");
+    }
+    assert_eq!(port.try_request(), None);
+}
+
+#[test]
+fn idle_connections_are_closed_after_the_idle_timeout_and_free_their_slots() {
+    let mut handlers = ControlHandlers::without_swap();
+    handlers.idle_timeout = Duration::from_millis(300);
+    let (_server, _port, path) = server("idle", handlers);
+    let started = Instant::now();
+    let mut idle: Vec<Client> = (0..MAX_CONNECTIONS)
+        .map(|_| Client::connect(&path))
+        .collect();
+    for client in &mut idle {
+        assert_eq!(
+            error_of(&client.reply()),
+            "no request for 0.3 s, closing the connection"
+        );
+        assert!(client.closed());
+    }
+    let took = started.elapsed();
+    assert!(took < Duration::from_secs(3), "{took:?}");
+    assert_eq!(
+        Client::connect(&path).ask(r#"{"cmd":"status"}"#)["ok"],
+        json!(true)
+    );
+}
+
+#[test]
+fn estop_is_served_with_every_slot_taken_and_the_queue_full_and_undoes_nothing() {
+    let (_server, mut port, path) = server("estop-lane", no_wait());
+    // A full queue of mode requests nobody has taken yet.
+    let mut busy = Client::connect(&path);
+    for _ in 0..dribble_runtime::control::REQUEST_QUEUE_LEN {
+        assert_eq!(
+            busy.ask(r#"{"cmd":"mode","mode":"passive"}"#)["ok"],
+            json!(true)
+        );
+    }
+    assert!(
+        error_of(&busy.ask(r#"{"cmd":"mode","mode":"passive"}"#)).starts_with("request queue full")
+    );
+    // 100 idle connections on top: every slot is taken.
+    let idle: Vec<UnixStream> = (0..100)
+        .map(|_| UnixStream::connect(&path).unwrap())
+        .collect();
+    std::thread::sleep(Duration::from_millis(100));
+    let mut operator = Client::connect(&path);
+    assert_eq!(
+        operator.ask(r#"{"cmd":"estop"}"#),
+        json!({"ok": true, "queued": "mode", "mode": "damping", "applied": null})
+    );
+    // The e-stop comes first, and the passive requests queued before it never come.
+    assert_eq!(
+        port.try_request(),
+        Some(OperatorRequest::Mode(Mode::Damping))
+    );
+    port.report_mode_result(Ok(()));
+    assert_eq!(port.try_request(), None);
+    // A status on a connection beyond the slots is refused with the reason.
+    let mut late = Client::connect(&path);
+    assert_eq!(
+        error_of(&late.ask(r#"{"cmd":"status"}"#)),
+        format!(
+            "too many connections (at most {MAX_CONNECTIONS}); only \"estop\" is served until one closes"
+        )
+    );
+    drop(idle);
+}
+
+#[test]
+fn with_a_hundred_idle_connections_estop_reaches_damping_within_one_io_period() {
+    use dribble_runtime::daemon::{DaemonConfig, run};
+    use std::ops::ControlFlow;
+    let path = scratch("daemon-estop");
+    let config = DaemonConfig {
+        skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
+        duration_s: Some(20.0),
+        passive_s: Some(0.2),
+        control_socket: Some(path.to_path_buf()),
+        force: true,
+        measure_calls: 20,
+        watch_skills: false,
+        ..DaemonConfig::default()
+    };
+    let mut idle: Vec<UnixStream> = Vec::new();
+    let mut estop_at: Option<(u64, Mode, Value)> = None;
+    let mut damped_at: Option<u64> = None;
+    let mut observer = |view: &dribble_runtime::daemon::PeriodView<'_>| {
+        if let Some((at_ns, _, _)) = &estop_at {
+            // The first IO period after the request was queued.
+            assert!(view.now_ns > *at_ns);
+            damped_at = Some(view.now_ns).filter(|_| view.mode == Mode::Damping);
+            return ControlFlow::Break(());
+        }
+        if view.now_ns < 3_000_000_000 {
+            return ControlFlow::Continue(());
+        }
+        // Virtual time stands still while the observer runs: 100 idle connections, then the
+        // operator's estop; its reply (after the ack timeout, the loop being held here) means
+        // the request is queued.
+        idle = (0..100)
+            .map(|_| UnixStream::connect(&path).unwrap())
+            .collect();
+        std::thread::sleep(Duration::from_millis(200));
+        let reply = Client::connect(&path).ask(r#"{"cmd":"estop"}"#);
+        estop_at = Some((view.now_ns, view.mode, reply));
+        ControlFlow::Continue(())
+    };
+    let summary = run(&config, Some(&mut observer), Default::default()).unwrap();
+    drop(idle);
+    let (at_ns, mode_before, reply) = estop_at.expect("the run reached 3 s");
+    assert_eq!(mode_before, Mode::Running, "{summary:?}");
+    assert_eq!(
+        reply,
+        json!({"ok": true, "queued": "mode", "mode": "damping", "applied": null})
+    );
+    assert_eq!(
+        damped_at,
+        Some(at_ns + 2_000_000),
+        "{:?}",
+        summary.transitions
+    );
+    let damping = summary
+        .transitions
+        .iter()
+        .find(|t| t.to == "Damping")
+        .unwrap();
+    assert_eq!(damping.cause, "operator (ControlSocket)");
 }
