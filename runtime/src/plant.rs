@@ -19,6 +19,7 @@
 //! `state_estimator_lcmt` has velocity fields, but `lcm_position` leaves them unfilled.
 
 use crate::config::{BridgeKind, CanImuSource, CanTransportKind, DaemonConfig, HalKind};
+use crate::control::LinkCounts;
 use crate::schedule::{Clock, MonotonicClock, VirtualClock};
 use crate::supervisor::Mode;
 use dribble_estimators::BallEstimate;
@@ -110,6 +111,12 @@ pub trait Plant: Hal {
     /// Called after every IO period; `Break` ends the run.
     fn after_period(&mut self, _view: &LoopView<'_>) -> ControlFlow<()> {
         ControlFlow::Continue(())
+    }
+
+    /// The backend's datagram counters since start (`None` without a network link). Called
+    /// every IO period: atomic loads only.
+    fn link_counts(&self) -> Option<LinkCounts> {
+        None
     }
 
     /// The run is over: leave the hardware safe (motor mode off, bridge stopped) and report the
@@ -442,6 +449,16 @@ fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
 delegate_hal!(LcmPlant);
 
 impl Plant for LcmPlant {
+    fn link_counts(&self) -> Option<LinkCounts> {
+        let s = self.hal.stats();
+        Some(LinkCounts {
+            received: s.datagrams,
+            dropped: s.dropped,
+            malformed: s.malformed,
+            foreign: s.foreign,
+        })
+    }
+
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
         if let (Some(bridge), Some(at_ns)) = (&self.bridge, self.bridge_stops_at_ns)
             && view.now_ns >= at_ns

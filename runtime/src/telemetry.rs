@@ -2,14 +2,14 @@
 //! instead of blocking, a writer thread producing a versioned binary log, a reader, and a
 //! byte-level comparison for determinism tests (DESIGN.md §10).
 //!
-//! # File layout (version 2, all integers and floats little-endian)
+//! # File layout (version 3, all integers and floats little-endian)
 //!
 //! Header, [`HEADER_SIZE`] = 32 bytes:
 //!
 //! | offset | type    | field                                   |
 //! |-------:|---------|-----------------------------------------|
 //! | 0      | [u8; 8] | magic `DRBLTEL\0`                       |
-//! | 8      | u32     | format version (2)                      |
+//! | 8      | u32     | format version (3)                      |
 //! | 12     | u32     | record size in bytes ([`RECORD_SIZE`])  |
 //! | 16     | u32     | observation summary length (16)         |
 //! | 20     | u32     | run description length `n`, bytes       |
@@ -18,10 +18,13 @@
 //! Then the run description: `n` bytes of UTF-8 (the daemon writes its configuration as JSON,
 //! which `dribble-rt replay` re-runs), at most [`MAX_DESCRIPTION_LEN`].
 //!
-//! Then records of [`RECORD_SIZE`] = 976 bytes each, fields in the order of [`FIELDS`] (name,
+//! Then records of [`RECORD_SIZE`] = 1008 bytes each, fields in the order of [`FIELDS`] (name,
 //! offset, element size, element count); `foot_contact` is a bitmask FR=1, FL=2, RR=4, RL=8,
-//! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it.
+//! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it. The
+//! `link.*` counters (version 3) are the backend's datagram counters since start, 0 for
+//! backends without a network link.
 
+use crate::control::LinkCounts;
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
 use std::fmt;
 use std::io::{self, Write};
@@ -32,7 +35,7 @@ use std::thread::JoinHandle;
 /// Floats of the observation kept per record (the first ones of the active skill's input).
 pub const OBSERVATION_SUMMARY_LEN: usize = 16;
 /// The log format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 /// Longest run description a reader accepts, bytes.
 pub const MAX_DESCRIPTION_LEN: usize = 1 << 20;
 /// File magic.
@@ -40,7 +43,7 @@ pub const MAGIC: [u8; 8] = *b"DRBLTEL\0";
 /// Header size, bytes.
 pub const HEADER_SIZE: usize = 32;
 /// Record size, bytes.
-pub const RECORD_SIZE: usize = 976;
+pub const RECORD_SIZE: usize = 1008;
 /// `swap_slot` before any swap was activated.
 pub const NO_SWAP: u8 = 255;
 /// `foot_contact` byte when the robot does not report contacts.
@@ -89,6 +92,8 @@ pub struct TelemetryRecord {
     pub command: LowCommand,
     /// Timing.
     pub timing: RecordTiming,
+    /// The backend's datagram counters (all 0 without a network link).
+    pub link: LinkCounts,
 }
 
 impl TelemetryRecord {
@@ -112,6 +117,12 @@ impl TelemetryRecord {
                 io_execution_ns: 0,
                 deadline_misses: 0,
                 skipped_ticks: 0,
+            },
+            link: LinkCounts {
+                received: 0,
+                dropped: 0,
+                malformed: 0,
+                foreign: 0,
             },
         }
     }
@@ -141,7 +152,7 @@ const fn field(name: &'static str, offset: usize, element_size: usize, count: us
 
 /// The record layout, in file order; a test checks it tiles [`RECORD_SIZE`] exactly and that
 /// the encoder writes each field where this table says.
-pub const FIELDS: [Field; 28] = [
+pub const FIELDS: [Field; 32] = [
     field("tick", 0, 8, 1),
     field("stamp_ns", 8, 8, 1),
     field("mode", 16, 1, 1),
@@ -169,6 +180,10 @@ pub const FIELDS: [Field; 28] = [
     field("timing.io_execution_ns", 960, 8, 1),
     field("timing.deadline_misses", 968, 4, 1),
     field("timing.skipped_ticks", 972, 4, 1),
+    field("link.received", 976, 8, 1),
+    field("link.dropped", 984, 8, 1),
+    field("link.malformed", 992, 8, 1),
+    field("link.foreign", 1000, 8, 1),
     field("end", RECORD_SIZE, 0, 0),
 ];
 
@@ -258,6 +273,10 @@ pub fn encode_record(record: &TelemetryRecord, buf: &mut [u8; RECORD_SIZE]) {
     e.bytes(&t.io_execution_ns.to_le_bytes());
     e.bytes(&t.deadline_misses.to_le_bytes());
     e.bytes(&t.skipped_ticks.to_le_bytes());
+    let l = &record.link;
+    for v in [l.received, l.dropped, l.malformed, l.foreign] {
+        e.bytes(&v.to_le_bytes());
+    }
     debug_assert_eq!(e.pos, RECORD_SIZE);
 }
 
@@ -297,6 +316,12 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         deadline_misses: d.u32(),
         skipped_ticks: d.u32(),
     };
+    let link = LinkCounts {
+        received: d.u64(),
+        dropped: d.u64(),
+        malformed: d.u64(),
+        foreign: d.u64(),
+    };
     TelemetryRecord {
         tick,
         stamp_ns,
@@ -311,6 +336,7 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         observation,
         command,
         timing,
+        link,
     }
 }
 
@@ -898,6 +924,13 @@ mod tests {
             .unwrap()
             .offset;
         assert_eq!(buf[at], NO_CONTACT_INFO);
+        // The link counters (version 3) at the end, and back.
+        r.link.foreign = 7;
+        r.link.received = u64::MAX;
+        encode_record(&r, &mut buf);
+        assert_eq!(&buf[1000..1008], &7u64.to_le_bytes());
+        assert_eq!(&buf[976..984], &u64::MAX.to_le_bytes());
+        assert_eq!(decode_record(&buf), r);
     }
 
     /// A toy plant: each joint accelerates with the commanded torque (unit inertia, no

@@ -76,6 +76,23 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
         read_log_file(&dir.join("sim.tlm")).unwrap(),
         read_log_file(&dir.join("lcm.tlm")).unwrap(),
     );
+    // The datagram counters: in the summary, and in every record, never decreasing. The bridge
+    // publishes three messages per 2 ms tick for 4 s, all from the configured peer.
+    let link = lcm.link.expect("LCM counters in the summary");
+    eprintln!("LCM link: {link:?}");
+    assert!(link.received >= 5_000, "{link:?}");
+    assert_eq!((link.malformed, link.foreign), (0, 0), "{link:?}");
+    let last = b.records.last().unwrap().link;
+    assert!(
+        last.received > 4_000 && last.received <= link.received,
+        "{last:?}"
+    );
+    assert!(
+        b.records
+            .windows(2)
+            .all(|w| w[0].link.received <= w[1].link.received)
+    );
+    assert!(a.records.iter().all(|r| r.link == Default::default()));
     // LCM carries f32 and runs on the wall clock: the bridge's 500 Hz ticks are not aligned
     // with the daemon's, so a state is up to one period older, and the start of the stand-up
     // depends on when the first state arrived. The posture after the stand-up agrees to a
