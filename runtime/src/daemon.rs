@@ -305,6 +305,8 @@ pub struct RunSummary {
     pub telemetry_records_written: u64,
     /// Telemetry records dropped (queue full or record ring overflow).
     pub telemetry_records_dropped: u64,
+    /// The backend's datagram counters at the end (LCM; `None` without a network link).
+    pub link: Option<crate::control::LinkCounts>,
     /// Wall time of the loop, s.
     pub wall_s: f64,
     /// Daemon-clock seconds per wall second.
@@ -597,12 +599,14 @@ fn apply_operator(
 /// daemon's clock), `status` carries the swap history.
 fn control_socket(
     path: &std::path::Path,
+    group: Option<&str>,
     swap: &SwapPort,
 ) -> Result<(ControlServer, ControlPort), DaemonError> {
+    let control_error = |e: crate::control::ControlError| DaemonError::Control(e.to_string());
     let requester = swap.requester();
     let clock = Arc::clone(&swap.now_ns);
     let history = swap.history();
-    let handlers = ControlHandlers::new(
+    let mut handlers = ControlHandlers::new(
         Box::new(move |skill, dir| {
             requester
                 .request(SwapRequest {
@@ -615,7 +619,10 @@ fn control_socket(
         }),
         Box::new(move || serde_json::json!({ "swaps": history.to_json() })),
     );
-    ControlServer::bind(path, handlers).map_err(|e| DaemonError::Control(e.to_string()))
+    if let Some(name) = group {
+        handlers.access.group = Some(crate::control::resolve_group(name).map_err(control_error)?);
+    }
+    ControlServer::bind(path, handlers).map_err(control_error)
 }
 
 /// Warm-up steps of a swap candidate may take at most this long each: half the skill period,
@@ -878,7 +885,11 @@ pub fn run(
     }
     let mut swap = SwapPort::start(config, &skills)?;
     let mut socket = match &config.control_socket {
-        Some(path) => Some(control_socket(path, &swap)?),
+        Some(path) => Some(control_socket(
+            path,
+            config.control_group.as_deref(),
+            &swap,
+        )?),
         None => None,
     };
     let mut backend = build_backend(config, observer)?;
@@ -1129,6 +1140,7 @@ fn run_loop(
                 let misses: u64 = (0..sched.tasks().len())
                     .map(|t| sched.stats(t).misses)
                     .sum();
+                let link = plant.link_counts();
                 let record = TelemetryRecord {
                     tick: tick.index,
                     stamp_ns: elapsed_ns,
@@ -1152,6 +1164,7 @@ fn run_loop(
                         deadline_misses: misses as u32,
                         skipped_ticks: sched.skipped_ticks() as u32,
                     },
+                    link: link.unwrap_or_default(),
                 };
                 if ring.is_full() {
                     ring.pop_front();
@@ -1168,6 +1181,7 @@ fn run_loop(
                         user_command: UserCommand::from_array(user_command),
                         skill_switches: switches,
                         telemetry_dropped: tx.dropped() + ring_overflow,
+                        link,
                         ..StatusSnapshot::EMPTY
                     };
                     status.set_tasks(&sched);
@@ -1458,6 +1472,7 @@ fn run_loop(
             .map_or(String::new(), |p| p.display().to_string()),
         telemetry_records_written: 0,
         telemetry_records_dropped: dropped,
+        link: plant.link_counts(),
         wall_s,
         real_time_factor: simulated_s / wall_s.max(1e-9),
     };
