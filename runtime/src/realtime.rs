@@ -43,12 +43,53 @@ impl fmt::Display for Hygiene {
     }
 }
 
-/// Lock current and future pages in RAM (`mlockall(MCL_CURRENT | MCL_FUTURE)`) so no page
-/// fault stalls a real-time thread.
+/// `MCL_ONFAULT` of `<sys/mman.h>` on x86-64 and AArch64 (Linux 4.4+; the libc crate does not
+/// define it for glibc targets).
+const MCL_ONFAULT: libc::c_int = 4;
+
+/// glibc malloc arenas the process may create (one per thread by default, each reserving
+/// 64 MiB of address space and keeping its own free lists): two keep the heap compact.
+const MALLOC_ARENAS: libc::c_int = 2;
+
+/// Stack of the calling (real-time loop) thread faulted in by [`lock_memory`] (256 KiB: the
+/// loop's deepest call chain, inference included, uses far less).
+pub const PREFAULT_STACK_BYTES: usize = 256 * 1024;
+
+/// Lock memory for the real-time path: `mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)`
+/// locks every page once it is first touched and never lets it be paged out, while address
+/// space that is reserved but never used (the rest of thread stacks, malloc arenas, unused
+/// parts of shared libraries) stays out of RAM; plain `MCL_CURRENT | MCL_FUTURE` would fault all
+/// of it in. The real-time path allocates nothing after start-up and its warm-up touches what
+/// it uses, so its pages are resident and locked before the loop starts; the calling thread's
+/// stack is faulted in here ([`PREFAULT_STACK_BYTES`]). malloc is limited to
+/// [`MALLOC_ARENAS`] arenas first. Falls back to `MCL_CURRENT | MCL_FUTURE` on kernels without
+/// `MCL_ONFAULT`.
 pub fn lock_memory() -> Hygiene {
+    // SAFETY: mallopt only changes glibc's allocation policy.
+    unsafe { libc::mallopt(libc::M_ARENA_MAX, MALLOC_ARENAS) };
     // SAFETY: mlockall has no memory-safety preconditions.
-    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    let mut rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE | MCL_ONFAULT) };
+    if rc != 0 && std::io::Error::last_os_error().raw_os_error() == Some(libc::EINVAL) {
+        // SAFETY: as above.
+        rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    }
+    if rc == 0 {
+        prefault_stack();
+    }
     Hygiene::from_rc(rc, "mlockall")
+}
+
+/// Touch [`PREFAULT_STACK_BYTES`] of the calling thread's stack so a deeper call later does
+/// not fault.
+#[inline(never)]
+fn prefault_stack() {
+    let mut block = [0u8; PREFAULT_STACK_BYTES];
+    for page in block.chunks_mut(4096) {
+        // Volatile, so the writes are not optimised away.
+        // SAFETY: `page` is a valid, exclusively borrowed byte.
+        unsafe { std::ptr::write_volatile(page.as_mut_ptr(), 1) };
+    }
+    std::hint::black_box(&block);
 }
 
 /// Highest SCHED_FIFO priority the runtime uses (the IO/safety task). PREEMPT_RT runs threaded

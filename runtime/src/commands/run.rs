@@ -45,6 +45,9 @@ pub struct RunArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// On the wall clock, do not lock memory (the baseline of `make bench-memory`).
+    #[arg(long)]
+    pub no_lock_memory: bool,
 }
 
 /// The configuration `args` describe: the file (or the built-in demo configuration) with the
@@ -106,7 +109,7 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     if let Some(path) = &config.control_socket {
         create_parent(path)?;
     }
-    if !config.virtual_time() {
+    if !config.virtual_time() && !args.no_lock_memory {
         let locked = dribble_runtime::realtime::lock_memory();
         if !locked.applied() {
             eprintln!("dribble-rt: warning: {locked}");
@@ -226,4 +229,10 @@ pub fn print_report(s: &RunSummary) {
         },
         s.telemetry_records_dropped
     );
+    if let Some(l) = &s.link {
+        println!(
+            "link: {} datagrams received, {} dropped, {} malformed, {} from foreign senders",
+            l.received, l.dropped, l.malformed, l.foreign
+        );
+    }
 }
