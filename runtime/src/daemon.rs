@@ -274,7 +274,10 @@ pub struct RunSummary {
     pub startup_wcet: Vec<TaskTime>,
     /// Supervisor transitions with causes, oldest first (time since the loop started).
     pub transitions: Vec<TransitionEntry>,
-    /// The mode at the end.
+    /// The mode when the run was ended (the duration ran out, a stop was requested, or the
+    /// observer ended it): what the robot was doing.
+    pub mode_at_stop: String,
+    /// The mode at the end: Passive after the stop sequence.
     pub final_mode: String,
     /// Skill jobs per low-level skill, in the high-level actor's order.
     pub skill_usage: Vec<SkillUsage>,
@@ -353,6 +356,7 @@ fn mode_name(mode: Mode) -> String {
 
 fn cause_text(cause: &Cause) -> String {
     match cause {
+        Cause::Operator(OperatorSource::Duration) => "duration elapsed".into(),
         Cause::Operator(source) => format!("operator ({source:?})"),
         Cause::Fault(fault) => format!("fault: {fault}"),
     }
@@ -1087,7 +1091,9 @@ fn run_loop(
     let (mut estimates, mut seen) = (0u64, 0u64);
     let mut stand_up_requested = false;
     let mut operator_refusals = 0u64;
-    let mut stop_at_ns: Option<u64> = None;
+    // When the stop sequence's damping ends, and who asked for the stop.
+    let mut stop: Option<(u64, OperatorSource)> = None;
+    let mut mode_at_stop: Option<Mode> = None;
     let mut swaps_activated = 0u64;
     let mut swap_slot = crate::telemetry::NO_SWAP;
     let mut next_scheduled = 0usize;
@@ -1124,7 +1130,7 @@ fn run_loop(
         swap.now_ns.store(elapsed_ns, Ordering::Relaxed);
         // The stop sequence (a signal, or the duration ran out): Damping for
         // `stop_damping_s`, then Passive for this one last IO period, then the loop ends.
-        if stop_at_ns.is_none() {
+        if stop.is_none() {
             let source = if control.stop_requested.is_some_and(|stop| stop()) {
                 Some(OperatorSource::Signal)
             } else if total_ticks.is_some_and(|n| tick.index >= n) {
@@ -1133,26 +1139,27 @@ fn run_loop(
                 None
             };
             if let Some(source) = source {
+                mode_at_stop = Some(sup.mode());
                 let _ = sup.request(now_ns, Mode::Damping, source);
-                stop_at_ns = Some(now_ns + stop_damping_ns);
+                stop = Some((now_ns + stop_damping_ns, source));
             }
         }
-        if let Some(at) = stop_at_ns
+        if let Some((at, source)) = stop
             && now_ns >= at
         {
-            let _ = sup.request(now_ns, Mode::Passive, OperatorSource::Runtime);
+            let _ = sup.request(now_ns, Mode::Passive, source);
         }
         if control.rescan_requested.is_some_and(|rescan| rescan()) {
             swap.rescan();
         }
         while let Some(request) = control.operator.as_mut().and_then(|next| next()) {
-            if stop_at_ns.is_some()
+            if stop.is_some()
                 || apply_operator(&mut sup, now_ns, request, &mut user_command).is_err()
             {
                 operator_refusals += 1;
             }
         }
-        if stop_at_ns.is_none()
+        if stop.is_none()
             && let Some(mode) = plant.poll_remote().and_then(|input| remote.request(&input))
             && sup
                 .request(now_ns, mode, OperatorSource::RemoteController)
@@ -1162,7 +1169,7 @@ fn run_loop(
         }
         if let Some(port) = port.as_deref_mut() {
             while let Some(request) = port.try_request() {
-                let verdict = match (request, stop_at_ns) {
+                let verdict = match (request, stop) {
                     // Stopping: Damping (an e-stop) is where the run already is.
                     (OperatorRequest::Mode(to), Some(_)) if to != Mode::Damping => {
                         Err(crate::supervisor::TransitionRefused {
@@ -1182,7 +1189,7 @@ fn run_loop(
             }
         }
         if !stand_up_requested
-            && stop_at_ns.is_none()
+            && stop.is_none()
             && passive_ns.is_some_and(|p| elapsed_ns >= p)
             && sup.mode() == Mode::Passive
         {
@@ -1345,8 +1352,9 @@ fn run_loop(
                 let snapshot = io_cell.read(r.release_ns);
                 let ball = ball_cell.read(r.release_ns);
                 let decision = hl_cell.read(r.release_ns);
+                // Once the stop sequence has begun no skill output can be used: no job runs.
                 let publication = match snapshot {
-                    Some(io) if io.mode == Mode::Running => {
+                    Some(io) if io.mode == Mode::Running && stop.is_none() => {
                         let choice = arbitrate(
                             active,
                             decision.map(|d| d.skill_index),
@@ -1436,7 +1444,9 @@ fn run_loop(
                 let ball = ball_cell.read(r.release_ns);
                 let actions = action_cell.read(r.release_ns);
                 let decision = match snapshot {
-                    Some(io) if matches!(io.mode, Mode::StandUp | Mode::Running) => {
+                    Some(io)
+                        if matches!(io.mode, Mode::StandUp | Mode::Running) && stop.is_none() =>
+                    {
                         fill_signals(&mut hl_signals, &io, &ball, user_command);
                         hl_signals.last_action = actions.last;
                         hl_signals.previous_action = actions.previous;
@@ -1479,7 +1489,7 @@ fn run_loop(
             ball_estimate: &ball_cell.read(now_ns),
         };
         last_tick_ns = elapsed_ns;
-        let stopped = stop_at_ns.is_some_and(|at| now_ns >= at) && mode == Mode::Passive;
+        let stopped = stop.is_some_and(|(at, _)| now_ns >= at) && mode == Mode::Passive;
         if plant.after_period(&view).is_break() || stopped {
             break;
         }
@@ -1512,6 +1522,7 @@ fn run_loop(
                 cause: cause_text(&t.cause),
             })
             .collect(),
+        mode_at_stop: mode_name(mode_at_stop.unwrap_or(sup.mode())),
         final_mode: mode_name(sup.mode()),
         skill_usage: (0..skill_count)
             .map(|i| SkillUsage {

@@ -58,11 +58,12 @@ fn a_sim_run_replays_byte_for_byte_and_a_tampered_log_is_caught() {
         String::from_utf8_lossy(&replay.stderr)
     );
     assert!(stdout.contains("logs are byte-identical"), "{stdout}");
-    assert!(stdout.contains("1500 records"), "{stdout}");
+    // 3 s of IO periods, 0.5 s of the stop sequence's damping, its one passive period.
+    assert!(stdout.contains("1751 records"), "{stdout}");
 
     // One bit of one joint position in record 1000, as a corrupted or edited log would have.
     let mut bytes = std::fs::read(&log).unwrap();
-    let header_len = bytes.len() - 1500 * RECORD_SIZE;
+    let header_len = bytes.len() - 1751 * RECORD_SIZE;
     let at = header_len + 1000 * RECORD_SIZE + 40 + 3 * 8;
     bytes[at] ^= 1;
     let tampered = dir.join("tampered.tlm");
@@ -128,23 +129,30 @@ fn sigterm_damps_flushes_the_log_and_exits_zero() {
     assert_eq!(rc, 0);
     let (code, summary, stderr) = finish(child);
     assert_eq!(code, 0, "{stderr}");
-    assert_eq!(summary["final_mode"], "Damping", "{summary:#}");
-    let last = summary["transitions"].as_array().unwrap().last().unwrap();
-    assert_eq!(last["to"], "Damping");
-    assert_eq!(last["cause"], "operator (Signal)");
-    // Damping for exactly stop_damping_s (0.5 s) after the signal, then the end, long before
-    // the 1000 s the run was given.
+    assert_eq!(summary["final_mode"], "Passive", "{summary:#}");
+    let transitions = summary["transitions"].as_array().unwrap();
+    let [damped, passive] = &transitions[transitions.len() - 2..] else {
+        unreachable!()
+    };
+    assert_eq!(damped["to"], "Damping");
+    assert_eq!(damped["cause"], "operator (Signal)");
+    assert_eq!(passive["to"], "Passive");
+    assert_eq!(passive["cause"], "operator (Signal)");
+    // Damping for exactly stop_damping_s (0.5 s) after the signal, one passive period, then
+    // the end, long before the 1000 s the run was given.
     let simulated_s = summary["simulated_s"].as_f64().unwrap();
-    let damped_at = last["time_s"].as_f64().unwrap();
+    let damped_at = damped["time_s"].as_f64().unwrap();
     assert!(damped_at > 3.0, "{summary:#}");
-    assert!((simulated_s - damped_at - 0.5).abs() < 1e-9, "{summary:#}");
+    let passive_at = passive["time_s"].as_f64().unwrap();
+    assert!((passive_at - damped_at - 0.5).abs() < 1e-9, "{summary:#}");
+    assert!((simulated_s - passive_at - 0.002).abs() < 1e-9, "{summary:#}");
     assert!(simulated_s < 1000.0, "{simulated_s}");
-    // The log is complete: every record written, none dropped, Damping at the end.
+    // The log is complete: every record written, none dropped, Passive at the end.
     let written = summary["telemetry_records_written"].as_u64().unwrap();
     assert_eq!(summary["telemetry_records_dropped"], 0);
     let records = read_log_file(&log).unwrap().records;
     assert_eq!(records.len() as u64, written);
-    assert_eq!(records.last().unwrap().mode, 3);
+    assert_eq!(records.last().unwrap().mode, 0);
     assert!(!socket.exists(), "the socket is removed at exit");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -32,6 +32,8 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// Ticks run (3.5 s).
 const TICKS: usize = 1750;
+/// The stop sequence after the duration: 0.5 s of damping and one passive period.
+const STOP_TICKS: usize = 251;
 
 /// tract's allocations per step of the skill in `dir` (sum over its models), after warm-up,
 /// and the allocations of the whole `Skill::step` (which must be the same: the skill code
@@ -83,14 +85,15 @@ fn after_start_up_the_daemon_allocates_only_inside_tract() {
     let config = fixtures::config(packages, 6, TICKS as f64 * 0.002, dir.join("alloc.tlm"));
     // Per tick: allocations so far, mode, active skill. Reserved up front so recording
     // allocates nothing.
-    let mut seen: Vec<(u64, u8, Option<usize>)> = Vec::with_capacity(TICKS + 1);
+    let mut seen: Vec<(u64, u8, Option<usize>)> = Vec::with_capacity(TICKS + STOP_TICKS + 1);
     let summary = run_sim_observed(config, &mut |view| {
         seen.push((thread_allocations(), view.mode as u8, view.active_skill));
         ControlFlow::Continue(())
     })
     .unwrap();
-    assert_eq!(seen.len(), TICKS);
-    assert_eq!(summary.final_mode, "Running");
+    assert_eq!(seen.len(), TICKS + STOP_TICKS);
+    assert_eq!(summary.mode_at_stop, "Running");
+    assert_eq!(summary.final_mode, "Passive");
 
     // Every tick after the first (tick 0 ends the start-up: it holds the first IO job, the
     // first estimator job and everything `run` did before the loop) is accounted for.
@@ -99,14 +102,15 @@ fn after_start_up_the_daemon_allocates_only_inside_tract() {
     let mut io_only_ticks = 0;
     let mut skill_jobs = 0;
     let mut high_level_jobs = 0;
-    for k in 1..TICKS {
+    for k in 1..seen.len() {
         let delta = seen[k].0 - seen[k - 1].0;
         let (mode, active) = (seen[k].1, seen[k].2);
         // The skill runs in Running from the release at 2.52 s (tick 1260; the first whose IO
         // snapshot is Running), the high level from the first release whose snapshot shows
         // StandUp (0.6 s, tick 300).
+        // No skill or high-level job runs in the stop sequence (from tick TICKS on).
         let skill_ran = k.is_multiple_of(10) && mode == 2 && k >= 1260;
-        let high_ran = k.is_multiple_of(50) && k >= 300;
+        let high_ran = k.is_multiple_of(50) && k >= 300 && k < TICKS;
         skill_jobs += usize::from(skill_ran);
         high_level_jobs += usize::from(high_ran);
         let expected_tract =
@@ -122,11 +126,12 @@ fn after_start_up_the_daemon_allocates_only_inside_tract() {
         tract_total += expected_tract;
     }
     eprintln!(
-        "ticks 1..{TICKS}: daemon code {daemon_allocations} allocations, tract {tract_total} \
+        "ticks 1..{}: daemon code {daemon_allocations} allocations, tract {tract_total} \
          ({skill_jobs} skill jobs, {high_level_jobs} high-level jobs); {io_only_ticks} IO-only \
-         ticks allocated nothing"
+         ticks allocated nothing",
+        seen.len()
     );
     assert_eq!(daemon_allocations, 0);
-    assert_eq!((skill_jobs, high_level_jobs, io_only_ticks), (49, 29, 1575));
+    assert_eq!((skill_jobs, high_level_jobs, io_only_ticks), (49, 29, 1800));
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -60,7 +60,7 @@ fn switching_every_100_ms_ramps_gains_and_bounds_torque_steps() {
     let mut config = fixtures::config(packages, 5, 3.5, log_path.clone());
     config.supervisor.gain_ramp_ns = RAMP_NS;
     let summary = run_sim(config).unwrap();
-    assert_eq!(summary.final_mode, "Running", "{summary:#?}");
+    assert_eq!(summary.mode_at_stop, "Running", "{summary:#?}");
 
     // Switches at the skill releases 2.6, 2.7, ..., 3.4 s (the decision of the high-level
     // release at h is visible at h + 100 ms, a skill boundary); 2.52 s entered `soft` (the
@@ -101,7 +101,8 @@ fn switching_every_100_ms_ramps_gains_and_bounds_torque_steps() {
     // at s are visible at s + 20 ms, where the supervisor starts ramping from the settled old
     // gains; the ramp ends 60 ms later.
     let mut checked = 0;
-    for r in &records[idx(2620)..] {
+    // Up to the end of the duration (3.5 s); the stop sequence follows.
+    for r in &records[idx(2620)..idx(3500)] {
         let t_ms = r.stamp_ns / 1_000_000;
         let m = (t_ms - 2620) / 100;
         let switch_ns = (2620 + 100 * m) * 1_000_000;
@@ -139,7 +140,7 @@ fn switching_every_100_ms_ramps_gains_and_bounds_torque_steps() {
     let mut worst_gain_part = 0.0f64;
     let mut worst_unramped = 0.0f64;
     let mut worst_step = 0.0f64;
-    for pair in records[idx(2540)..].windows(2) {
+    for pair in records[idx(2540)..idx(3500)].windows(2) {
         let (a, b) = (&pair[0], &pair[1]);
         for j in 0..JOINT_COUNT {
             assert_eq!(b.command.position_rad[j], GO2.default_position_rad[j]);

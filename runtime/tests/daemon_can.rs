@@ -75,6 +75,7 @@ fn can_watchdog_damps_within_the_stale_age_plus_one_period() {
         damping.cause
     );
     assert!(delay_s > 0.018 && delay_s <= 0.022 + 1e-9, "{delay_s} s");
-    assert_eq!(summary.final_mode, "Damping");
+    assert_eq!(summary.mode_at_stop, "Damping");
+    assert_eq!(summary.final_mode, "Passive");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -28,7 +28,7 @@ use dribble_runtime::daemon::{
 };
 use dribble_runtime::supervisor::SupervisorConfig;
 use dribble_runtime::telemetry::{TelemetryRecord, read_log_file};
-use fixtures::{DAMPING, HighLevel, IO_NS, LowLevel, RUNNING, Term};
+use fixtures::{DAMPING, HighLevel, IO_NS, LowLevel, PASSIVE, RUNNING, Term};
 use std::cell::Cell;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -66,7 +66,11 @@ fn assert_damped_at(
         .iter()
         .map(|t| (t.time_s, t.to.as_str(), t.cause.as_str()))
         .collect();
-    assert_eq!(path.len(), 3, "{path:?}");
+    // The fault's Damping lasts until the duration runs out; the stop sequence then leaves the
+    // motors passive.
+    assert_eq!(path.len(), 4, "{path:?}");
+    assert_eq!(path[3].1, "Passive", "{path:?}");
+    assert_eq!(path[3].2, "duration elapsed", "{path:?}");
     assert_eq!(path[0], (0.5, "StandUp", "operator (Runtime)"));
     assert_eq!(path[1], (2.5, "Running", "operator (Runtime)"));
     assert_eq!(path[2].1, "Damping");
@@ -74,7 +78,11 @@ fn assert_damped_at(
     // The transition stamp is the detecting IO release (the loop's origin is 0 in virtual
     // time); compare in ns to avoid float formatting.
     assert_eq!((path[2].0 * 1e9).round() as u64, detected_ns, "{path:?}");
-    assert_eq!(summary.final_mode, "Damping");
+    assert_eq!(summary.final_mode, "Passive");
+    let (last, records) = records.split_last().unwrap();
+    assert_eq!(last.mode, PASSIVE, "the last command is passive");
+    assert_eq!(last.command.kp_nm_rad, [0.0; JOINT_COUNT]);
+    assert_eq!(last.command.kd_nm_s_rad, [0.0; JOINT_COUNT]);
     for r in records {
         if r.stamp_ns >= 2_500_000_000 && r.stamp_ns < detected_ns {
             assert_eq!(
@@ -331,8 +339,8 @@ fn five_consecutive_deadline_misses_damp_four_do_not() {
 
     // A 10 ms stall skips 4 IO releases: below the limit of 5, the run stays in Running.
     let (summary, log) = stall_run("stall10", 10);
-    assert_eq!(summary.final_mode, "Running", "{:?}", summary.transitions);
-    assert_eq!(summary.transitions.len(), 2);
+    assert_eq!(summary.mode_at_stop, "Running", "{:?}", summary.transitions);
+    assert_eq!(summary.transitions.len(), 4, "{:?}", summary.transitions);
     assert_eq!(misses(&summary, "io"), (4, 4));
     assert!(log.iter().all(|r| r.fault == 0));
 }

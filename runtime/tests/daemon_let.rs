@@ -58,11 +58,12 @@ fn the_command_of_period_k_derives_from_the_snapshot_at_its_skill_release() {
     let packages = fixtures::write_packages(&dir, &HighLevel::always("let_probe"), &[probe()]);
     let log_path = dir.join("let.tlm");
     let summary = run_sim(fixtures::config(packages, 11, 3.5, log_path.clone())).unwrap();
-    assert_eq!(summary.final_mode, "Running", "{summary:#?}");
+    assert_eq!(summary.mode_at_stop, "Running", "{summary:#?}");
     assert_eq!(summary.step_errors, 0);
     let log = read_log_file(&log_path).unwrap();
-    let records: &[TelemetryRecord] = &log.records;
-    assert_eq!(records.len(), 1750);
+    assert_eq!(log.records.len(), 1750 + fixtures::STOP_RECORDS);
+    // The 3.5 s of the duration (the stop sequence runs no skill).
+    let records: &[TelemetryRecord] = &log.records[..1750];
     for (k, r) in records.iter().enumerate() {
         assert_eq!(r.stamp_ns, k as u64 * IO_NS);
     }

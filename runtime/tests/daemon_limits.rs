@@ -48,7 +48,8 @@ fn a_wild_action_never_leaves_the_position_limits_or_the_torque_bound() {
     let summary = run_sim(fixtures::config(packages, 9, 4.0, log_path.clone())).unwrap();
     eprintln!("transitions {:?}", summary.transitions);
     let log = read_log_file(&log_path).unwrap();
-    assert_eq!(log.records.len(), 2000);
+    // 4 s, then the stop sequence (damping, one passive period): all of it within bounds.
+    assert_eq!(log.records.len(), 2000 + fixtures::STOP_RECORDS);
 
     let mut wild_periods = 0;
     let mut passive_periods = 0;
@@ -125,8 +126,8 @@ fn a_wild_action_never_leaves_the_position_limits_or_the_torque_bound() {
          needing a velocity target ({bare_beyond} of them with the bare law beyond the bound); largest |τ|/bound {worst_ratio:.6}"
     );
     assert!(wild_periods > 100, "{summary:#?}");
-    // 0.5 s of Passive before the stand-up.
-    assert_eq!(passive_periods, 250);
+    // 0.5 s of Passive before the stand-up, and the stop sequence's last period.
+    assert_eq!(passive_periods, 251);
     // The bounds really act: targets 100 rad away are cut to the torque interval around q,
     // so the torque sits exactly at the bound.
     assert!(torque_saturated > 0 && worst_ratio > 0.999_999);

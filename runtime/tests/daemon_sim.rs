@@ -44,7 +44,9 @@ fn check_run(summary: &RunSummary) {
         modes,
         [
             ("Passive", "StandUp", "operator (Runtime)"),
-            ("StandUp", "Running", "operator (Runtime)")
+            ("StandUp", "Running", "operator (Runtime)"),
+            ("Running", "Damping", "duration elapsed"),
+            ("Damping", "Passive", "duration elapsed")
         ],
         "{summary:#?}"
     );
@@ -52,7 +54,7 @@ fn check_run(summary: &RunSummary) {
     // IO job, so Running is requested at the tick of 2.5 s.
     assert_eq!(summary.transitions[0].time_s, 0.5);
     assert_eq!(summary.transitions[1].time_s, 2.5);
-    assert_eq!(summary.final_mode, "Running");
+    assert_eq!(summary.mode_at_stop, "Running");
     let truth = summary.ground_truth.as_ref().expect("sim ground truth");
     let min_h = truth.min_base_height_running_m.expect("was Running");
     assert!(min_h > 0.2, "base height fell to {min_h} m while Running");
@@ -60,8 +62,9 @@ fn check_run(summary: &RunSummary) {
         assert_eq!(task.misses, 0, "{task:?}");
     }
     let releases: Vec<u64> = summary.deadline_misses.iter().map(|t| t.releases).collect();
-    // 5 s: 2500 IO ticks, 250 estimator and skill jobs, 50 high-level and telemetry jobs.
-    assert_eq!(releases, [2500, 250, 250, 50, 50]);
+    // 5 s and the stop sequence (0.502 s): 2751 IO ticks, 276 estimator and skill jobs, 56
+    // high-level and telemetry jobs.
+    assert_eq!(releases, [2751, 276, 276, 56, 56]);
     let names: Vec<&str> = summary
         .skill_usage
         .iter()
@@ -81,7 +84,7 @@ fn check_run(summary: &RunSummary) {
         "{}",
         summary.rta_table
     );
-    assert_eq!(summary.telemetry_records_written, 2500);
+    assert_eq!(summary.telemetry_records_written, 2751);
     assert_eq!(summary.telemetry_records_dropped, 0);
 }
 
@@ -99,7 +102,7 @@ fn five_seconds_on_flat_ground_stand_up_run_and_reproduce() {
     assert_eq!(first.ground_truth, second.ground_truth);
 
     let log = read_log_file(&a).unwrap();
-    assert_eq!(log.records.len(), 2500);
+    assert_eq!(log.records.len(), 2751);
     for (k, rec) in log.records.iter().enumerate() {
         assert_eq!((rec.tick, rec.stamp_ns), (k as u64, k as u64 * 2_000_000));
         // Native skill outside Running; one of the four inside.
@@ -204,7 +207,8 @@ fn an_unschedulable_task_set_refuses_to_start_unless_forced() {
     cfg.force = true;
     let summary = run_sim(cfg).unwrap();
     assert!(!summary.schedulable);
-    assert_eq!(summary.telemetry_records_written, 50);
+    // 0.1 s, then the stop sequence: 0.5 s of damping and one passive period.
+    assert_eq!(summary.telemetry_records_written, 50 + 251);
     std::fs::remove_file(&log).unwrap();
 }
 

@@ -104,13 +104,14 @@ fn bad_candidates_are_rejected_and_the_robot_runs_exactly_as_without_them() {
         assert_eq!(r.state, SwapState::Rejected, "{name}: {r:?}");
         assert!(reason.contains(needle), "{name}: {reason}");
     }
-    assert_eq!(rejected.final_mode, "Running");
+    assert_eq!(rejected.mode_at_stop, "Running");
     // The robot ran exactly as without the candidates: every record is identical.
     let (a, b) = (
         read_log_file(&dir.join("rejected.tlm")).unwrap(),
         read_log_file(&dir.join("clean.tlm")).unwrap(),
     );
-    assert_eq!(a.records.len(), 2500);
+    // 5 s, then the stop sequence (0.5 s of damping, one passive period).
+    assert_eq!(a.records.len(), 2500 + 251);
     assert_eq!(a.records, b.records);
     assert_eq!(rejected.ground_truth, clean.ground_truth);
     std::fs::remove_dir_all(&dir).unwrap();
@@ -184,6 +185,6 @@ fn the_high_level_actor_and_its_context_estimator_swap_mid_run() {
             rec.stamp_ns
         );
     }
-    assert_eq!(summary.final_mode, "Running");
+    assert_eq!(summary.mode_at_stop, "Running");
     std::fs::remove_dir_all(&dir).unwrap();
 }

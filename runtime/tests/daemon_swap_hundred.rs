@@ -84,7 +84,7 @@ fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
     .unwrap();
     zero_misses(&summary);
     assert_eq!(summary.swaps_activated, 100, "{:#?}", summary.swaps);
-    assert_eq!(summary.final_mode, "Running");
+    assert_eq!(summary.mode_at_stop, "Running");
     let usage: Vec<(&str, u64)> = summary
         .skill_usage
         .iter()

@@ -36,12 +36,13 @@ fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
             m.task, m.misses, m.releases, m.skipped_releases
         );
     }
-    // 10 s of wall time on a 2 ms tick: 5000 ticks, released or skipped (a stall across the
-    // end skips past it, and those periods count too).
+    // 10 s of wall time on a 2 ms tick and the stop sequence (0.5 s of damping, one passive
+    // period): 5251 ticks, released or skipped (a stall across the end skips past it, and
+    // those periods count too).
     let io = &summary.deadline_misses[0];
     assert_eq!(io.task, "io");
     assert!(
-        io.releases >= 5000 && io.releases - 5000 <= io.skipped_releases,
+        io.releases >= 5251 && io.releases - 5251 <= io.skipped_releases,
         "{io:?}"
     );
     // The 60 ms stall skips at least 29 whole periods (more when the host adds its own).
@@ -73,6 +74,7 @@ fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
             damping.time_s
         );
     }
-    assert_eq!(summary.final_mode, "Damping");
+    assert_eq!(summary.mode_at_stop, "Damping");
+    assert_eq!(summary.final_mode, "Passive");
     assert!(summary.simulated_s >= 9.99, "{}", summary.simulated_s);
 }

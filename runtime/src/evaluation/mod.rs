@@ -204,7 +204,7 @@ pub struct TrialRecord {
     pub ball_distance_m: f64,
     /// Skill steps per low-level skill (the `skills` order).
     pub skill_steps: Vec<u64>,
-    /// Supervisor mode at the end.
+    /// Supervisor mode when the trial ended (before the stop sequence).
     pub final_mode: String,
 }
 
@@ -662,7 +662,7 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         distance_m: round_to(distance_m, 3),
         ball_distance_m: round_to(ball_distance_m, 3),
         skill_steps: summary.skill_usage.iter().map(|u| u.invocations).collect(),
-        final_mode: summary.final_mode,
+        final_mode: summary.mode_at_stop,
     };
     Ok(TrialRun {
         record,

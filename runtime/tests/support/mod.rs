@@ -20,6 +20,9 @@ pub fn config(hal: HalKind, duration_s: f64, log: &Path) -> DaemonConfig {
         duration_s: Some(duration_s.into()),
         // Hardware backends wait for the operator by default; these runs stand up by themselves.
         passive_s: Some(DaemonConfig::SIM_PASSIVE_S.into()),
+        // The comparisons end with the duration: no damping after it (the one passive period
+        // of the stop sequence still ends every run).
+        stop_damping_s: 0.0,
         measure_calls: 50,
         // Shared host: a preemption during start-up measurement must not refuse the run.
         force: true,
@@ -45,7 +48,10 @@ pub fn stood_and_ran(summary: &RunSummary) {
         modes(summary),
         [
             ("Passive".to_string(), "StandUp".to_string()),
-            ("StandUp".to_string(), "Running".to_string())
+            ("StandUp".to_string(), "Running".to_string()),
+            // The stop sequence at the end of the duration.
+            ("Running".to_string(), "Damping".to_string()),
+            ("Damping".to_string(), "Passive".to_string())
         ],
         "{summary:#?}"
     );
