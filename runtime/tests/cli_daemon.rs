@@ -145,7 +145,10 @@ fn sigterm_damps_flushes_the_log_and_exits_zero() {
     assert!(damped_at > 3.0, "{summary:#}");
     let passive_at = passive["time_s"].as_f64().unwrap();
     assert!((passive_at - damped_at - 0.5).abs() < 1e-9, "{summary:#}");
-    assert!((simulated_s - passive_at - 0.002).abs() < 1e-9, "{summary:#}");
+    assert!(
+        (simulated_s - passive_at - 0.002).abs() < 1e-9,
+        "{summary:#}"
+    );
     assert!(simulated_s < 1000.0, "{simulated_s}");
     // The log is complete: every record written, none dropped, Passive at the end.
     let written = summary["telemetry_records_written"].as_u64().unwrap();
