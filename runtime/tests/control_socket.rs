@@ -1012,8 +1012,8 @@ fn with_a_hundred_idle_connections_estop_reaches_damping_within_one_io_period() 
     let path = scratch("daemon-estop");
     let config = DaemonConfig {
         skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
-        duration_s: Some(20.0),
-        passive_s: Some(0.2),
+        duration_s: Some(20.0.into()),
+        passive_s: Some(0.2.into()),
         control_socket: Some(path.to_path_buf()),
         force: true,
         measure_calls: 20,
