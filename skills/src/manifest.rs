@@ -358,6 +358,19 @@ pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
+/// `text` with every control character written as its escape (`\n`, `\u{7f}`).
+fn escape_control(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
 impl Manifest {
     /// Read and validate `path`.
     pub fn load(path: &Path) -> Result<Self, ManifestError> {
@@ -387,10 +400,12 @@ impl Manifest {
 
     /// Check everything that does not need the model files.
     fn validate(&self, path: &Path) -> Result<(), ManifestError> {
+        // Names from the file are quoted in messages: control characters in them are escaped
+        // so an error is always one readable line.
         let invalid = |field: String, message: String| ManifestError::Invalid {
             path: path.to_path_buf(),
-            field,
-            message,
+            field: escape_control(&field),
+            message: escape_control(&message),
         };
         if self.schema != SCHEMA_VERSION {
             return Err(invalid(
