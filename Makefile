@@ -14,7 +14,7 @@ STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)
 CARGO_CONFIG := .cargo/config.toml
 CARGO        ?= cargo
 
-.PHONY: all setup build test demo eval bench fuzz check-can lint clean
+.PHONY: all setup build test demo eval bench bench-memory fuzz check-can lint clean
 
 all: build
 
@@ -85,9 +85,16 @@ bench: build
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check "onnxruntime==$(ORT_VER)"
 	$(CARGO) bench -p dribble-skills --features ort-bench --bench skill_inference
 
-# One million inputs per parser (LCM datagrams, reassembly, LCM types, log files, MIT frames).
+# Peak resident memory (VmHWM) of the wall-clock daemon with memory locked and without, 60 s on
+# the simulator (--realtime) and 60 s on LCM against the bridge emulator.
+bench-memory: build
+	runtime/benches/memory.sh
+
+# One million inputs per parser (LCM datagrams, reassembly, LCM types, log files, MIT frames;
+# control-socket requests, skill manifests, daemon configs).
 fuzz: setup
 	$(CARGO) test -p dribble-hal --no-default-features --release --test lcm_fuzz --test can_fuzz -- --ignored --nocapture
+	$(CARGO) test -p dribble-runtime --test parser_fuzz -- --ignored --nocapture
 
 # The SocketCAN transport builds (the kernel here has no CAN; tests use the in-memory bus).
 check-can: setup

@@ -1210,7 +1210,30 @@ fn parse_mode(text: &str) -> Option<Mode> {
         .find(|&m| mode_name(m) == text)
 }
 
-/// Check that `object` has only `cmd` and `allowed`.
+/// Longest rendering of a request value quoted in an error, characters.
+const QUOTED_VALUE_CHARS: usize = 64;
+
+/// `text` cut to [`QUOTED_VALUE_CHARS`] with `…`.
+fn cut(text: String) -> String {
+    match text.char_indices().nth(QUOTED_VALUE_CHARS) {
+        Some((at, _)) => format!("{}…", &text[..at]),
+        None => text,
+    }
+}
+
+/// `value` as JSON (escaped), cut.
+fn brief(value: &Value) -> String {
+    cut(value.to_string())
+}
+
+/// `text` quoted with escapes, cut.
+fn quoted(text: &str) -> String {
+    cut(format!("{text:?}"))
+}
+
+/// Check that `object` has only `cmd` and `allowed`. Text from the request is quoted with
+/// escapes (`{:?}`) in every error, so a reply or a log line never carries raw control
+/// characters.
 fn no_unknown_fields(
     cmd: &str,
     object: &Map<String, Value>,
@@ -1221,11 +1244,12 @@ fn no_unknown_fields(
         .find(|k| k.as_str() != "cmd" && !allowed.contains(&k.as_str()))
     {
         Some(key) => Err(if allowed.is_empty() {
-            format!("\"{cmd}\": unknown field \"{key}\" (it takes none)")
+            format!("\"{cmd}\": unknown field {} (it takes none)", quoted(key))
         } else {
             let list: Vec<String> = allowed.iter().map(|a| format!("\"{a}\"")).collect();
             format!(
-                "\"{cmd}\": unknown field \"{key}\" (it takes {})",
+                "\"{cmd}\": unknown field {} (it takes {})",
+                quoted(key),
                 list.join(", ")
             )
         }),
@@ -1243,7 +1267,8 @@ fn string_field<'a>(
         Some(Value::String(s)) if !s.is_empty() => Ok(s),
         Some(Value::String(_)) => Err(format!("\"{cmd}\": field \"{name}\" is empty")),
         Some(other) => Err(format!(
-            "\"{cmd}\": field \"{name}\" must be a string, got {other}"
+            "\"{cmd}\": field \"{name}\" must be a string, got {}",
+            brief(other)
         )),
     }
 }
@@ -1261,7 +1286,8 @@ fn bounded_field(
         Some(Value::Number(n)) => n.as_f64(),
         Some(other) => {
             return Err(format!(
-                "\"{cmd}\": field \"{name}\" must be a number ({unit}), got {other}"
+                "\"{cmd}\": field \"{name}\" must be a number ({unit}), got {}",
+                brief(other)
             ));
         }
     };
@@ -1281,12 +1307,20 @@ fn bounded_field(
 pub fn parse_request(line: &[u8], limits: &UserCommandLimits) -> Result<Request, String> {
     let value = strict_json::from_slice(line).map_err(|e| format!("malformed JSON: {e}"))?;
     let Value::Object(object) = value else {
-        return Err(format!("a request must be a JSON object, got {value}"));
+        return Err(format!(
+            "a request must be a JSON object, got {}",
+            brief(&value)
+        ));
     };
     let cmd = match object.get("cmd") {
         None => return Err(format!("missing field \"cmd\" (one of {COMMANDS})")),
         Some(Value::String(s)) => s.as_str(),
-        Some(other) => return Err(format!("field \"cmd\" must be a string, got {other}")),
+        Some(other) => {
+            return Err(format!(
+                "field \"cmd\" must be a string, got {}",
+                brief(other)
+            ));
+        }
     };
     match cmd {
         "status" => {
@@ -1300,9 +1334,12 @@ pub fn parse_request(line: &[u8], limits: &UserCommandLimits) -> Result<Request,
         "mode" => {
             no_unknown_fields(cmd, &object, &["mode"])?;
             let text = string_field(cmd, &object, "mode")?;
-            parse_mode(text)
-                .map(Request::Mode)
-                .ok_or_else(|| format!("\"mode\": unknown mode \"{text}\" (one of {MODE_NAMES})"))
+            parse_mode(text).map(Request::Mode).ok_or_else(|| {
+                format!(
+                    "\"mode\": unknown mode {} (one of {MODE_NAMES})",
+                    quoted(text)
+                )
+            })
         }
         "user_command" => {
             no_unknown_fields(cmd, &object, &["vx", "vy", "yaw_rate"])?;
@@ -1325,7 +1362,10 @@ pub fn parse_request(line: &[u8], limits: &UserCommandLimits) -> Result<Request,
                 path: PathBuf::from(string_field(cmd, &object, "path")?),
             })
         }
-        other => Err(format!("unknown command \"{other}\" (one of {COMMANDS})")),
+        other => Err(format!(
+            "unknown command {} (one of {COMMANDS})",
+            quoted(other)
+        )),
     }
 }
 
