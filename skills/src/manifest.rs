@@ -358,8 +358,9 @@ pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
-/// `text` with every control character written as its escape (`\n`, `\u{7f}`).
-fn escape_control(text: &str) -> String {
+/// `text` with every control character written as its escape (`\n`, `\u{7f}`): names and
+/// values quoted from a file keep an error message on one readable line.
+pub fn escape_control(text: &str) -> String {
     text.chars()
         .map(|c| {
             if c.is_control() {
@@ -391,7 +392,7 @@ impl Manifest {
                 path: path.to_path_buf(),
                 line,
                 column,
-                message: e.message().to_string(),
+                message: escape_control(e.message()),
             }
         })?;
         manifest.validate(path)?;
