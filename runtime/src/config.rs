@@ -495,7 +495,7 @@ impl DaemonConfig {
                 path: path.to_path_buf(),
                 line,
                 column,
-                message,
+                message: dribble_skills::manifest::escape_control(&message),
             }
         };
         let config: Self = toml::from_str(text).map_err(|e| {
