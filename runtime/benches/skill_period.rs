@@ -68,7 +68,7 @@ fn running_supervisor(spec: &RobotSpec) -> (Supervisor, u64) {
             now_ns,
             state: Some(&s),
             skill: &hold,
-            consecutive_misses: 0,
+            misses: dribble_runtime::supervisor::MissStreak::NONE,
         })
     };
     step(&mut sup, now_ns);
@@ -148,7 +148,7 @@ impl Bench {
             now_ns: self.now_ns,
             state: Some(&s),
             skill: &self.target,
-            consecutive_misses: 0,
+            misses: dribble_runtime::supervisor::MissStreak::NONE,
         });
         black_box(command);
         started.elapsed().as_nanos() as u64

@@ -80,7 +80,7 @@ use crate::schedule::{
     ScheduleError, Scheduler, TaskSpec, dribble_tasks, response_time_analysis,
 };
 use crate::supervisor::{
-    Cause, CycleInput, Mode, OperatorSource, SkillOutput as Target, Supervisor,
+    Cause, CycleInput, MissStreak, Mode, OperatorSource, SkillOutput as Target, Supervisor,
 };
 use crate::telemetry::{
     LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError, TelemetryRecord,
@@ -523,7 +523,7 @@ fn measure_wcets(
             now_ns,
             state: Some(state),
             skill,
-            consecutive_misses: 0,
+            misses: MissStreak::NONE,
         }
     }
     sup.step(&step_input(state.stamp_ns, &state, &target));
@@ -934,15 +934,18 @@ pub fn run(
     // otherwise), is pinned to `cpu` when configured, and goes back to time sharing afterwards
     // (the pinning stays: the thread is the caller's). Memory locking is process-wide and
     // left to the daemon binary.
-    let hygiene_warnings: Vec<String> = if backend.virtual_time {
-        Vec::new()
+    let (hygiene_warnings, signal_mask): (Vec<String>, _) = if backend.virtual_time {
+        (Vec::new(), None)
     } else {
         let fifo = crate::realtime::fifo_priority_for_rank(0);
-        std::iter::once(crate::realtime::set_current_thread_fifo(fifo))
+        let (blocked, mask) = crate::realtime::block_operator_signals();
+        let warnings = [blocked, crate::realtime::set_current_thread_fifo(fifo)]
+            .into_iter()
             .chain(config.cpu.map(crate::realtime::pin_current_thread))
             .filter(|step| !step.applied())
             .map(|step| step.to_string())
-            .collect()
+            .collect();
+        (warnings, Some(mask))
     };
     let mut lateness = TaskLateness {
         per_task: (0..tasks.len()).map(|_| JitterHistogram::new()).collect(),
@@ -972,8 +975,9 @@ pub fn run(
     if let Some((server, _)) = socket {
         server.shutdown();
     }
-    if !backend.virtual_time {
+    if let Some(mask) = &signal_mask {
         let _ = crate::realtime::set_current_thread_time_sharing();
+        crate::realtime::restore_signal_mask(mask);
     }
     let ground_truth = backend.plant.finish();
     let (mut summary, tx) = outcome?;
@@ -1228,16 +1232,19 @@ fn run_loop(
                 let state = plant.read_state().ok();
                 let motion = plant.body_motion();
                 let visible = skill_cell.read(r.release_ns);
-                let consecutive_misses = [io_task, est_task, skill_task]
+                // The longest current miss streak, named by its task (IO first on a tie).
+                let misses = [io_task, est_task, skill_task]
                     .iter()
-                    .map(|&t| sched.stats(t).consecutive_misses)
-                    .max()
-                    .unwrap_or(0);
+                    .map(|&t| {
+                        MissStreak::of(sched.tasks()[t].name, sched.stats(t).consecutive_misses)
+                    })
+                    .reduce(|a, b| if b.consecutive > a.consecutive { b } else { a })
+                    .unwrap_or(MissStreak::NONE);
                 let command = sup.step(&CycleInput {
                     now_ns: r.release_ns,
                     state: state.as_ref(),
                     skill: &visible.target,
-                    consecutive_misses,
+                    misses,
                 });
                 // A failed write is a stale command on the robot, which its own watchdog and
                 // the next period handle; the supervisor sees the link through the state.

@@ -130,3 +130,70 @@ mod tests {
         .unwrap();
     }
 }
+
+/// The signal mask a thread had before [`block_operator_signals`].
+pub struct SignalMask(libc::sigset_t);
+
+/// Block the operator's signals (SIGINT, SIGTERM, SIGHUP) on the calling thread — the control
+/// loop — so the kernel delivers them to one of the process's non-real-time threads (the
+/// stager, the telemetry writer, the control server, all started before the loop) instead of
+/// interrupting a period. The handlers only set flags, which the loop polls every IO period, so
+/// a stop is seen just as fast. Returns the previous mask for [`restore_signal_mask`].
+pub fn block_operator_signals() -> (Hygiene, SignalMask) {
+    // SAFETY: sigset_t is plain data, initialised by sigemptyset before use; pthread_sigmask
+    // only reads `set` and writes `old`.
+    unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        let mut old: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        for signal in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
+            libc::sigaddset(&mut set, signal);
+        }
+        let rc = libc::pthread_sigmask(libc::SIG_BLOCK, &set, &mut old);
+        let hygiene = if rc == 0 {
+            Hygiene::Applied
+        } else {
+            Hygiene::Warning(format!(
+                "blocking signals on the loop thread not applied: {}",
+                std::io::Error::from_raw_os_error(rc)
+            ))
+        };
+        (hygiene, SignalMask(old))
+    }
+}
+
+/// Put back the mask [`block_operator_signals`] replaced.
+pub fn restore_signal_mask(mask: &SignalMask) {
+    // SAFETY: `mask.0` was filled by pthread_sigmask.
+    unsafe {
+        libc::pthread_sigmask(libc::SIG_SETMASK, &mask.0, std::ptr::null_mut());
+    }
+}
+
+#[cfg(test)]
+mod signal_tests {
+    use super::*;
+
+    fn blocked(signal: libc::c_int) -> bool {
+        // SAFETY: querying the current mask into a zeroed sigset_t.
+        unsafe {
+            let mut current: libc::sigset_t = std::mem::zeroed();
+            libc::pthread_sigmask(libc::SIG_BLOCK, std::ptr::null(), &mut current);
+            libc::sigismember(&current, signal) == 1
+        }
+    }
+
+    #[test]
+    fn the_loop_thread_blocks_the_operator_signals_and_restores_its_mask() {
+        std::thread::spawn(|| {
+            assert!(!blocked(libc::SIGTERM));
+            let (hygiene, old) = block_operator_signals();
+            assert!(hygiene.applied());
+            assert!(blocked(libc::SIGTERM) && blocked(libc::SIGINT) && blocked(libc::SIGHUP));
+            restore_signal_mask(&old);
+            assert!(!blocked(libc::SIGTERM));
+        })
+        .join()
+        .unwrap();
+    }
+}

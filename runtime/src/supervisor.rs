@@ -13,7 +13,9 @@
 //! - [`SupervisorConfig::miss_limit`] consecutive deadline misses;
 //! - a measured joint position outside the limits widened by
 //!   [`SupervisorConfig::position_margin_rad`];
-//! - an estimated joint torque beyond [`SupervisorConfig::torque_fault_ratio`] × the bound.
+//! - an estimated joint torque beyond [`SupervisorConfig::torque_fault_ratio`] × the
+//!   actuator's peak torque (not the command bound: an impact legitimately drives a Go2 calf
+//!   to its 45.43 N·m peak, above 1.25 × its 35.55 N·m bound).
 //!
 //! Every transition goes into a fixed-size [`TransitionLog`] with its cause; nothing in
 //! [`Supervisor::step`] allocates, and every command it returns is finite in every field
@@ -83,8 +85,10 @@ pub enum Fault {
         joint: u8,
     },
     /// Too many deadline misses in a row.
-    #[error("{consecutive} consecutive deadline misses")]
+    #[error("{consecutive} consecutive deadline misses of the {task} task")]
     DeadlineMisses {
+        /// The task that missed.
+        task: &'static str,
         /// Misses in a row.
         consecutive: u32,
     },
@@ -203,8 +207,8 @@ pub struct SupervisorConfig {
     /// Tolerance on measured joint positions beyond the limits, rad (0.1: encoder offsets and
     /// hard-stop compliance, not a target margin — targets are clamped exactly).
     pub position_margin_rad: f64,
-    /// Estimated torque beyond this multiple of the torque bound is a fault (1.25: the drivers'
-    /// estimate overshoots the command on impacts).
+    /// Estimated torque beyond this multiple of the actuator's peak torque is a fault (1.25:
+    /// the drivers' estimate overshoots on impacts; beyond it the estimate is a sensor fault).
     pub torque_fault_ratio: f64,
     /// Stand-up duration, ns (2 s).
     pub stand_up_duration_ns: u64,
@@ -248,8 +252,30 @@ pub struct CycleInput<'a> {
     pub state: Option<&'a LowState>,
     /// The skill output visible now.
     pub skill: &'a SkillOutput,
-    /// The largest consecutive-miss count among the tasks the command depends on.
-    pub consecutive_misses: u32,
+    /// The longest current run of deadline misses among the tasks the command depends on.
+    pub misses: MissStreak,
+}
+
+/// A task's current run of consecutive deadline misses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MissStreak {
+    /// The task (`io`, `estimator`, `skill`).
+    pub task: &'static str,
+    /// Misses in a row.
+    pub consecutive: u32,
+}
+
+impl MissStreak {
+    /// No misses.
+    pub const NONE: Self = Self {
+        task: "",
+        consecutive: 0,
+    };
+
+    /// `consecutive` misses in a row of `task`.
+    pub const fn of(task: &'static str, consecutive: u32) -> Self {
+        Self { task, consecutive }
+    }
 }
 
 /// An operator request the current mode does not allow.
@@ -405,9 +431,10 @@ impl Supervisor {
         {
             return Some(Fault::NonFiniteOutput { joint: joint as u8 });
         }
-        if input.consecutive_misses >= self.config.miss_limit {
+        if input.misses.consecutive >= self.config.miss_limit {
             return Some(Fault::DeadlineMisses {
-                consecutive: input.consecutive_misses,
+                task: input.misses.task,
+                consecutive: input.misses.consecutive,
             });
         }
         let margin = self.config.position_margin_rad;
@@ -424,7 +451,7 @@ impl Supervisor {
         }
         for (j, &tau) in state.joint_torque_estimate_nm.iter().enumerate() {
             if tau.is_nan()
-                || tau.abs() > self.config.torque_fault_ratio * self.spec.torque_limit_nm[j]
+                || tau.abs() > self.config.torque_fault_ratio * self.spec.actuator_peak_torque_nm[j]
             {
                 return Some(Fault::JointTorque {
                     joint: j as u8,
@@ -528,7 +555,7 @@ mod tests {
                 now_ns: now,
                 state: Some(&state),
                 skill: &SKILL,
-                consecutive_misses: 0,
+                misses: MissStreak::NONE,
             })
         };
         step(&mut sup, now);
@@ -559,7 +586,7 @@ mod tests {
             now_ns: now,
             state,
             skill,
-            consecutive_misses: misses,
+            misses: MissStreak::of("skill", misses),
         });
         assert_eq!(sup.mode(), Mode::Damping);
         assert_eq!(
@@ -676,14 +703,17 @@ mod tests {
             now_ns: now + IO_NS,
             state: Some(&s),
             skill: &SKILL,
-            consecutive_misses: 4,
+            misses: MissStreak::of("skill", 4),
         });
         assert_eq!(sup.mode(), Mode::Running);
         assert_fault(
             Some(&s),
             &SKILL,
             5,
-            Fault::DeadlineMisses { consecutive: 5 },
+            Fault::DeadlineMisses {
+                task: "skill",
+                consecutive: 5,
+            },
         );
     }
 
@@ -707,14 +737,36 @@ mod tests {
     fn torque_estimate_beyond_bound_forces_damping() {
         let (_, now) = running();
         let mut s = standing(now + IO_NS);
-        s.joint_torque_estimate_nm[11] = -45.0;
+        s.joint_torque_estimate_nm[10] = -45.0;
+        assert_fault(
+            Some(&s),
+            &SKILL,
+            0,
+            Fault::JointTorque {
+                joint: 10,
+                torque_nm: -45.0,
+            },
+        );
+        // The calf at its actuator peak (an impact) is no fault; beyond 1.25 × the peak is.
+        let (mut sup, now) = running();
+        let mut s = standing(now + IO_NS);
+        s.joint_torque_estimate_nm[11] = -GO2.actuator_peak_torque_nm[11];
+        sup.step(&CycleInput {
+            now_ns: now + IO_NS,
+            state: Some(&s),
+            skill: &SKILL,
+            misses: MissStreak::NONE,
+        });
+        assert_eq!(sup.mode(), Mode::Running, "{:?}", sup.last_fault());
+        let mut s = standing(now + IO_NS);
+        s.joint_torque_estimate_nm[11] = -57.0;
         assert_fault(
             Some(&s),
             &SKILL,
             0,
             Fault::JointTorque {
                 joint: 11,
-                torque_nm: -45.0,
+                torque_nm: -57.0,
             },
         );
     }
@@ -737,7 +789,7 @@ mod tests {
                 now_ns: now,
                 state: Some(&s),
                 skill: &wild,
-                consecutive_misses: 0,
+                misses: MissStreak::NONE,
             });
             assert_within_bounds(&GO2, &s, &cmd);
         }
@@ -808,7 +860,7 @@ mod tests {
                     now_ns: now + period * IO_NS,
                     state: Some(&state),
                     skill: &SKILL,
-                    consecutive_misses: 0,
+                    misses: MissStreak::NONE,
                 });
                 assert!(cmd.is_finite(), "trial {trial}, {field}: {cmd:?}");
             }
@@ -820,7 +872,7 @@ mod tests {
                 now_ns: now,
                 state: Some(&state),
                 skill: &SKILL,
-                consecutive_misses: 0,
+                misses: MissStreak::NONE,
             });
             assert!(cmd.is_finite(), "passive, {field}: {cmd:?}");
             assert!(
@@ -849,7 +901,7 @@ mod tests {
                     now_ns: now,
                     state: Some(&s),
                     skill,
-                    consecutive_misses: misses,
+                    misses: MissStreak::of("skill", misses),
                 }));
             }
         });

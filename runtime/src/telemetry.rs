@@ -1020,7 +1020,10 @@ mod tests {
                         now_ns: r.release_ns,
                         state: Some(&state),
                         skill: &target,
-                        consecutive_misses: sched.stats(skill).consecutive_misses,
+                        misses: crate::supervisor::MissStreak::of(
+                            "skill",
+                            sched.stats(skill).consecutive_misses,
+                        ),
                     });
                     plant.borrow_mut().command = command;
                     if sched.complete(r, started, clock.now_ns()) == JobOutcome::Published {

@@ -395,7 +395,7 @@ fn mode_replies_carry_the_supervisors_verdict() {
                 now_ns,
                 state: Some(&state),
                 skill: &target,
-                consecutive_misses: 0,
+                misses: dribble_runtime::supervisor::MissStreak::NONE,
             });
             let mut snapshot = StatusSnapshot::EMPTY;
             snapshot.time_ns = now_ns;

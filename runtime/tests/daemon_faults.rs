@@ -326,7 +326,7 @@ fn five_consecutive_deadline_misses_damp_four_do_not() {
         &log,
         detected,
         4,
-        "fault: 5 consecutive deadline misses",
+        "fault: 5 consecutive deadline misses of the io task",
     );
     assert_eq!(misses(&summary, "io"), (5, 5));
     assert_eq!(misses(&summary, "skill"), (0, 0));

@@ -492,7 +492,7 @@ impl Manifest {
                         format!("'{name}' is not in joints.policy_order"),
                     ));
                 }
-                if !value.is_finite() {
+                if !finite_f32(*value) {
                     return Err(invalid(
                         format!("joints.default_position_rad.{name}"),
                         format!("{value} is not finite"),
@@ -503,7 +503,7 @@ impl Manifest {
         if let Some(clock) = &self.clock {
             check_positive(clock.frequency_hz)
                 .map_err(|m| invalid("clock.frequency_hz".into(), m))?;
-            if let Some(bad) = clock.foot_phase_offsets.iter().find(|v| !v.is_finite()) {
+            if let Some(bad) = clock.foot_phase_offsets.iter().find(|v| !finite_f32(**v)) {
                 return Err(invalid(
                     "clock.foot_phase_offsets".into(),
                     format!("{bad} is not finite"),
@@ -538,7 +538,7 @@ impl Manifest {
                 }
                 check_positive(action.clip).map_err(|m| invalid("action.clip".into(), m))?;
                 for (field, v) in [("action.kp", action.kp), ("action.kd", action.kd)] {
-                    if !(v.is_finite() && v >= 0.0) {
+                    if !(finite_f32(v) && v >= 0.0) {
                         return Err(invalid(
                             field.into(),
                             format!("must be finite and non-negative, got {v}"),
@@ -578,7 +578,7 @@ impl Manifest {
                         format!("'{}' has {c} elements, expected {COMMAND_DIMS}", hl.command),
                     ));
                 }
-                if let Some(bad) = hl.command_scale.iter().find(|v| !v.is_finite()) {
+                if let Some(bad) = hl.command_scale.iter().find(|v| !finite_f32(**v)) {
                     return Err(invalid(
                         "high_level.command_scale".into(),
                         format!("{bad} is not finite"),
@@ -627,7 +627,7 @@ impl Manifest {
                     "a constant term needs value = [...]".to_string(),
                 )
             })?;
-            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !finite_f32(**v)) {
                 return Err((format!("{field}.value[{i}]"), format!("{v} is not finite")));
             }
         } else if term.value.is_some() {
@@ -737,11 +737,17 @@ impl Manifest {
     }
 }
 
+/// Finite in `f32`, the precision observations and actions are computed in: `1e39` is a
+/// finite `f64` but infinite once it reaches the model.
+fn finite_f32(v: f64) -> bool {
+    v.is_finite() && (v as f32).is_finite()
+}
+
 fn check_finite(v: f64) -> Result<(), String> {
     if v.is_nan() {
         Err("is NaN".into())
-    } else if v.is_infinite() {
-        Err(format!("{v} is not finite"))
+    } else if !finite_f32(v) {
+        Err(format!("{v} is not finite in f32 (the models' precision)"))
     } else {
         Ok(())
     }

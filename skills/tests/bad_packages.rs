@@ -135,6 +135,20 @@ fn nan_scale() {
 }
 
 #[test]
+fn a_scale_finite_in_f64_but_not_in_f32_is_refused() {
+    let dir = copy_of_dribble("f32_scale");
+    edit_manifest(&dir, "scale = 0.05", "scale = 1e39");
+    let text = error_of(&dir);
+    assert!(
+        text.ends_with(
+            "skill.toml: observation.term[5].scale: 1000000000000000000000000000000000000000 is not finite in f32 (the models' precision)"
+        ),
+        "{text}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn toml_syntax_error_shows_line_and_column() {
     let dir = copy_of_dribble("syntax");
     edit_manifest(&dir, "rate_hz = 50.0", "rate_hz = = 50.0");
