@@ -14,7 +14,7 @@ STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)
 CARGO_CONFIG := .cargo/config.toml
 CARGO        ?= cargo
 
-.PHONY: all setup build test demo eval bench fuzz check-can lint clean
+.PHONY: all setup build test demo eval eval-dribblebot bench fuzz check-can lint clean
 
 all: build
 
@@ -60,11 +60,16 @@ test: setup
 	$(CARGO) test --workspace --no-fail-fast
 
 # The daemon on the simulated Go2 (runtime/config/demo.toml): check the packages, write a
-# second version of the active skill, then 30 s on the course with a live swap at 15 s.
+# second version of the active skill, then 30 s on the course with a live swap at 15 s. Then
+# DribbleBot's public Go1 policy dribbling on flat ground for 12 s (one skill, fixed command,
+# no high level): the last line says how far the robot and the ball went.
 demo: build
 	./target/release/dribble-rt check skills/packages
 	./target/release/dribble-rt placeholders out/swap --version 1 --only loco_rough
 	./target/release/dribble-rt run --config runtime/config/demo.toml
+	./target/release/dribble-rt check skills/go1 --robot go1
+	./target/release/dribble-rt run --robot go1 --terrain flat --skills skills/go1 \
+	    --skill dribblebot --command 1.0,0.0 --duration 12 --seed 1 --telemetry out/go1.log | tail -n 1
 
 # The paper's evaluation, short: 10 trials per terrain and one course run with the bundled
 # skills; results.json, report.md and figures in out/eval. Full protocol: --trials 100.
@@ -72,6 +77,16 @@ eval: build
 	./target/release/dribble-rt eval --skills skills/packages --robot go2 --terrain all \
 	    --trials 10 --course-trials 1 --seed 1 --out out/eval
 	@echo "report: out/eval/report.md"
+
+# DribbleBot's Go1 policy against the paper's DribbleBot column: 100 trials per terrain with
+# the ideal PD and with the Go1 actuator network (30 ms in all: the runtime's 22 ms plus 8 ms in
+# the motors), side by side. About an hour on two cores.
+eval-dribblebot: build
+	for act in pd net; do \
+	  ./target/release/dribble-rt eval --skills skills/go1 --robot go1 --skill dribblebot \
+	    --command 1.0,0.0 --terrain flat,ramp_up,ramp_down,rough,stairs --trials 100 --seed 1 \
+	    --actuation $$act --action-delay-ms 8 --out out/eval-dribblebot-$$act || exit 1; \
+	done
 
 # Real-time factor of physics plus sensors and cameras, Go2 standing on the course, pinned to
 # one core; the 2 ms physics step is printed beside the default 1 ms one.

@@ -45,7 +45,7 @@ fn noiseless() -> CameraSimParams {
 fn ball_in_the_real_scene_projects_to_the_formulas_pixel() {
     let mut robot = SimRobot::new(SimConfig {
         terrain: TerrainKind::Flat,
-        ball_placement: BallPlacement::At([-0.3, 0.1]),
+        ball_placement: BallPlacement::At([0.7, 0.1]),
         detections: noiseless(),
         ..SimConfig::default()
     })

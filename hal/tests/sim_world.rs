@@ -14,14 +14,19 @@ fn sim(terrain: TerrainKind) -> SimRobot {
     .expect("scene builds")
 }
 
-/// Least-squares slope of ray-cast heights along the centre line of a tile.
-fn measured_slope(robot: &mut SimRobot, x0: f64, x1: f64) -> f64 {
+/// Least-squares slope of ray-cast heights from `from` to `to` (x, y), per metre travelled.
+fn measured_slope(robot: &mut SimRobot, from: [f64; 2], to: [f64; 2]) -> f64 {
+    let length = (to[0] - from[0]).hypot(to[1] - from[1]);
     let samples: Vec<(f64, f64)> = (0..=40)
         .map(|k| {
-            let x = x0 + (x1 - x0) * f64::from(k) / 40.0;
+            let f = f64::from(k) / 40.0;
+            let (x, y) = (
+                from[0] + (to[0] - from[0]) * f,
+                from[1] + (to[1] - from[1]) * f,
+            );
             (
-                x,
-                robot.ray_height_m(x, 1.0).expect("ground under the ramp"),
+                f * length,
+                robot.ray_height_m(x, y).expect("ground under the ramp"),
             )
         })
         .collect();
@@ -37,36 +42,57 @@ fn measured_slope(robot: &mut SimRobot, x0: f64, x1: f64) -> f64 {
 }
 
 #[test]
-fn ramps_have_the_papers_slope() {
+fn ramps_have_the_papers_slope_in_every_direction_from_the_centre() {
     let mut up = sim(TerrainKind::RampUp);
-    let slope = measured_slope(&mut up, 0.5, 9.5);
-    assert!((slope - 0.1).abs() <= 0.005, "ramp up slope {slope}");
     let mut down = sim(TerrainKind::RampDown);
-    let slope = measured_slope(&mut down, 0.5, 9.5);
-    assert!((slope + 0.1).abs() <= 0.005, "ramp down slope {slope}");
+    // Outward along +x, −y and −x (the faces of the pyramid, past the 1 m platform).
+    for (from, to) in [
+        ([0.6, 0.0], [2.4, 0.0]),
+        ([0.0, -0.6], [0.0, -2.4]),
+        ([-0.6, 0.3], [-2.4, 0.3]),
+    ] {
+        let slope = measured_slope(&mut up, from, to);
+        assert!((slope - 0.1).abs() <= 0.005, "ramp up {from:?}->{to:?}: {slope}");
+        let slope = measured_slope(&mut down, from, to);
+        assert!((slope + 0.1).abs() <= 0.005, "ramp down {from:?}->{to:?}: {slope}");
+    }
+    // The platform is level, and beyond the tile the ground stays at the edge height.
+    for robot in [&mut up, &mut down] {
+        let centre = robot.ray_height_m(0.0, 0.0).unwrap();
+        assert!((robot.ray_height_m(0.4, -0.4).unwrap() - centre).abs() < 1e-3);
+        let edge = robot.ray_height_m(2.5, 0.0).unwrap();
+        assert!((edge - centre).abs() > 0.19, "2 m of slope: 0.2 m rise");
+        assert!((robot.ray_height_m(10.0, -30.0).unwrap() - edge).abs() < 1e-6);
+    }
 }
 
 #[test]
-fn stairs_descend_in_five_centimetre_steps_half_a_metre_deep() {
+fn stairs_descend_outward_in_five_centimetre_steps_half_a_metre_deep() {
     let mut robot = sim(TerrainKind::Stairs);
-    // Sample every 1 cm and find the edges where the height drops.
+    // Sample every 1 cm from the centre outward along +y and find the edges.
     let mut edges = Vec::new();
-    let mut previous = robot.ray_height_m(-0.5, 0.0).unwrap();
-    for k in 0..1000 {
-        let x = f64::from(k) * 0.01 + 0.005;
-        let h = robot.ray_height_m(x, 0.0).unwrap();
+    let mut previous = robot.ray_height_m(0.0, 0.0).unwrap();
+    for k in 0..400 {
+        let y = f64::from(k) * 0.01 + 0.005;
+        let h = robot.ray_height_m(0.2, y).unwrap();
         if (previous - h).abs() > 1e-6 {
-            edges.push((x, previous - h));
+            edges.push((y, previous - h));
         }
         previous = h;
     }
-    assert_eq!(edges.len(), 19, "19 edges between 20 steps: {edges:?}");
+    assert_eq!(edges.len(), 4, "four steps down from the platform: {edges:?}");
     for (i, (_, drop)) in edges.iter().enumerate() {
         assert!((drop - 0.05).abs() < 1e-9, "step {i} height {drop}");
     }
+    assert!((edges[0].0 - 0.5).abs() < 0.011, "platform edge {edges:?}");
     for pair in edges.windows(2) {
         let tread = pair[1].0 - pair[0].0;
         assert!((tread - 0.5).abs() < 0.011, "tread {tread}");
+    }
+    // The analytic height agrees with the collision surface.
+    for (x, y) in [(0.1, 0.2), (0.7, -0.3), (-1.2, 1.7), (2.2, 0.0), (3.0, 3.0)] {
+        let h = robot.ray_height_m(x, y).unwrap();
+        assert!((h - robot.terrain().height_at(x, y)).abs() < 1e-9, "({x}, {y})");
     }
 }
 
@@ -74,9 +100,9 @@ fn stairs_descend_in_five_centimetre_steps_half_a_metre_deep() {
 fn rough_terrain_spans_a_tenth_of_a_metre() {
     let mut robot = sim(TerrainKind::Rough);
     let (mut lo, mut hi) = (f64::MAX, f64::MIN);
-    for i in 0..200 {
-        for j in 0..200 {
-            let (x, y) = (0.05 * f64::from(i) + 0.01, 0.05 * f64::from(j) - 4.99);
+    for i in 0..100 {
+        for j in 0..100 {
+            let (x, y) = (0.05 * f64::from(i) - 2.49, 0.05 * f64::from(j) - 2.49);
             let h = robot.ray_height_m(x, y).unwrap();
             lo = lo.min(h);
             hi = hi.max(h);
@@ -84,11 +110,11 @@ fn rough_terrain_spans_a_tenth_of_a_metre() {
     }
     let range = hi - lo;
     assert!((range - 0.1).abs() <= 0.01, "rough elevation range {range}");
-    // At the grid nodes the analytic height (used for placement and out-of-bounds checks)
-    // equals the collision surface: same grid orientation, same scale.
-    for i in 1..40 {
-        for j in 1..40 {
-            let (x, y) = (0.25 * f64::from(i), 0.25 * f64::from(j) - 5.0);
+    // At the grid nodes the analytic height (used for placement and fall checks) equals the
+    // collision surface: same grid orientation, same scale.
+    for i in 1..20 {
+        for j in 1..20 {
+            let (x, y) = (0.25 * f64::from(i) - 2.5, 0.25 * f64::from(j) - 2.5);
             let (h, analytic) = (
                 robot.ray_height_m(x, y).unwrap(),
                 robot.terrain().height_at(x, y),
@@ -98,6 +124,15 @@ fn rough_terrain_spans_a_tenth_of_a_metre() {
                 "({x}, {y}): ray {h} vs analytic {analytic}"
             );
         }
+    }
+}
+
+#[test]
+fn the_flat_world_holds_a_twenty_second_run_at_two_metres_per_second() {
+    let mut robot = sim(TerrainKind::Flat);
+    for (x, y) in [(40.0, 0.0), (-40.0, 0.0), (0.0, 40.0), (-28.3, -28.3), (45.0, -45.0)] {
+        let h = robot.ray_height_m(x, y).expect("ground");
+        assert!(h.abs() < 1e-9, "({x}, {y}): ground at {h}");
     }
 }
 
@@ -115,19 +150,20 @@ fn course_chains_the_five_terrains() {
             TerrainKind::Flat
         ]
     );
-    assert_eq!(robot.terrain().end_x_m(), 50.0);
+    assert_eq!(robot.terrain().end_x_m(), 25.0);
+    assert_eq!(robot.terrain().start_xy_m(), [-1.0, 0.0]);
     // Heights join: each tile starts where the previous one ended.
     for pair in robot.terrain().tiles.windows(2) {
         assert!((pair[0].z_end_m - pair[1].z_start_m).abs() < 1e-12);
     }
 }
 
-/// A robot standing passively far from the ball, so only the ball moves.
-fn ball_world(terrain: TerrainKind, ball: BallParams) -> SimRobot {
+/// A passive robot away from the ball, so only the ball moves.
+fn ball_world_at(terrain: TerrainKind, ball: BallParams, at: [f64; 2]) -> SimRobot {
     SimRobot::new(SimConfig {
         terrain,
         ball,
-        ball_placement: BallPlacement::At([3.0, 2.0]),
+        ball_placement: BallPlacement::At(at),
         ..SimConfig::default()
     })
     .expect("scene builds")
@@ -135,7 +171,7 @@ fn ball_world(terrain: TerrainKind, ball: BallParams) -> SimRobot {
 
 #[test]
 fn ball_at_rest_on_the_downhill_ramp_rolls_downhill() {
-    let mut robot = ball_world(TerrainKind::RampDown, BallParams::default());
+    let mut robot = ball_world_at(TerrainKind::RampDown, BallParams::default(), [1.0, 0.0]);
     let start = robot.ball_state().unwrap().position_m;
     robot.step_to(3_000_000_000);
     let end = robot.ball_state().unwrap();
@@ -163,7 +199,7 @@ fn ball_rolled_on_flat_stops_after_the_rolling_resistance_distance() {
         drag_coefficient_kg_m: 0.0,
         ..BallParams::default()
     };
-    let mut robot = ball_world(TerrainKind::Flat, params);
+    let mut robot = ball_world_at(TerrainKind::Flat, params, [3.0, 2.0]);
     robot.step_to(200_000_000);
     let p = robot.ball_state().unwrap().position_m;
     robot.set_ball(p, [1.0, 0.0, 0.0]);

@@ -112,6 +112,9 @@ pub struct OnnxGraph {
     outputs: Vec<Value>,
     layers: Vec<LinearLayer>,
     next_id: usize,
+    /// Every node output with its width, for `value_info` (see [`OnnxGraph::declare_intermediates`]).
+    intermediates: Vec<Value>,
+    declare_intermediates: bool,
 }
 
 fn attribute_float(name: &str, value: f32) -> pb::AttributeProto {
@@ -145,7 +148,24 @@ impl OnnxGraph {
             outputs: Vec::new(),
             layers: Vec::new(),
             next_id: 0,
+            intermediates: Vec::new(),
+            declare_intermediates: false,
         }
+    }
+
+    /// Declare the shape of every intermediate value in `graph.value_info`, batch axis
+    /// included (symbolic `batch` with [`BatchAxis::Dynamic`]), as torch's default dynamo
+    /// exporter (`torch.onnx.export(..., dynamo=True)`, torch ≥ 2.5) writes its models.
+    pub fn declare_intermediates(mut self) -> Self {
+        self.declare_intermediates = true;
+        self
+    }
+
+    /// A node output of `width` features.
+    fn value(&mut self, name: String, width: usize) -> Value {
+        let value = Value { name, width };
+        self.intermediates.push(value.clone());
+        value
     }
 
     fn fresh(&mut self, stem: &str) -> String {
@@ -236,6 +256,7 @@ impl OnnxGraph {
                     data: bias.clone(),
                 });
                 let product = self.node("MatMul", &[&x.name, &weight_name], Vec::new());
+                self.value(product.clone(), out_features);
                 self.node("Add", &[&product, &bias_name], Vec::new())
             }
         };
@@ -247,47 +268,33 @@ impl OnnxGraph {
             weight,
             bias,
         });
-        Value {
-            name: output,
-            width: out_features,
-        }
+        self.value(output, out_features)
     }
 
     /// ELU with alpha 1 (what `nn.ELU()` exports).
     pub fn elu(&mut self, x: &Value) -> Value {
         let name = self.node("Elu", &[&x.name], vec![attribute_float("alpha", 1.0)]);
-        Value {
-            name,
-            width: x.width,
-        }
+        self.value(name, x.width)
     }
 
     /// Hyperbolic tangent.
     pub fn tanh(&mut self, x: &Value) -> Value {
         let name = self.node("Tanh", &[&x.name], Vec::new());
-        Value {
-            name,
-            width: x.width,
-        }
+        self.value(name, x.width)
     }
 
     /// Softmax over the feature axis.
     pub fn softmax(&mut self, x: &Value) -> Value {
         let name = self.node("Softmax", &[&x.name], vec![attribute_int("axis", -1)]);
-        Value {
-            name,
-            width: x.width,
-        }
+        self.value(name, x.width)
     }
 
     /// Concatenation along the feature axis.
     pub fn concat(&mut self, parts: &[&Value]) -> Value {
         let names: Vec<&str> = parts.iter().map(|v| v.name.as_str()).collect();
         let name = self.node("Concat", &names, vec![attribute_int("axis", 1)]);
-        Value {
-            name,
-            width: parts.iter().map(|v| v.width).sum(),
-        }
+        let width = parts.iter().map(|v| v.width).sum();
+        self.value(name, width)
     }
 
     /// Declare `value` a graph output named `name` (renaming the tensor, as `output_names`
@@ -298,6 +305,11 @@ impl OnnxGraph {
                 if *tensor == value.name {
                     *tensor = name.to_string();
                 }
+            }
+        }
+        for v in &mut self.intermediates {
+            if v.name == value.name {
+                v.name = name.to_string();
             }
         }
         for layer in &mut self.layers {
@@ -393,6 +405,12 @@ impl OnnxGraph {
             initializer,
             input: self.inputs.iter().map(|v| self.value_info(v)).collect(),
             output: self.outputs.iter().map(|v| self.value_info(v)).collect(),
+            value_info: self
+                .intermediates
+                .iter()
+                .filter(|v| self.declare_intermediates && !self.outputs.contains(v))
+                .map(|v| self.value_info(v))
+                .collect(),
             ..Default::default()
         };
         let model = pb::ModelProto {

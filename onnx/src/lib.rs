@@ -12,4 +12,7 @@ pub mod author;
 mod model;
 
 pub use allocation::{CountingAllocator, counting_active, thread_allocations};
-pub use model::{DeclaredDim, LatencySummary, Model, ModelError, RunError, RunStats, TensorSpec};
+pub use model::{
+    DeclaredDim, LatencySummary, Model, ModelError, RunError, RunStats, TensorSpec,
+    external_data_files,
+};

@@ -331,6 +331,25 @@ fn check_declared(
     Ok(())
 }
 
+/// The external data files a model's weights live in (`location` of every initializer stored
+/// externally), in order of first reference, relative to the model's folder.
+pub fn external_data_files(path: &Path, bytes: &[u8]) -> Result<Vec<String>, ModelError> {
+    use prost::Message;
+    let proto = pb::ModelProto::decode(bytes).map_err(|e| ModelError::Decode {
+        path: path.to_path_buf(),
+        bytes: bytes.len(),
+        reason: e.to_string(),
+    })?;
+    let mut files: Vec<String> = Vec::new();
+    let initializers = proto.graph.iter().flat_map(|g| &g.initializer);
+    for entry in initializers.flat_map(|t| &t.external_data) {
+        if entry.key == "location" && !files.contains(&entry.value) {
+            files.push(entry.value.clone());
+        }
+    }
+    Ok(files)
+}
+
 fn tract_error(path: &Path, stage: &'static str, error: impl fmt::Display) -> ModelError {
     ModelError::Tract {
         path: path.to_path_buf(),
@@ -363,11 +382,18 @@ impl Model {
         outputs: &[TensorSpec],
     ) -> Result<Self, ModelError> {
         use prost::Message;
-        let proto = pb::ModelProto::decode(bytes).map_err(|e| ModelError::Decode {
+        let mut proto = pb::ModelProto::decode(bytes).map_err(|e| ModelError::Decode {
             path: path.to_path_buf(),
             bytes: bytes.len(),
             reason: e.to_string(),
         })?;
+        // Shapes of intermediate values are hints tract re-derives from the inputs. The dynamo
+        // exporter declares them with the symbolic batch, which tract would then have to
+        // unify with the concrete batch fixed below ("Impossible to unify Val(1) with
+        // Sym(batch)"): drop them.
+        if let Some(graph) = proto.graph.as_mut() {
+            graph.value_info.clear();
+        }
         let graph = proto.graph.as_ref().ok_or_else(|| ModelError::NoGraph {
             path: path.to_path_buf(),
         })?;

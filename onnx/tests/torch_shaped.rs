@@ -6,6 +6,7 @@ use dribble_onnx::author::{
 };
 use dribble_onnx::{Model, ModelError, TensorSpec};
 use std::path::{Path, PathBuf};
+use tract_onnx::pb;
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("dribble-onnx-{}-{name}", std::process::id()));
@@ -58,6 +59,40 @@ fn load_body(path: &Path) -> Result<Model, ModelError> {
         &[TensorSpec::vector("obs", 1131)],
         &[TensorSpec::vector("actions", 12)],
     )
+}
+
+/// torch's default (dynamo) exporter declares every intermediate value with the symbolic
+/// batch and, for models over 2 GiB or when asked, writes the weights to `.onnx.data`.
+#[test]
+fn dynamo_style_model_with_symbolic_value_info_and_external_data_loads_and_runs() {
+    let dir = scratch("dynamo");
+    let path = dir.join("body.onnx");
+    let g = body_graph(LinearStyle::MatMulAdd, BatchAxis::Dynamic, 13).declare_intermediates();
+    let written = g.write(&path, WeightStorage::External).unwrap();
+    assert_eq!(written.len(), 2, "model and its .onnx.data");
+    // The fixture is what it claims: every node output is declared, batch symbolic.
+    let (proto, _) = g.to_proto(WeightStorage::External, "body.onnx.data");
+    let graph = proto.graph.unwrap();
+    assert_eq!(graph.value_info.len(), graph.node.len() - 1, "all but the output");
+    for info in &graph.value_info {
+        let Some(pb::type_proto::Value::TensorType(t)) =
+            info.r#type.as_ref().and_then(|t| t.value.clone())
+        else {
+            panic!("{}: no tensor type", info.name);
+        };
+        let batch = t.shape.unwrap().dim[0].value.clone();
+        assert_eq!(
+            batch,
+            Some(pb::tensor_shape_proto::dimension::Value::DimParam("batch".into())),
+            "{}",
+            info.name
+        );
+    }
+    let mut model = load_body(&path).unwrap();
+    let x = observation(1131);
+    model.input_mut(0).copy_from_slice(&x);
+    model.run().unwrap();
+    assert_close(model.output(0), &reference_mlp(g.layers(), &x, 3), 1e-5);
 }
 
 #[test]

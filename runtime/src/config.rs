@@ -255,6 +255,9 @@ pub struct DaemonConfig {
     pub watch_skills: bool,
     /// Swaps requested at set times (virtual time only).
     pub swaps: Vec<ScheduledSwap>,
+    /// Run this one low-level skill with a fixed command instead of the high-level actor (the
+    /// directory then needs no high level).
+    pub fixed_skill: Option<crate::fixed_skill::FixedSkill>,
 }
 
 impl Default for DaemonConfig {
@@ -282,6 +285,7 @@ impl Default for DaemonConfig {
             stall: None,
             watch_skills: true,
             swaps: Vec::new(),
+            fixed_skill: None,
         }
     }
 }

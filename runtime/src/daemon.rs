@@ -81,7 +81,7 @@ use crate::supervisor::{
     Cause, CycleInput, Mode, OperatorSource, SkillOutput as Target, Supervisor,
 };
 use crate::telemetry::{
-    LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError, TelemetryRecord,
+    EstimateRecord, LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError, TelemetryRecord,
     TelemetrySender, create_log, spawn_writer,
 };
 use dribble_estimators::{BallEstimate, BallEstimator, ConfigError, RobotMotion};
@@ -227,6 +227,8 @@ pub struct SkillUsage {
     pub skill: String,
     /// Skill jobs it ran.
     pub invocations: u64,
+    /// Its LET output offset: targets visible this long after the skill release, ns.
+    pub output_offset_ns: u64,
 }
 
 /// One arbitration switch.
@@ -354,12 +356,23 @@ fn fill_signals(
     io: &IoSnapshot,
     ball: &BallEstimate,
     user_command: [f32; 3],
+    imu_position_m: [f64; 3],
 ) {
     signals.update_from_low_state(&io.state);
-    signals.base_linear_velocity_m_s = io.motion.velocity_base_m_s.map(|v| v as f32);
+    signals.set_base_velocity(io.motion.velocity_base_m_s, imu_position_m);
     signals.ball_position_m = ball.position_base_m.map(|v| v as f32);
     signals.ball_velocity_m_s = ball.velocity_base_m_s.map(|v| v as f32);
     signals.user_command = user_command;
+}
+
+/// What the skills were fed in a period, for the telemetry record.
+fn estimate_record(ball: &BallEstimate, decision: Option<&HighLevelDecision>) -> EstimateRecord {
+    EstimateRecord {
+        ball_seen: ball.ball_seen,
+        ball_position_base_m: ball.position_base_m.map(|v| v as f32),
+        ball_velocity_base_m_s: ball.velocity_base_m_s.map(|v| v as f32),
+        high_level_command: decision.map_or([0.0; dribble_skills::COMMAND_DIMS], |d| d.command),
+    }
 }
 
 /// The first [`OBSERVATION_SUMMARY_LEN`] floats of a skill's newest observation frame.
@@ -413,10 +426,21 @@ fn arbitrate(
     }
 }
 
-/// The skill set the daemon runs: the high-level actor and its low-level skills in its order.
+/// Where the skill choice and the command come from.
+enum HighLevelSource {
+    /// The high-level actor.
+    Actor(Skill),
+    /// One skill with a fixed command ([`crate::fixed_skill`]).
+    Fixed(HighLevelDecision),
+}
+
+/// The skill set the daemon runs: the high-level source and its low-level skills in its order.
 struct SkillSet {
-    high_level: Skill,
+    high_level: HighLevelSource,
     low: Vec<Skill>,
+    /// Per low-level skill, its LET output offset ([`crate::let_offset`]), set once the
+    /// schedule is analysed.
+    output_offset_ns: Vec<u64>,
 }
 
 fn load_skills(config: &DaemonConfig) -> Result<SkillSet, DaemonError> {
@@ -426,10 +450,25 @@ fn load_skills(config: &DaemonConfig) -> Result<SkillSet, DaemonError> {
         dir: config.skills_dir.clone(),
         message,
     };
+    if let Some(fixed) = &config.fixed_skill {
+        let at = skills
+            .iter()
+            .position(|s| s.name() == fixed.skill)
+            .ok_or_else(|| set_error(format!("fixed_skill.skill '{}' is not loaded", fixed.skill)))?;
+        let skill = skills.remove(at);
+        let decision = fixed.decision(&skill).map_err(set_error)?;
+        return Ok(SkillSet {
+            high_level: HighLevelSource::Fixed(decision),
+            low: vec![skill],
+            output_offset_ns: vec![crate::schedule::SKILL_PERIOD_NS],
+        });
+    }
     let hl_at = skills
         .iter()
         .position(|s| s.kind() == SkillKind::HighLevel)
-        .ok_or_else(|| set_error("no high_level package".into()))?;
+        .ok_or_else(|| {
+            set_error("no high_level package (or run one skill with fixed_skill / --skill)".into())
+        })?;
     let high_level = skills.remove(hl_at);
     let names: Vec<String> = (0..MAX_SKILLS)
         .map_while(|i| high_level.skill_name(i).map(str::to_string))
@@ -445,21 +484,37 @@ fn load_skills(config: &DaemonConfig) -> Result<SkillSet, DaemonError> {
             .ok_or_else(|| set_error(format!("high_level.skills names '{name}', not loaded")))?;
         low.push(skills.remove(at));
     }
-    Ok(SkillSet { high_level, low })
+    let output_offset_ns = vec![crate::schedule::SKILL_PERIOD_NS; low.len()];
+    Ok(SkillSet {
+        high_level: HighLevelSource::Actor(high_level),
+        low,
+        output_offset_ns,
+    })
 }
 
-/// Max over timed calls of `job`, after [`WARM_UP_CALLS`] un-timed ones.
-fn max_ns<E>(calls: usize, mut job: impl FnMut() -> Result<(), E>) -> Result<u64, E> {
+/// The execution-time estimate of a task from timed calls: the 99th percentile times this. A
+/// single slowest call on a shared host is a preemption (one 144 ms stall refused a run), not
+/// the job's cost; the headroom covers the tail above the percentile.
+const PERCENTILE_HEADROOM: f64 = 1.5;
+
+/// The estimate from `samples_ns` (see [`PERCENTILE_HEADROOM`]).
+fn wcet_estimate_ns(samples_ns: &mut [u64]) -> u64 {
+    let p99 = dribble_onnx::LatencySummary::from_samples(samples_ns).p99_ns;
+    (p99 as f64 * PERCENTILE_HEADROOM).ceil() as u64
+}
+
+/// [`wcet_estimate_ns`] over timed calls of `job`, after [`WARM_UP_CALLS`] un-timed ones.
+fn wcet_of_calls<E>(calls: usize, mut job: impl FnMut() -> Result<(), E>) -> Result<u64, E> {
     for _ in 0..WARM_UP_CALLS {
         job()?;
     }
-    let mut max = 0u64;
+    let mut samples = Vec::with_capacity(calls);
     for _ in 0..calls {
         let started = Instant::now();
         job()?;
-        max = max.max(started.elapsed().as_nanos() as u64);
+        samples.push(started.elapsed().as_nanos() as u64);
     }
-    Ok(max)
+    Ok(wcet_estimate_ns(&mut samples))
 }
 
 /// Measure each task's execution time (max) on scratch copies of the robot, the supervisor,
@@ -487,7 +542,7 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
     sup.step(&step_input(state.stamp_ns, &state, &target));
     // Stand-up runs the full fault check and the bounded PD command, as Running does.
     let _ = sup.request(state.stamp_ns, Mode::StandUp, OperatorSource::Runtime);
-    let io_ns = max_ns(calls, || -> Result<(), DaemonError> {
+    let io_ns = wcet_of_calls(calls, || -> Result<(), DaemonError> {
         let s = scratch.read_state()?;
         let command = sup.step(&step_input(s.stamp_ns, &s, &target));
         scratch.write_command(&command)?;
@@ -506,7 +561,7 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
         radius - config.ball_estimator.nominal_base_height_m,
     ];
     let mut now_ns = 1_000_000_000u64;
-    let estimator_ns = max_ns(calls, || -> Result<(), DaemonError> {
+    let estimator_ns = wcet_of_calls(calls, || -> Result<(), DaemonError> {
         now_ns += 20_000_000;
         for camera in &config.ball_estimator.cameras {
             if let Some(d) = ideal_detection(camera, now_ns - 40_000_000, ball_base_m, radius) {
@@ -522,7 +577,11 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
     signals.update_from_low_state(&state);
     let mut skill_ns = 0u64;
     let measure = |skill: &mut Skill| -> Result<u64, DaemonError> {
-        let mut run = |n| skill.measure(&signals, n).map(|(step, _)| step.max_ns);
+        let mut run = |n| {
+            skill
+                .measure(&signals, n)
+                .map(|(step, _)| (step.p99_ns as f64 * PERCENTILE_HEADROOM).ceil() as u64)
+        };
         let result = run(WARM_UP_CALLS).and_then(|_| run(calls));
         result.map_err(|source| DaemonError::Measure {
             skill: skill.name().to_string(),
@@ -532,18 +591,22 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
     for skill in &mut skills.low {
         skill_ns = skill_ns.max(measure(skill)?);
     }
-    let high_level_ns = measure(&mut skills.high_level)?;
-    let seed = skills
-        .high_level
-        .manifest()
-        .high_level
-        .as_ref()
-        .map_or(0, |h| h.seed);
-    skills.high_level.reseed(seed);
+    let high_level_ns = match &mut skills.high_level {
+        HighLevelSource::Actor(actor) => {
+            let ns = measure(actor)?;
+            let seed = actor.manifest().high_level.as_ref().map_or(0, |h| h.seed);
+            actor.reseed(seed);
+            ns
+        }
+        HighLevelSource::Fixed(decision) => wcet_of_calls(calls, || -> Result<(), DaemonError> {
+            std::hint::black_box(*decision);
+            Ok(())
+        })?,
+    };
 
     let (mut tx, writer) = spawn_writer(std::io::sink(), LogHeader::default(), 128)?;
     let per_job = (crate::schedule::HIGH_LEVEL_PERIOD_NS / BASE_TICK_NS) as usize;
-    let telemetry_ns = max_ns(calls, || -> Result<(), DaemonError> {
+    let telemetry_ns = wcet_of_calls(calls, || -> Result<(), DaemonError> {
         for k in 0..per_job {
             tx.record(TelemetryRecord::empty(k as u64));
         }
@@ -640,10 +703,14 @@ impl SwapPort {
     /// Start staging for `skills` (slots: the low-level skills in the actor's order, then the
     /// high-level actor), watching `config.skills_dir` when configured.
     fn start(config: &DaemonConfig, skills: &SkillSet) -> Result<Self, DaemonError> {
+        let actor = match &skills.high_level {
+            HighLevelSource::Actor(actor) => Some(actor),
+            HighLevelSource::Fixed(_) => None,
+        };
         let slots = skills
             .low
             .iter()
-            .chain(std::iter::once(&skills.high_level))
+            .chain(actor)
             .map(|s| SlotContract::of(s).with_step_budget_ns(SWAP_STEP_BUDGET_NS))
             .collect();
         let now_ns = Arc::new(AtomicU64::new(0));
@@ -721,7 +788,7 @@ fn activate(
     let n = skills.low.len();
     let running = match slot {
         s if s < n => &mut skills.low[s],
-        s if s == n => &mut skills.high_level,
+        s if s == n && let HighLevelSource::Actor(actor) = &mut skills.high_level => actor,
         _ => {
             handle.discard(staged, "no such slot in this daemon");
             return None;
@@ -840,7 +907,30 @@ pub fn run(
     let tasks = dribble_tasks(wcet[0], wcet[1], wcet[2], wcet[3], wcet[4]);
     let table: RtaTable = response_time_analysis(&tasks);
     let schedulable = table.all_schedulable();
-    if !schedulable && !config.force {
+    // Jobs take no virtual time, so there the offset depends on the manifest alone (and a
+    // seeded run on nothing the host does).
+    let skill_response_ns = if config.virtual_time() {
+        0
+    } else {
+        table
+            .rows
+            .iter()
+            .find(|row| row.task.name == "skill")
+            .map_or(crate::schedule::SKILL_PERIOD_NS, |row| row.response_ns)
+    };
+    skills.output_offset_ns = skills
+        .low
+        .iter()
+        .map(|s| {
+            crate::let_offset::output_offset_ns(
+                s.manifest().skill.trained_action_delay_s,
+                skill_response_ns,
+            )
+        })
+        .collect();
+    // In virtual time no job can miss: a measurement inflated by host load is reported in
+    // the summary, not a reason to refuse the run.
+    if !schedulable && !config.force && !config.virtual_time() {
         return Err(DaemonError::Unschedulable {
             table: table.to_string(),
         });
@@ -964,7 +1054,16 @@ fn run_loop(
         index("high_level"),
         index("telemetry"),
     );
-    let mut sup = Supervisor::new(&spec, config.supervisor);
+    // The stand-up ends at the first skill's default pose, so Running starts without a jump
+    // from the robot's built-in pose to the policy's home pose.
+    let stand_spec = RobotSpec {
+        default_position_rad: skills.low[0]
+            .default_position_sdk()
+            .copied()
+            .unwrap_or(spec.default_position_rad),
+        ..spec.clone()
+    };
+    let mut sup = Supervisor::new(&stand_spec, config.supervisor);
     let mut estimator = BallEstimator::new(config.ball_estimator)?;
 
     let skill_count = skills.low.len();
@@ -1152,6 +1251,11 @@ fn run_loop(
                         deadline_misses: misses as u32,
                         skipped_ticks: sched.skipped_ticks() as u32,
                     },
+                    estimate: estimate_record(
+                        &ball_cell.read(r.release_ns),
+                        hl_cell.read(r.release_ns).as_ref(),
+                    ),
+                    truth: plant.truth(),
                 };
                 if ring.is_full() {
                     ring.pop_front();
@@ -1258,7 +1362,13 @@ fn run_loop(
                         }
                         active = choice.active();
                         skill_was_running = true;
-                        fill_signals(&mut skill_signals, &io, &ball, user_command);
+                        fill_signals(
+                            &mut skill_signals,
+                            &io,
+                            &ball,
+                            user_command,
+                            spec.imu_position_m,
+                        );
                         skill_signals.high_level_command =
                             decision.map_or([0.0; dribble_skills::COMMAND_DIMS], |d| d.command);
                         let skill = &mut skills.low[active];
@@ -1309,7 +1419,8 @@ fn run_loop(
                 if sched.complete(r, job_start_ns, clock.now_ns()) == JobOutcome::Published
                     && let Some(p) = publication
                 {
-                    skill_cell.publish(r, p);
+                    let offset_ns = skills.output_offset_ns[usize::from(p.skill)];
+                    skill_cell.publish_at(r, r.release_ns + offset_ns, p);
                     action_cell.publish(
                         r,
                         ActionPair {
@@ -1324,16 +1435,25 @@ fn run_loop(
                 let actions = action_cell.read(r.release_ns);
                 let decision = match snapshot {
                     Some(io) if matches!(io.mode, Mode::StandUp | Mode::Running) => {
-                        fill_signals(&mut hl_signals, &io, &ball, user_command);
+                        fill_signals(
+                            &mut hl_signals,
+                            &io,
+                            &ball,
+                            user_command,
+                            spec.imu_position_m,
+                        );
                         hl_signals.last_action = actions.last;
                         hl_signals.previous_action = actions.previous;
-                        match skills.high_level.step(&hl_signals) {
-                            Ok(SkillOutput::HighLevel(d)) => Some(*d),
-                            Ok(_) | Err(_) => {
-                                // Hold the last decision.
-                                step_errors += 1;
-                                None
-                            }
+                        match &mut skills.high_level {
+                            HighLevelSource::Fixed(d) => Some(*d),
+                            HighLevelSource::Actor(actor) => match actor.step(&hl_signals) {
+                                Ok(SkillOutput::HighLevel(d)) => Some(*d),
+                                Ok(_) | Err(_) => {
+                                    // Hold the last decision.
+                                    step_errors += 1;
+                                    None
+                                }
+                            },
                         }
                     }
                     _ => None,
@@ -1406,6 +1526,7 @@ fn run_loop(
             .map(|i| SkillUsage {
                 skill: name(i),
                 invocations: usage[i],
+                output_offset_ns: skills.output_offset_ns[i],
             })
             .collect(),
         skill_switches: switches,

@@ -12,11 +12,14 @@ pub mod daemon;
 #[cfg(feature = "sim")]
 pub mod evaluation;
 #[cfg(feature = "sim")]
+pub mod fixed_skill;
+#[cfg(feature = "sim")]
 pub mod plant;
 
 #[cfg(test)]
 mod alloc_probe;
 pub mod control;
+pub mod let_offset;
 pub mod pd;
 pub mod realtime;
 pub mod schedule;

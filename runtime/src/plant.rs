@@ -98,6 +98,8 @@ pub struct GroundTruth {
     pub final_base_position_m: [f64; 3],
     /// Final ball position (world), m.
     pub final_ball_position_m: Option<[f64; 3]>,
+    /// Planar distance between the ball's start and end positions, m.
+    pub ball_distance_travelled_m: Option<f64>,
 }
 
 /// A backend as the daemon drives it: the HAL, plus what it knows beyond it.
@@ -105,6 +107,11 @@ pub trait Plant: Hal {
     /// Body velocity and height (see the module docs).
     fn body_motion(&mut self) -> BodyMotion {
         BodyMotion::default()
+    }
+
+    /// The simulator's ground truth for telemetry (`known` false on hardware).
+    fn truth(&self) -> crate::telemetry::TruthRecord {
+        crate::telemetry::TruthRecord::default()
     }
 
     /// Called after every IO period; `Break` ends the run.
@@ -286,6 +293,10 @@ fn ground_truth(
         path_length_m,
         final_base_position_m: end,
         final_ball_position_m: robot.ball_state().map(|b| b.position_m),
+        ball_distance_travelled_m: robot
+            .ball_start_m()
+            .zip(robot.ball_state())
+            .map(|(from, to)| (to.position_m[0] - from[0]).hypot(to.position_m[1] - from[1])),
     }
 }
 
@@ -315,6 +326,22 @@ impl Hal for SimPlant<'_> {
 impl Plant for SimPlant<'_> {
     fn body_motion(&mut self) -> BodyMotion {
         sim_body_motion(&self.robot.borrow())
+    }
+
+    fn truth(&self) -> crate::telemetry::TruthRecord {
+        let robot = self.robot.borrow();
+        let base = robot.base_state();
+        let ball = robot.ball_state();
+        crate::telemetry::TruthRecord {
+            known: true,
+            has_ball: ball.is_some(),
+            base_position_m: base.position_m,
+            base_quaternion_wxyz: base.quaternion_wxyz,
+            base_linear_velocity_m_s: base.linear_velocity_m_s,
+            base_angular_velocity_rad_s: base.angular_velocity_rad_s,
+            ball_position_m: ball.map_or([0.0; 3], |b| b.position_m),
+            ball_velocity_m_s: ball.map_or([0.0; 3], |b| b.linear_velocity_m_s),
+        }
     }
 
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {

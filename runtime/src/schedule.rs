@@ -660,6 +660,14 @@ impl<T: Copy> LetCell<T> {
         self.pending = Some((release.deadline_ns, value));
     }
 
+    /// Publish the output of the job of `release` visible from `visible_at_ns`, an output
+    /// offset between the job's proven response time and its deadline (checked by the caller,
+    /// [`crate::let_offset`]).
+    pub fn publish_at(&mut self, release: &Release, visible_at_ns: u64, value: T) {
+        self.read(release.release_ns);
+        self.pending = Some((visible_at_ns.min(release.deadline_ns), value));
+    }
+
     /// The value visible at `now_ns`. Readers call this at their own release to take their
     /// input snapshot.
     pub fn read(&mut self, now_ns: u64) -> T {

@@ -2,14 +2,14 @@
 //! instead of blocking, a writer thread producing a versioned binary log, a reader, and a
 //! byte-level comparison for determinism tests (DESIGN.md §10).
 //!
-//! # File layout (version 2, all integers and floats little-endian)
+//! # File layout (version 3, all integers and floats little-endian)
 //!
 //! Header, [`HEADER_SIZE`] = 32 bytes:
 //!
 //! | offset | type    | field                                   |
 //! |-------:|---------|-----------------------------------------|
 //! | 0      | [u8; 8] | magic `DRBLTEL\0`                       |
-//! | 8      | u32     | format version (2)                      |
+//! | 8      | u32     | format version (3)                      |
 //! | 12     | u32     | record size in bytes ([`RECORD_SIZE`])  |
 //! | 16     | u32     | observation summary length (16)         |
 //! | 20     | u32     | run description length `n`, bytes       |
@@ -18,11 +18,16 @@
 //! Then the run description: `n` bytes of UTF-8 (the daemon writes its configuration as JSON,
 //! which `dribble-rt replay` re-runs), at most [`MAX_DESCRIPTION_LEN`].
 //!
-//! Then records of [`RECORD_SIZE`] = 976 bytes each, fields in the order of [`FIELDS`] (name,
+//! Then records of [`RECORD_SIZE`] = 1174 bytes each, fields in the order of [`FIELDS`] (name,
 //! offset, element size, element count); `foot_contact` is a bitmask FR=1, FL=2, RR=4, RL=8,
-//! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it.
+//! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it. After the
+//! timing come what the runtime believed (the ball estimate it fed the skills, the high-level
+//! command) and, in the simulator, the ground truth beside it (base pose and velocity, ball
+//! position and velocity; `truth.flags` bit 0 set when the backend knows the truth, bit 1 when
+//! the scene has a ball), so a bench can score the estimates from the log alone.
 
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
+use dribble_skills::COMMAND_DIMS;
 use std::fmt;
 use std::io::{self, Write};
 use std::path::Path;
@@ -32,7 +37,7 @@ use std::thread::JoinHandle;
 /// Floats of the observation kept per record (the first ones of the active skill's input).
 pub const OBSERVATION_SUMMARY_LEN: usize = 16;
 /// The log format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 /// Longest run description a reader accepts, bytes.
 pub const MAX_DESCRIPTION_LEN: usize = 1 << 20;
 /// File magic.
@@ -40,7 +45,7 @@ pub const MAGIC: [u8; 8] = *b"DRBLTEL\0";
 /// Header size, bytes.
 pub const HEADER_SIZE: usize = 32;
 /// Record size, bytes.
-pub const RECORD_SIZE: usize = 976;
+pub const RECORD_SIZE: usize = 1174;
 /// `swap_slot` before any swap was activated.
 pub const NO_SWAP: u8 = 255;
 /// `foot_contact` byte when the robot does not report contacts.
@@ -57,6 +62,40 @@ pub struct RecordTiming {
     pub deadline_misses: u32,
     /// Ticks skipped on overrun so far.
     pub skipped_ticks: u32,
+}
+
+/// What the runtime believed in one period: the inputs of its skills beside the truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EstimateRecord {
+    /// The ball estimate had seen the ball.
+    pub ball_seen: bool,
+    /// Estimated ball position, robot frame, m.
+    pub ball_position_base_m: [f32; 3],
+    /// Estimated ball velocity, robot frame, m/s.
+    pub ball_velocity_base_m_s: [f32; 3],
+    /// The high-level command visible in this period (physical units).
+    pub high_level_command: [f32; COMMAND_DIMS],
+}
+
+/// Simulator ground truth of one period (world frame; angular velocity in the body frame).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TruthRecord {
+    /// The backend knows the truth (the simulator).
+    pub known: bool,
+    /// The scene has a ball.
+    pub has_ball: bool,
+    /// Base position, m.
+    pub base_position_m: [f64; 3],
+    /// Base orientation (w, x, y, z).
+    pub base_quaternion_wxyz: [f64; 4],
+    /// Base linear velocity, m/s.
+    pub base_linear_velocity_m_s: [f64; 3],
+    /// Base angular velocity (body frame), rad/s.
+    pub base_angular_velocity_rad_s: [f64; 3],
+    /// Ball position, m.
+    pub ball_position_m: [f64; 3],
+    /// Ball linear velocity, m/s.
+    pub ball_velocity_m_s: [f64; 3],
 }
 
 /// One IO period, fixed-size and `Copy` so it crosses to the writer without allocation.
@@ -89,6 +128,10 @@ pub struct TelemetryRecord {
     pub command: LowCommand,
     /// Timing.
     pub timing: RecordTiming,
+    /// What the runtime believed.
+    pub estimate: EstimateRecord,
+    /// The simulator's ground truth (all zero, `known` false, elsewhere).
+    pub truth: TruthRecord,
 }
 
 impl TelemetryRecord {
@@ -112,6 +155,22 @@ impl TelemetryRecord {
                 io_execution_ns: 0,
                 deadline_misses: 0,
                 skipped_ticks: 0,
+            },
+            estimate: EstimateRecord {
+                ball_seen: false,
+                ball_position_base_m: [0.0; 3],
+                ball_velocity_base_m_s: [0.0; 3],
+                high_level_command: [0.0; COMMAND_DIMS],
+            },
+            truth: TruthRecord {
+                known: false,
+                has_ball: false,
+                base_position_m: [0.0; 3],
+                base_quaternion_wxyz: [0.0; 4],
+                base_linear_velocity_m_s: [0.0; 3],
+                base_angular_velocity_rad_s: [0.0; 3],
+                ball_position_m: [0.0; 3],
+                ball_velocity_m_s: [0.0; 3],
             },
         }
     }
@@ -141,7 +200,7 @@ const fn field(name: &'static str, offset: usize, element_size: usize, count: us
 
 /// The record layout, in file order; a test checks it tiles [`RECORD_SIZE`] exactly and that
 /// the encoder writes each field where this table says.
-pub const FIELDS: [Field; 28] = [
+pub const FIELDS: [Field; 39] = [
     field("tick", 0, 8, 1),
     field("stamp_ns", 8, 8, 1),
     field("mode", 16, 1, 1),
@@ -169,6 +228,17 @@ pub const FIELDS: [Field; 28] = [
     field("timing.io_execution_ns", 960, 8, 1),
     field("timing.deadline_misses", 968, 4, 1),
     field("timing.skipped_ticks", 972, 4, 1),
+    field("truth.flags", 976, 1, 1),
+    field("estimate.ball_seen", 977, 1, 1),
+    field("estimate.ball_position_base_m", 978, 4, 3),
+    field("estimate.ball_velocity_base_m_s", 990, 4, 3),
+    field("estimate.high_level_command", 1002, 4, COMMAND_DIMS),
+    field("truth.base_position_m", 1022, 8, 3),
+    field("truth.base_quaternion_wxyz", 1046, 8, 4),
+    field("truth.base_linear_velocity_m_s", 1078, 8, 3),
+    field("truth.base_angular_velocity_rad_s", 1102, 8, 3),
+    field("truth.ball_position_m", 1126, 8, 3),
+    field("truth.ball_velocity_m_s", 1150, 8, 3),
     field("end", RECORD_SIZE, 0, 0),
 ];
 
@@ -182,6 +252,11 @@ impl Encoder<'_> {
     fn bytes(&mut self, b: &[u8]) {
         self.buf[self.pos..self.pos + b.len()].copy_from_slice(b);
         self.pos += b.len();
+    }
+    fn f32s(&mut self, values: &[f32]) {
+        for v in values {
+            self.bytes(&v.to_le_bytes());
+        }
     }
     fn f64s(&mut self, values: &[f64]) {
         for v in values {
@@ -211,6 +286,9 @@ impl Decoder<'_> {
     }
     fn f64s<const N: usize>(&mut self) -> [f64; N] {
         core::array::from_fn(|_| f64::from_le_bytes(self.take()))
+    }
+    fn f32s<const N: usize>(&mut self) -> [f32; N] {
+        core::array::from_fn(|_| f32::from_le_bytes(self.take()))
     }
 }
 
@@ -258,6 +336,20 @@ pub fn encode_record(record: &TelemetryRecord, buf: &mut [u8; RECORD_SIZE]) {
     e.bytes(&t.io_execution_ns.to_le_bytes());
     e.bytes(&t.deadline_misses.to_le_bytes());
     e.bytes(&t.skipped_ticks.to_le_bytes());
+    let (est, truth) = (&record.estimate, &record.truth);
+    e.bytes(&[
+        u8::from(truth.known) | u8::from(truth.has_ball) << 1,
+        u8::from(est.ball_seen),
+    ]);
+    e.f32s(&est.ball_position_base_m);
+    e.f32s(&est.ball_velocity_base_m_s);
+    e.f32s(&est.high_level_command);
+    e.f64s(&truth.base_position_m);
+    e.f64s(&truth.base_quaternion_wxyz);
+    e.f64s(&truth.base_linear_velocity_m_s);
+    e.f64s(&truth.base_angular_velocity_rad_s);
+    e.f64s(&truth.ball_position_m);
+    e.f64s(&truth.ball_velocity_m_s);
     debug_assert_eq!(e.pos, RECORD_SIZE);
 }
 
@@ -297,6 +389,23 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         deadline_misses: d.u32(),
         skipped_ticks: d.u32(),
     };
+    let [flags, seen] = d.take::<2>();
+    let estimate = EstimateRecord {
+        ball_seen: seen != 0,
+        ball_position_base_m: d.f32s(),
+        ball_velocity_base_m_s: d.f32s(),
+        high_level_command: d.f32s(),
+    };
+    let truth = TruthRecord {
+        known: flags & 1 != 0,
+        has_ball: flags & 2 != 0,
+        base_position_m: d.f64s(),
+        base_quaternion_wxyz: d.f64s(),
+        base_linear_velocity_m_s: d.f64s(),
+        base_angular_velocity_rad_s: d.f64s(),
+        ball_position_m: d.f64s(),
+        ball_velocity_m_s: d.f64s(),
+    };
     TelemetryRecord {
         tick,
         stamp_ns,
@@ -311,6 +420,8 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         observation,
         command,
         timing,
+        estimate,
+        truth,
     }
 }
 

@@ -14,7 +14,9 @@
 //!   state the IO task read at **`t − 2 ms`**;
 //! - the skill job of `t` publishes its targets visible at `t + 20 ms` (its deadline), and the
 //!   next skill job's replace them at `t + 40 ms`, so the IO periods **`[t + 20 ms, t + 40 ms)`**
-//!   (ten of them) command the targets computed at `t`.
+//!   (ten of them) command the targets computed at `t`; with a skill's output offset (matched
+//!   to its trained delay, `dribble_runtime::let_offset`) the window is `[t + offset, t +
+//!   offset + 20 ms)`.
 
 mod fixtures;
 
@@ -54,12 +56,44 @@ fn probe() -> LowLevel {
 
 #[test]
 fn the_command_of_period_k_derives_from_the_snapshot_at_its_skill_release() {
-    let dir = fixtures::scratch("let");
+    check_let_offset("let", None, SKILL_NS);
+}
+
+/// A probe trained without delay (`trained_action_delay_s = 0`): the daemon picks the
+/// smallest offset the schedule proves, the next IO period, so the command derived from the
+/// state read at a release is applied from the next IO period on; the run stays
+/// byte-identical.
+#[test]
+fn with_a_two_millisecond_output_offset_the_command_applies_from_the_next_io_period() {
+    let (log, offset) = check_let_offset("let-2ms", Some(0.0), IO_NS);
+    let (again, _) = check_let_offset("let-2ms-again", Some(0.0), IO_NS);
+    assert_eq!(offset, IO_NS);
+    assert!(log == again, "two seeded runs wrote different logs");
+}
+
+/// Run the probe (with `trained_action_delay_s`, when given) and check every IO period's
+/// command against the state read one IO period before the skill release whose output is
+/// visible then, `offset_ns` after it; returns the log's bytes and the offset the daemon chose.
+fn check_let_offset(name: &str, trained_delay_s: Option<f64>, offset_ns: u64) -> (Vec<u8>, u64) {
+    let dir = fixtures::scratch(name);
     let packages = fixtures::write_packages(&dir, &HighLevel::always("let_probe"), &[probe()]);
+    if let Some(delay) = trained_delay_s {
+        let manifest = packages.join("let_probe/skill.toml");
+        let text = std::fs::read_to_string(&manifest).unwrap();
+        let text = text.replacen(
+            "rate_hz = 50.0\n",
+            &format!("rate_hz = 50.0\ntrained_action_delay_s = {delay:?}\n"),
+            1,
+        );
+        std::fs::write(&manifest, text).unwrap();
+    }
     let log_path = dir.join("let.tlm");
     let summary = run_sim(fixtures::config(packages, 11, 3.5, log_path.clone())).unwrap();
     assert_eq!(summary.final_mode, "Running", "{summary:#?}");
     assert_eq!(summary.step_errors, 0);
+    let chosen = summary.skill_usage[0].output_offset_ns;
+    assert_eq!(chosen, offset_ns, "the daemon's output offset");
+    let bytes = std::fs::read(&log_path).unwrap();
     let log = read_log_file(&log_path).unwrap();
     let records: &[TelemetryRecord] = &log.records;
     assert_eq!(records.len(), 1750);
@@ -70,10 +104,10 @@ fn the_command_of_period_k_derives_from_the_snapshot_at_its_skill_release() {
 
     // Running from 2.5 s; the first skill release reading a Running snapshot is 2.52 s (the
     // IO job of 2.5 s, the first in Running, is visible from 2.502 s), so its targets drive
-    // the motors from 2.54 s. Before that the placeholder (default pose, skill 255) is shown.
+    // the motors from 2.52 s + offset. Before that the placeholder (skill 255) is shown.
     assert_eq!(records[idx(2_500_000_000)].mode, RUNNING);
-    assert_eq!(records[idx(2_538_000_000)].skill, 255);
-    assert_eq!(records[idx(2_540_000_000)].skill, 0);
+    assert_eq!(records[idx(2_520_000_000 + offset_ns - IO_NS)].skill, 255);
+    assert_eq!(records[idx(2_520_000_000 + offset_ns)].skill, 0);
 
     let mut checked_periods = 0;
     let mut wrong_offset_matches = 0;
@@ -89,7 +123,7 @@ fn the_command_of_period_k_derives_from_the_snapshot_at_its_skill_release() {
         if too_late == expected {
             wrong_offset_matches += 1;
         }
-        let (first, last) = (idx(t + SKILL_NS), idx(t + 2 * SKILL_NS));
+        let (first, last) = (idx(t + offset_ns), idx(t + offset_ns + SKILL_NS));
         for (k, r) in records.iter().enumerate().take(last).skip(first) {
             assert_eq!(r.mode, RUNNING, "record {k}");
             assert_eq!(r.skill, 0, "record {k}");
@@ -130,4 +164,5 @@ fn the_command_of_period_k_derives_from_the_snapshot_at_its_skill_release() {
     assert_eq!(checked_periods, 480);
     assert_eq!(wrong_offset_matches, 0);
     std::fs::remove_dir_all(&dir).unwrap();
+    (bytes, chosen)
 }

@@ -17,6 +17,12 @@ fn scratch_dir(name: &str) -> PathBuf {
 
 /// Run the small evaluation into `out` with `jobs` workers.
 fn eval(out: &Path, jobs: usize) {
+    eval_with(out, &["--terrain", "all", "--jobs", &jobs.to_string()]);
+}
+
+/// `dribble-rt eval` with the bundled Go2 packages, one trial per terrain, 3 s per tile, seed
+/// 7, and `args`.
+fn eval_with(out: &Path, args: &[&str]) -> String {
     let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
     let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .args(["eval", "--skills"])
@@ -24,8 +30,6 @@ fn eval(out: &Path, jobs: usize) {
         .args([
             "--robot",
             "go2",
-            "--terrain",
-            "all",
             "--trials",
             "1",
             "--course-trials",
@@ -34,10 +38,9 @@ fn eval(out: &Path, jobs: usize) {
             "3",
             "--seed",
             "7",
-            "--jobs",
-            &jobs.to_string(),
-            "--out",
         ])
+        .args(args)
+        .arg("--out")
         .arg(out)
         .output()
         .expect("dribble-rt runs");
@@ -46,6 +49,58 @@ fn eval(out: &Path, jobs: usize) {
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+#[test]
+fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
+    let whole = scratch_dir("shard-whole");
+    let args = ["--terrain", "flat,rough,course", "--trials", "2", "--jobs", "1"];
+    eval_with(&whole, &args);
+    let shards: Vec<PathBuf> = (0..3)
+        .map(|i| {
+            let dir = scratch_dir(&format!("shard-{i}"));
+            let shard = format!("{i}/3");
+            let mut with_shard = args.to_vec();
+            with_shard.extend(["--shard", &shard]);
+            eval_with(&dir, &with_shard);
+            dir
+        })
+        .collect();
+    // Each shard holds its share of the 5 trials (k mod 3 = i).
+    let counts: Vec<usize> = shards
+        .iter()
+        .map(|d| {
+            let r: EvalResults =
+                serde_json::from_str(&std::fs::read_to_string(d.join("results.json")).unwrap())
+                    .unwrap();
+            r.trials.len()
+        })
+        .collect();
+    assert_eq!(counts, [2, 2, 1]);
+    let merged = scratch_dir("shard-merged");
+    let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .args(["eval", "merge"])
+        .args(shards.iter().rev())
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let a = std::fs::read(whole.join("results.json")).unwrap();
+    let b = std::fs::read(merged.join("results.json")).unwrap();
+    assert!(a == b, "merged results.json differs from the unsharded run's");
+    // A missing shard is an error naming it.
+    let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .args(["eval", "merge"])
+        .args(&shards[..2])
+        .arg("--out")
+        .arg(scratch_dir("shard-incomplete"))
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("shard 2/3 is missing"), "{stderr}");
 }
 
 #[test]
@@ -162,7 +217,7 @@ fn every_number_of_the_report_and_the_figures_is_in_results_json() {
         assert_eq!(trials[k + 1].parse::<f64>().unwrap(), num("trials"));
         let name = t["terrain"].as_str().unwrap();
         let outcomes = row(&md, name);
-        // | terrain | boundary | limit | 5 outcomes | mean time | mean distance |
+        // | terrain | boundary | limit | 4 outcomes | mean time | mean progress | speed | drift |
         assert_eq!(outcomes[1].parse::<f64>().unwrap(), num("boundary_x_m"));
         assert_eq!(outcomes[2].parse::<f64>().unwrap(), num("time_limit_s"));
         for (j, o) in Outcome::ALL.iter().enumerate() {
@@ -171,8 +226,12 @@ fn every_number_of_the_report_and_the_figures_is_in_results_json() {
                 t["outcomes"][o.name()].as_u64().unwrap()
             );
         }
-        assert_eq!(outcomes[8].parse::<f64>().unwrap(), num("mean_time_s"));
-        assert_eq!(outcomes[9].parse::<f64>().unwrap(), num("mean_distance_m"));
+        assert_eq!(outcomes[7].parse::<f64>().unwrap(), num("mean_time_s"));
+        assert_eq!(outcomes[8].parse::<f64>().unwrap(), num("mean_progress_m"));
+        assert_eq!(
+            outcomes[9].parse::<f64>().unwrap(),
+            num("mean_success_speed_m_s")
+        );
         // The success rate and its interval follow from the counts.
         let n = t["trials"].as_u64().unwrap() as usize;
         let s = t["outcomes"]["success"].as_u64().unwrap() as usize;
@@ -217,7 +276,11 @@ fn every_number_of_the_report_and_the_figures_is_in_results_json() {
     let cells = success_table_cells(&results);
     assert_eq!(cells[1], rates);
     assert_eq!(cells[2], intervals);
-    assert_eq!(cells[3], trials);
+    assert_eq!(cells[3], row(&md, "with the ball within 1 m %"));
+    let paper = row(&md, "paper: DribbleBot %");
+    assert_eq!(&paper[1..6], ["100", "89", "90", "53", "61"]);
+    assert_eq!(cells[4][1..], paper[1..]);
+    assert_eq!(cells[5], trials);
 
     // Trials: one record per trial, outcomes and skill steps consistent with the summaries.
     let records = json["trials"].as_array().unwrap();
@@ -251,7 +314,7 @@ fn every_number_of_the_report_and_the_figures_is_in_results_json() {
 
     // The figures exist, are PNGs of the sizes drawn and are linked from the report.
     for (file, size) in [
-        ("success_table.png", (190 + 200 * 6, 70 + 4 * 44 + 20)),
+        ("success_table.png", (190 + 200 * 6, 70 + 6 * 44 + 20)),
         ("skill_usage.png", (240 + 150 * 4, 90 + 56 * 6 + 50)),
         ("course.png", (1400, 900)),
     ] {

@@ -1,5 +1,7 @@
 //! Observation build + inference per bundled skill, tract (as the runtime runs it) side by side
-//! with the same models in ONNX Runtime, one thread each. Prints medians and ratios.
+//! with the same models in ONNX Runtime, one thread each. Prints medians and ratios. The Go2
+//! placeholders have reduced widths; DribbleBot's Go1 package (skills/go1/dribblebot) is the
+//! real-size row.
 //!
 //! `cargo bench -p dribble-skills --features ort-bench --bench skill_inference`
 //! ONNX Runtime is loaded at run time from `ORT_DYLIB_PATH` or from the `onnxruntime` wheel in
@@ -163,14 +165,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "ort infer us",
         "ratio"
     );
-    for name in [
+    // The bundled Go2 placeholders (reduced widths), then DribbleBot's real-size Go1 policy
+    // (adaptation MLP 256-128, body 512-256-128).
+    let dribblebot = Path::new(env!("CARGO_MANIFEST_DIR")).join("go1/dribblebot");
+    let dirs = [
         "high_level",
         "dribble_1",
         "dribble_2",
         "loco_fast",
         "loco_rough",
-    ] {
-        let mut skill = Skill::load(&packages.join(name))?;
+    ]
+    .map(|name| packages.join(name));
+    for dir in dirs.iter().chain(std::iter::once(&dribblebot)) {
+        let mut skill = Skill::load(dir)?;
+        let name = skill.name().to_string();
         let mut ort_skill = OrtSkill::new(&skill, &environment)?;
         skill.measure(&signals, WARM_UP)?;
         ort_skill.measure(&signals, WARM_UP)?;

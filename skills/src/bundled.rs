@@ -150,6 +150,12 @@ const GAIT_COMMANDS: [f64; 12] = [
 ];
 const GAIT_SCALES: [f64; 12] = [2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.15, 0.3, 0.3, 1.0, 1.0, 1.0];
 
+/// DribbleBot's gait commands (same order and scales): its trot, with stance width and length
+/// 0, inside its training ranges ([0, 0.1]; walk-these-ways' 0.25 and 0.45 are outside them).
+const DRIBBLEBOT_GAIT_COMMANDS: [f64; 12] = [
+    0.0, 3.0, 0.5, 0.0, 0.0, 0.5, 0.09, 0.0, 0.0, 0.0, 0.0, 0.0,
+];
+
 /// Trotting foot offsets (FL, FR, RL, RR) for phase 0.5, offset 0, bound 0.
 const TROT_OFFSETS: [f64; 4] = [0.5, 0.0, 0.0, 0.5];
 
@@ -180,11 +186,11 @@ fn write_dribble(root: &Path, p: &LowLevel) -> std::io::Result<PathBuf> {
     s.push_str(&models);
     s.push_str(&joints_section());
     s.push_str("\n[observation]\n# DribbleBot: 75 per step, 15 frames oldest first, zeros on reset.\nhistory = 15\nframe_order = \"oldest_first\"\nreset_fill = \"zeros\"\nclip = 100.0\n\n");
-    s.push_str("[[observation.term]]\nsignal = \"ball_position\"\n\n");
+    s.push_str("# The ball in the body frame with z forced to 0, as DribbleBot observes it.\n[[observation.term]]\nsignal = \"ball_position\"\nscale = [1.0, 1.0, 0.0]\n\n");
     s.push_str("[[observation.term]]\nsignal = \"projected_gravity\"\n\n");
-    s.push_str("# The 15 commands: ball vx, vy from the high-level command, then yaw rate and the gait.\n[[observation.term]]\nsignal = \"command_slice\"\nscale = 2.0\n\n");
+    s.push_str("# The 15 commands: ball vx, vy from the high-level command, then yaw rate and DribbleBot's gait.\n[[observation.term]]\nsignal = \"command_slice\"\nscale = 2.0\n\n");
     let mut values = vec![0.0];
-    values.extend_from_slice(&GAIT_COMMANDS);
+    values.extend_from_slice(&DRIBBLEBOT_GAIT_COMMANDS);
     let mut scales = vec![0.25];
     scales.extend_from_slice(&GAIT_SCALES);
     let _ = write!(

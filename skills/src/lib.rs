@@ -30,7 +30,9 @@ pub use manifest::{Manifest, ManifestError, SkillKind};
 pub use observation::{GaitClock, ObservationPlan};
 pub use registry::{PackageReport, Registry, RegistryError};
 pub use signals::{COMMAND_DIMS, SIGNALS, SignalId, SignalInfo, SignalSource, Signals};
-pub use skill::{ModelSummary, Skill, SkillError, SkillOutput, StepError, sha256_hex};
+pub use skill::{
+    ModelSummary, Skill, SkillError, SkillOutput, StepError, model_sha256, sha256_hex,
+};
 pub use staging::{
     DirectoryWatcher, ModelHash, SlotContract, StagedSkill, Stager, StagerConfig, StagingError,
     SwapHandle, SwapHistory, SwapRecord, SwapRequest, SwapRequester, SwapState, WarmUp,

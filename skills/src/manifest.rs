@@ -122,6 +122,11 @@ pub struct Identity {
     /// True for untrained placeholder weights.
     #[serde(default)]
     pub placeholder: bool,
+    /// The delay from the state a step observes to the torque of its action, as the policy
+    /// was trained, s (DribbleBot: 0.03; Isaac Lab / MuJoCo Playground defaults: 0). The
+    /// daemon matches its output offset to it; absent: the default offset.
+    #[serde(default)]
+    pub trained_action_delay_s: Option<f64>,
 }
 
 /// One model input, assembled by concatenating parts.
@@ -403,6 +408,14 @@ impl Manifest {
         }
         if self.skill.name.is_empty() {
             return Err(invalid("skill.name".into(), "must not be empty".into()));
+        }
+        if let Some(d) = self.skill.trained_action_delay_s
+            && !(d.is_finite() && (0.0..=1.0).contains(&d))
+        {
+            return Err(invalid(
+                "skill.trained_action_delay_s".into(),
+                format!("must be in [0, 1] s, got {d}"),
+            ));
         }
         if !(self.skill.rate_hz.is_finite() && self.skill.rate_hz > 0.0) {
             return Err(invalid(

@@ -14,6 +14,24 @@ pub struct PackageReport {
     pub result: Result<Skill, SkillError>,
 }
 
+impl PackageReport {
+    /// The skill's name: from the manifest when it parses (a package may fail later, e.g. on
+    /// a hash), else the folder's name.
+    pub fn name(&self) -> String {
+        match &self.result {
+            Ok(skill) => skill.name().to_string(),
+            Err(_) => crate::Manifest::load(&self.dir.join(MANIFEST_FILE)).map_or_else(
+                |_| {
+                    self.dir
+                        .file_name()
+                        .map_or(String::new(), |n| n.to_string_lossy().into_owned())
+                },
+                |m| m.skill.name,
+            ),
+        }
+    }
+}
+
 /// Why a directory of packages is not usable.
 #[derive(Debug, thiserror::Error)]
 pub enum RegistryError {
@@ -41,8 +59,14 @@ pub struct Registry {
 
 impl Registry {
     /// Load every package (a sub-folder holding `skill.toml`) under `dir`, in name order,
-    /// without stopping at the first failure.
+    /// without stopping at the first failure; `dir` may also be one package folder.
     pub fn scan(dir: &Path) -> Result<Vec<PackageReport>, RegistryError> {
+        if dir.join(MANIFEST_FILE).is_file() {
+            return Ok(vec![PackageReport {
+                result: Skill::load(dir),
+                dir: dir.to_path_buf(),
+            }]);
+        }
         let io = |source| RegistryError::Io {
             path: dir.to_path_buf(),
             source,
@@ -63,9 +87,28 @@ impl Registry {
     }
 
     /// Problems between packages: duplicate names, more than one high-level actor, skills the
-    /// actor names that are missing or not low-level, robots other than `robot` (when given).
-    pub fn cross_check(skills: &[&Skill], robot: Option<RobotKind>) -> Vec<String> {
+    /// actor names that are missing (or whose package, among `unloaded`, failed to load) or
+    /// not low-level, robots other than `robot` (when given) or, without one, more than one
+    /// robot in the directory.
+    pub fn cross_check(
+        skills: &[&Skill],
+        unloaded: &[String],
+        robot: Option<RobotKind>,
+    ) -> Vec<String> {
         let mut problems = Vec::new();
+        if robot.is_none()
+            && let Some(first) = skills.first()
+            && skills.iter().any(|s| s.robot() != first.robot())
+        {
+            let listed: Vec<String> = skills
+                .iter()
+                .map(|s| format!("{} ({})", s.name(), s.robot()))
+                .collect();
+            problems.push(format!(
+                "the directory mixes robots: {}; a skill directory serves one robot (check --robot go1|go2 names it)",
+                listed.join(", ")
+            ));
+        }
         for (i, s) in skills.iter().enumerate() {
             if skills[..i].iter().any(|o| o.name() == s.name()) {
                 problems.push(format!(
@@ -94,6 +137,10 @@ impl Registry {
         for hl in high {
             for name in hl.manifest().high_level.iter().flat_map(|h| &h.skills) {
                 match skills.iter().find(|s| s.name() == name) {
+                    None if unloaded.contains(name) => problems.push(format!(
+                        "{}: high_level.skills names '{name}', whose package did not load (its error is above)",
+                        hl.dir().display()
+                    )),
                     None => problems.push(format!(
                         "{}: high_level.skills names '{name}', which is not in the directory",
                         hl.dir().display()
@@ -116,14 +163,20 @@ impl Registry {
         let reports = Self::scan(dir)?;
         let mut problems = Vec::new();
         let mut skills = Vec::new();
+        let mut unloaded = Vec::new();
         for report in reports {
+            let name = report.name();
             match report.result {
                 Ok(skill) => skills.push(skill),
-                Err(e) => problems.push(e.to_string()),
+                Err(e) => {
+                    problems.push(e.to_string());
+                    unloaded.push(name);
+                }
             }
         }
         problems.extend(Self::cross_check(
             &skills.iter().collect::<Vec<_>>(),
+            &unloaded,
             Some(robot),
         ));
         if !problems.is_empty() {

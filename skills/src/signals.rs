@@ -25,6 +25,9 @@ pub enum SignalId {
     BaseAngularVelocity,
     /// Estimated body linear velocity, m/s.
     BaseLinearVelocity,
+    /// The same velocity at the IMU site (trunk velocity plus ω × the IMU's offset), body frame,
+    /// m/s: for policies trained on the IMU's velocity rather than the trunk origin's.
+    ImuLinearVelocity,
     /// Joint positions minus the skill's default pose, rad (policy order).
     JointPosition,
     /// Joint velocities, rad/s (policy order).
@@ -100,7 +103,7 @@ const fn row(
 }
 
 /// The signal table.
-pub const SIGNALS: [SignalInfo; 16] = {
+pub const SIGNALS: [SignalInfo; 17] = {
     use SignalId as S;
     use SignalSource::{Manifest, Runtime, Skill};
     const J: Option<usize> = Some(JOINT_COUNT);
@@ -124,6 +127,14 @@ pub const SIGNALS: [SignalInfo; 16] = {
         row(
             S::BaseLinearVelocity,
             "base_linear_velocity",
+            Some(3),
+            false,
+            Runtime,
+            "m/s",
+        ),
+        row(
+            S::ImuLinearVelocity,
+            "imu_linear_velocity",
             Some(3),
             false,
             Runtime,
@@ -245,6 +256,8 @@ pub struct Signals {
     pub base_angular_velocity_rad_s: [f32; 3],
     /// Estimated body linear velocity, m/s.
     pub base_linear_velocity_m_s: [f32; 3],
+    /// Body linear velocity at the IMU site, m/s ([`Signals::set_base_velocity`]).
+    pub imu_linear_velocity_m_s: [f32; 3],
     /// Joint positions, rad, SDK order.
     pub joint_position_rad: [f32; JOINT_COUNT],
     /// Joint velocities, rad/s, SDK order.
@@ -277,6 +290,7 @@ impl Signals {
         projected_gravity: [0.0, 0.0, -1.0],
         base_angular_velocity_rad_s: [0.0; 3],
         base_linear_velocity_m_s: [0.0; 3],
+        imu_linear_velocity_m_s: [0.0; 3],
         joint_position_rad: [0.0; JOINT_COUNT],
         joint_velocity_rad_s: [0.0; JOINT_COUNT],
         last_action: [0.0; JOINT_COUNT],
@@ -295,6 +309,7 @@ impl Signals {
             SignalId::ProjectedGravity => &self.projected_gravity,
             SignalId::BaseAngularVelocity => &self.base_angular_velocity_rad_s,
             SignalId::BaseLinearVelocity => &self.base_linear_velocity_m_s,
+            SignalId::ImuLinearVelocity => &self.imu_linear_velocity_m_s,
             SignalId::JointPosition => &self.joint_position_rad,
             SignalId::JointVelocity => &self.joint_velocity_rad_s,
             SignalId::LastAction => &self.last_action,
@@ -317,6 +332,22 @@ impl Signals {
         self.joint_position_rad = state.joint_position_rad.map(|v| v as f32);
         self.joint_velocity_rad_s = state.joint_velocity_rad_s.map(|v| v as f32);
         self.yaw_rad = [state.imu.roll_pitch_yaw()[2] as f32];
+    }
+
+    /// Set the trunk-origin body velocity `velocity_base_m_s` (body frame) and, from it and
+    /// the gyro of the last [`Signals::update_from_low_state`], the velocity at the IMU site
+    /// `imu_position_m` (body frame, from the trunk origin): `v + ω × r`.
+    pub fn set_base_velocity(&mut self, velocity_base_m_s: [f64; 3], imu_position_m: [f64; 3]) {
+        let w = self.base_angular_velocity_rad_s.map(f64::from);
+        let r = imu_position_m;
+        let w_cross_r = [
+            w[1] * r[2] - w[2] * r[1],
+            w[2] * r[0] - w[0] * r[2],
+            w[0] * r[1] - w[1] * r[0],
+        ];
+        self.base_linear_velocity_m_s = velocity_base_m_s.map(|v| v as f32);
+        self.imu_linear_velocity_m_s =
+            core::array::from_fn(|k| (velocity_base_m_s[k] + w_cross_r[k]) as f32);
     }
 
     /// Record the action just sent (SDK order): it becomes `last_action`, the one before
@@ -342,6 +373,16 @@ mod tests {
             assert_eq!(info.id.info().name, info.name);
         }
         assert_eq!(SignalId::from_name("ball_pos"), None);
+    }
+
+    #[test]
+    fn the_imu_site_velocity_adds_the_rotation_about_the_trunk_origin() {
+        let mut s = Signals::ZERO;
+        // Yawing at 2 rad/s with the IMU 0.1 m ahead of the trunk origin: 0.2 m/s to the left.
+        s.base_angular_velocity_rad_s = [0.0, 0.0, 2.0];
+        s.set_base_velocity([0.5, 0.0, 0.0], [0.1, 0.0, 0.0]);
+        assert_eq!(s.base_linear_velocity_m_s, [0.5, 0.0, 0.0]);
+        assert_eq!(s.imu_linear_velocity_m_s, [0.5, 0.2, 0.0]);
     }
 
     #[test]

@@ -5,8 +5,8 @@ use crate::joints::JointMap;
 use crate::manifest::{Manifest, ManifestError, SkillKind};
 use crate::observation::ObservationPlan;
 use crate::signals::Signals;
-use dribble_hal::{JOINT_COUNT, RobotKind};
-use dribble_onnx::{LatencySummary, Model, ModelError, RunError, TensorSpec};
+use dribble_hal::{JOINT_COUNT, JointArray, RobotKind};
+use dribble_onnx::{LatencySummary, Model, ModelError, RunError, TensorSpec, external_data_files};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -171,6 +171,29 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
+/// A model's pinned hash: the SHA-256 of the `.onnx` file followed by its external data files
+/// (`*.onnx.data`) in the order the model first references them, so the hash covers every
+/// byte of weights (`cat body.onnx body.onnx.data | sha256sum`; just `sha256sum body.onnx`
+/// for a model with embedded weights).
+pub fn model_sha256(path: &Path, bytes: &[u8]) -> Result<String, SkillError> {
+    let model_error = |source: ModelError| SkillError::ModelFile {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(source.to_string()),
+    };
+    let folder = path.parent().unwrap_or(Path::new("."));
+    let mut hasher = Sha256::new();
+    hasher.update(bytes);
+    for file in external_data_files(path, bytes).map_err(model_error)? {
+        let data_path = folder.join(&file);
+        let data = std::fs::read(&data_path).map_err(|source| SkillError::ModelFile {
+            path: data_path,
+            source,
+        })?;
+        hasher.update(&data);
+    }
+    Ok(hasher.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
 impl Skill {
     /// Load the package in `dir`: validate the manifest, verify each model's SHA-256, load and
     /// check the models against the observation and output sizes, compile the plan and the
@@ -216,7 +239,7 @@ impl Skill {
                 path: path.clone(),
                 source,
             })?;
-            let actual = sha256_hex(&bytes);
+            let actual = model_sha256(&path, &bytes)?;
             if actual != entry.sha256.to_lowercase() {
                 return Err(SkillError::Sha256 {
                     path,
@@ -392,6 +415,14 @@ impl Skill {
             .as_ref()
             .and_then(|h| h.skills.get(index))
             .map(String::as_str)
+    }
+
+    /// A low-level skill's default pose (its action 0), SDK joint order.
+    pub fn default_position_sdk(&self) -> Option<&JointArray> {
+        match &self.decoder {
+            Decoder::Action { decoder, .. } => Some(decoder.default_sdk()),
+            _ => None,
+        }
     }
 
     /// The dims of the high-level command a low-level skill takes.

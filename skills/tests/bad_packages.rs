@@ -169,3 +169,35 @@ fn unknown_field_and_bad_joint_are_named() {
         "{text}"
     );
 }
+
+/// A body exported the dynamo way (symbolic batch in every `value_info`) with its weights in
+/// `body.onnx.data`: it loads, and its pinned hash covers the external weights too.
+#[test]
+fn external_weights_are_covered_by_the_hash() {
+    use dribble_onnx::author::{Activation, BatchAxis, LinearStyle, OnnxGraph, WeightStorage};
+    let dir = copy_of_dribble("external");
+    let body = dir.join("body.onnx");
+    let old = sha256_hex(&std::fs::read(&body).unwrap());
+    let mut g = OnnxGraph::new("body", 5, BatchAxis::Dynamic).declare_intermediates();
+    let x = g.input("obs", 1131);
+    let h = g.mlp(&x, &[64], Activation::Elu, LinearStyle::MatMulAdd);
+    let y = g.linear(&h, 12, LinearStyle::MatMulAdd, 0.02);
+    g.output("actions", &y);
+    g.write(&body, WeightStorage::External).unwrap();
+    let pinned = dribble_skills::model_sha256(&body, &std::fs::read(&body).unwrap()).unwrap();
+    assert_ne!(pinned, sha256_hex(&std::fs::read(&body).unwrap()), "covers more than body.onnx");
+    edit_manifest(&dir, &old, &pinned);
+    Skill::load(&dir).expect("dynamo-style body with external data loads");
+
+    let data = dir.join("body.onnx.data");
+    let mut bytes = std::fs::read(&data).unwrap();
+    bytes[100] ^= 0x40;
+    std::fs::write(&data, &bytes).unwrap();
+    let text = error_of(&dir);
+    assert!(text.contains("body.onnx: sha256 is"), "{text}");
+    assert!(text.contains(&format!("the manifest says {pinned}")), "{text}");
+
+    std::fs::remove_file(&data).unwrap();
+    let text = error_of(&dir);
+    assert!(text.contains("body.onnx.data: model file cannot be read"), "{text}");
+}

@@ -171,10 +171,8 @@ impl StandingBench {
                 rolling_resistance: ROLLING_RESISTANCE,
                 ..BallParams::default()
             },
-            ball_placement: BallPlacement::At([
-                SimConfig::default().start_x_m - PARKED_BEHIND_M,
-                0.0,
-            ]),
+            // The robot starts at the flat tile's centre, the origin.
+            ball_placement: BallPlacement::At([-PARKED_BEHIND_M, 0.0]),
             ..SimConfig::default()
         };
         let robot = SimRobot::new(config).expect("the generated Go2 scene loads");

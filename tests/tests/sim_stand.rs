@@ -71,3 +71,42 @@ fn go2_stands_with_pd_and_collapses_without() {
 fn go1_stands_with_pd_and_collapses_without() {
     check_stand(RobotKind::Go1);
 }
+
+/// The Go1 on DribbleBot's actuator network (5 ms grid, 1 ms physics, 30 ms action delay),
+/// commanded to the default pose at DribbleBot's kp 20 / kd 0.5, stands within the same bounds
+/// as with the ideal PD, and the two standing heights are close (the network was identified on
+/// the Go1's motors at those gains).
+#[test]
+fn go1_stands_on_the_actuator_network() {
+    use dribble_hal::sim::actuation::Actuation;
+    let actuation = Actuation::go1_network(0.03);
+    let config = SimConfig {
+        robot: RobotKind::Go1,
+        seed: 3,
+        physics_dt_s: actuation.physics_dt_s(0.002),
+        actuation,
+        ..SimConfig::default()
+    };
+    let net = run_builtin(config, SOFT, 10.0).expect("runs");
+    assert!(
+        net.min_base_height_m >= 0.22 && net.max_base_height_m <= 0.36,
+        "actuator network: base height {}..{}",
+        net.min_base_height_m,
+        net.max_base_height_m
+    );
+    assert!(
+        net.max_abs_roll_rad < 0.1 && net.max_abs_pitch_rad < 0.1,
+        "stays level: {net:?}"
+    );
+    let pd = run(RobotKind::Go1, SOFT);
+    eprintln!(
+        "go1 kp20: actuator network {:.3} m, ideal PD {:.3} m",
+        net.final_base_height_m, pd.final_base_height_m
+    );
+    assert!(
+        (net.final_base_height_m - pd.final_base_height_m).abs() < 0.05,
+        "network {:.3} m vs PD {:.3} m",
+        net.final_base_height_m,
+        pd.final_base_height_m
+    );
+}

@@ -10,6 +10,7 @@
 //! Sensor noise, detection noise, dropouts and fault draws come from independent seeded streams
 //! ([`noise::Stream`]).
 
+pub mod actuation;
 pub mod ball;
 pub mod cameras;
 pub mod faults;
@@ -23,6 +24,7 @@ use crate::types::{
     BallDetection, HalError, ImuSample, JOINT_COUNT, JointArray, LowCommand, LowState, RemoteInput,
 };
 use crate::{Hal, SimulatedRobot};
+use actuation::{Actuation, Actuator};
 use ball::BallParams;
 use cameras::{CameraSimParams, CameraStats, SimCameras};
 use faults::{FaultPlan, SensorNoise};
@@ -83,8 +85,13 @@ pub struct SimConfig {
     pub detections: CameraSimParams,
     /// Scheduled faults.
     pub faults: FaultPlan,
-    /// Robot start position on the apron, x in m (the terrain starts at x = 0).
-    pub start_x_m: f64,
+    /// Robot start offset from the terrain's start point (the tile centre; on the course, the
+    /// apron 1 m before the first tile), (x, y) in m.
+    pub start_offset_m: [f64; 2],
+    /// Robot heading at the start, rad from +x (counter-clockwise).
+    pub start_yaw_rad: f64,
+    /// The motor model and the action delay.
+    pub actuation: Actuation,
 }
 
 impl Default for SimConfig {
@@ -102,7 +109,9 @@ impl Default for SimConfig {
             cameras: CameraModel::head_cameras(),
             detections: CameraSimParams::default(),
             faults: FaultPlan::default(),
-            start_x_m: -1.0,
+            start_offset_m: [0.0, 0.0],
+            start_yaw_rad: 0.0,
+            actuation: Actuation::default(),
         }
     }
 }
@@ -155,11 +164,12 @@ pub struct SimRobot {
     joint_qvel: [usize; JOINT_COUNT],
     base: FreeBody,
     ball: Option<FreeBody>,
+    ball_start_m: Option<[f64; 3]>,
     ball_geom: Option<usize>,
     foot_geoms: [Option<usize>; 4],
     dt_ns: u64,
     time_ns: u64,
-    command: LowCommand,
+    actuator: Actuator,
     applied_torque_nm: JointArray,
     previous_base_velocity_m_s: [f64; 3],
     history: heapless::Deque<LowState, HISTORY>,
@@ -189,8 +199,12 @@ impl SimRobot {
             )));
         }
         let terrain = Terrain::build(config.terrain, config.terrain_params);
-        let start_z = terrain.height_at(config.start_x_m, 0.0) + standing_height_m(spec) + 0.01;
-        let base_start = [config.start_x_m, 0.0, start_z];
+        let [x0, y0] = start_xy_m(&config, &terrain);
+        let start_z = terrain.max_height_around_m(x0, y0, FOOTPRINT_RADIUS_M)
+            + standing_height_m(spec)
+            + 0.01;
+        let base_start = [x0, y0, start_z];
+        let base_yaw = yaw_quaternion(config.start_yaw_rad);
         let ball_start = ball_start_m(&config, &terrain);
         let (model, origin) = match &config.mjcf {
             None => {
@@ -276,9 +290,9 @@ impl SimRobot {
         // Start in the default pose, at rest.
         {
             let qpos = data.qpos_mut();
+            qpos[base.qpos..base.qpos + 3].copy_from_slice(&base_start);
+            qpos[base.qpos + 3..base.qpos + 7].copy_from_slice(&base_yaw);
             if config.mjcf.is_some() {
-                qpos[base.qpos..base.qpos + 3].copy_from_slice(&base_start);
-                qpos[base.qpos + 3..base.qpos + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
                 if let Some(b) = ball {
                     qpos[b.qpos..b.qpos + 3].copy_from_slice(&ball_start);
                 }
@@ -307,11 +321,12 @@ impl SimRobot {
             joint_qvel,
             base,
             ball,
+            ball_start_m: None,
             ball_geom,
             foot_geoms,
             dt_ns,
             time_ns: 0,
-            command: LowCommand::PASSIVE,
+            actuator: Actuator::new(&config.actuation, dt_ns)?,
             applied_torque_nm: [0.0; JOINT_COUNT],
             previous_base_velocity_m_s: [0.0; 3],
             history: heapless::Deque::new(),
@@ -324,6 +339,7 @@ impl SimRobot {
             config,
         };
         robot.record_state();
+        robot.ball_start_m = robot.ball_state().map(|b| b.position_m);
         Ok(robot)
     }
 
@@ -361,7 +377,7 @@ impl SimRobot {
         let t_s = self.time_ns as f64 * 1e-9;
         let q: JointArray = core::array::from_fn(|i| self.data.qpos()[self.joint_qpos[i]]);
         let dq: JointArray = core::array::from_fn(|i| self.data.qvel()[self.joint_qvel[i]]);
-        let raw = self.command.torque_at(&q, &dq);
+        let raw = self.actuator.torque(self.time_ns, &q, &dq);
         let peak = &self.spec.actuator_peak_torque_nm;
         self.applied_torque_nm = core::array::from_fn(|i| raw[i].clamp(-peak[i], peak[i]));
         let ball_force = self.ball.map(|b| {
@@ -461,6 +477,11 @@ impl SimRobot {
     /// Ground truth of the robot's base.
     pub fn base_state(&self) -> BodyState {
         self.body_state(self.base)
+    }
+
+    /// Where the ball was placed at the start (world), m.
+    pub fn ball_start_m(&self) -> Option<[f64; 3]> {
+        self.ball_start_m
     }
 
     /// Ground truth of the ball, if the scene has one.
@@ -564,6 +585,21 @@ fn standing_height_m(spec: &RobotSpec) -> f64 {
         + spec.foot_radius_m
 }
 
+/// Half the size of a standing robot's footprint: it is placed above the highest ground there.
+const FOOTPRINT_RADIUS_M: f64 = 0.35;
+
+/// The robot's start (x, y): the terrain's start point plus the configured offset, m.
+fn start_xy_m(config: &SimConfig, terrain: &Terrain) -> [f64; 2] {
+    let [x, y] = terrain.start_xy_m();
+    [x + config.start_offset_m[0], y + config.start_offset_m[1]]
+}
+
+/// The unit quaternion (w, x, y, z) of a rotation by `yaw_rad` about +z.
+pub fn yaw_quaternion(yaw_rad: f64) -> [f64; 4] {
+    let (s, c) = (0.5 * yaw_rad).sin_cos();
+    [c, 0.0, 0.0, s]
+}
+
 fn ball_start_m(config: &SimConfig, terrain: &Terrain) -> [f64; 3] {
     let [x, y] = match config.ball_placement {
         BallPlacement::At(xy) => xy,
@@ -573,15 +609,14 @@ fn ball_start_m(config: &SimConfig, terrain: &Terrain) -> [f64; 3] {
             let distance = placement.uniform_in(near, far);
             let bearing =
                 placement.uniform_in(-BALL_PLACEMENT_BEARING_RAD, BALL_PLACEMENT_BEARING_RAD);
-            [
-                config.start_x_m + distance * bearing.cos(),
-                distance * bearing.sin(),
-            ]
+            let [x0, y0] = start_xy_m(config, terrain);
+            let heading = config.start_yaw_rad + bearing;
+            [x0 + distance * heading.cos(), y0 + distance * heading.sin()]
         }
     };
     // Dropped from just above the highest the ground can be there, so it never starts inside it.
     let clearance = if terrain
-        .tile_at(x)
+        .tile_at(x, y)
         .is_some_and(|t| t.kind == TerrainKind::Rough)
     {
         terrain.params.rough_elevation_range_m
@@ -680,7 +715,7 @@ impl Hal for SimRobot {
         if dropped {
             self.stats.commands_dropped += 1;
         } else {
-            self.command = *command;
+            self.actuator.receive(self.time_ns, command);
             self.stats.commands_applied += 1;
         }
         Ok(())

@@ -5,6 +5,7 @@
 //! load, or packages that disagree (the high-level actor naming a missing skill) — is printed
 //! with its cause and makes the exit status non-zero.
 
+use dribble_hal::RobotKind;
 use dribble_skills::{Registry, Signals, Skill};
 use serde::Serialize;
 use std::process::ExitCode;
@@ -15,11 +16,19 @@ const TIMED_STEPS: usize = 200;
 /// Arguments of `dribble-rt check`.
 #[derive(clap::Args)]
 pub struct CheckArgs {
-    /// Directory of skill packages.
+    /// Directory of skill packages, or one package folder.
     pub dir: std::path::PathBuf,
+    /// The robot the packages must be for (go2 or go1); without it, they must agree.
+    #[arg(long, value_parser = parse_robot)]
+    pub robot: Option<RobotKind>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Parse `go2` / `go1` for clap.
+fn parse_robot(text: &str) -> Result<RobotKind, String> {
+    RobotKind::from_name(text).ok_or_else(|| format!("unknown robot '{text}' (go2, go1)"))
 }
 
 #[derive(Serialize)]
@@ -162,15 +171,21 @@ pub fn run(args: CheckArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
             args.dir.display()
         ));
     }
+    let mut unloaded = Vec::new();
     for report in reports {
+        let name = report.name();
         match report.result {
             Ok(skill) => skills.push(skill),
-            Err(e) => problems.push(e.to_string()),
+            Err(e) => {
+                problems.push(e.to_string());
+                unloaded.push(name);
+            }
         }
     }
     problems.extend(Registry::cross_check(
         &skills.iter().collect::<Vec<_>>(),
-        None,
+        &unloaded,
+        args.robot,
     ));
     let rows: Vec<SkillRow> = skills.iter_mut().map(|s| row(s, &mut problems)).collect();
     let report = Report {

@@ -2,17 +2,23 @@
 //! stack on the simulated terrains, in parallel, with `results.json`, a Markdown report and
 //! PNG figures in `--out` (see `dribble_runtime::evaluation`).
 
+use super::run::{CommandValues, fixed_skill, parse_command};
 use dribble_hal::RobotKind;
+use dribble_hal::sim::actuation::Actuation;
 use dribble_hal::sim::terrain::TerrainKind;
 use dribble_runtime::evaluation::report::write_outputs;
-use dribble_runtime::evaluation::{EvalConfig, run_eval};
+use dribble_runtime::evaluation::{EvalConfig, EvalResults, Shard, merge, run_eval};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Arguments of `dribble-rt eval`.
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct EvalArgs {
+    /// `merge DIR...`: merge the results of `--shard` runs.
+    #[command(subcommand)]
+    pub action: Option<EvalAction>,
     /// Directory of skill packages.
     #[arg(long, default_value = "skills/packages")]
     pub skills: PathBuf,
@@ -29,7 +35,7 @@ pub struct EvalArgs {
     /// Trials on the course (five tiles long, so counted apart).
     #[arg(long, default_value_t = 1)]
     pub course_trials: usize,
-    /// Running time allowed per 10 m tile, s.
+    /// Running time allowed per tile, s.
     #[arg(long, default_value_t = 20.0)]
     pub time_limit: f64,
     /// Worker threads (default: the cores available).
@@ -41,6 +47,37 @@ pub struct EvalArgs {
     /// Output directory.
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
+    /// Run this one low-level skill with `--command` instead of the high-level actor.
+    #[arg(long, requires = "command")]
+    pub skill: Option<String>,
+    /// The fixed skill's command, one value per dim of its `[command] dims`.
+    #[arg(long, requires = "skill", value_parser = parse_command, allow_hyphen_values = true)]
+    pub command: Option<CommandValues>,
+    /// Simulated actuation: `pd` (ideal PD at the physics step) or `net` (the Go1 actuator
+    /// network at its 5 ms step; the physics step is then 1 ms).
+    #[arg(long, default_value = "pd", value_parser = ["pd", "net"])]
+    pub actuation: String,
+    /// Action delay of the simulated motors, ms (after the runtime's own latency).
+    #[arg(long, default_value_t = 0.0)]
+    pub action_delay_ms: f64,
+    /// Run only shard i of n (`i/n`, 0-based) of the trials; merge with `eval merge`.
+    #[arg(long, value_parser = Shard::parse)]
+    pub shard: Option<Shard>,
+}
+
+/// Subcommands of `dribble-rt eval`.
+#[derive(clap::Subcommand)]
+pub enum EvalAction {
+    /// Merge the `results.json` of every shard into the unsharded run's results, report and
+    /// figures.
+    Merge {
+        /// The shards' output directories.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long, default_value = "out/eval")]
+        out: PathBuf,
+    },
 }
 
 /// The terrains chosen on the command line.
@@ -60,12 +97,62 @@ pub fn parse_terrains(text: &str) -> Result<TerrainList, String> {
         .map(TerrainList)
 }
 
-/// Run the evaluation and write its outputs.
+/// The actuation `--actuation` and `--action-delay-ms` name.
+fn actuation(args: &EvalArgs) -> Actuation {
+    let delay_s = args.action_delay_ms / 1e3;
+    if args.actuation == "net" {
+        Actuation::go1_network(delay_s)
+    } else {
+        Actuation {
+            action_delay_s: delay_s,
+            ..Actuation::default()
+        }
+    }
+}
+
+/// Per-terrain lines of the results.
+fn print_terrains(results: &EvalResults) {
+    for t in &results.terrains {
+        let paper = t
+            .paper_dribblebot_pct
+            .map_or(String::new(), |p| format!(" (paper DribbleBot {p} %)"));
+        println!(
+            "{:10} {:3} trials: success {:5.1} % (95 % {:.1}–{:.1}){paper}, with the ball {:5.1} %; fall {}, out of bounds {}, timeout {}",
+            t.terrain,
+            t.trials,
+            t.success_rate_pct,
+            t.ci95_low_pct,
+            t.ci95_high_pct,
+            t.success_with_ball_pct,
+            t.outcomes.fall,
+            t.outcomes.out_of_bounds,
+            t.outcomes.timeout
+        );
+    }
+}
+
+/// Run the evaluation (or merge shards) and write its outputs.
 pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    if let Some(EvalAction::Merge { dirs, out }) = &args.action {
+        let results = merge(dirs)?;
+        let outputs = write_outputs(out, &results)?;
+        print_terrains(&results);
+        println!(
+            "merged {} shards, {} trials; wrote {}, {}",
+            dirs.len(),
+            results.trials.len(),
+            outputs.results.display(),
+            outputs.report.display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let config = EvalConfig {
+        fixed_skill: fixed_skill(&args.skill, &args.command),
+        actuation: actuation(&args),
+        shard: args.shard,
         skills_dir: args.skills,
         robot: args.robot,
         terrains: args.terrain.0,
@@ -75,7 +162,10 @@ pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         jobs,
         seed: args.seed,
     };
-    let total: usize = config.terrains.iter().map(|&t| config.trials_on(t)).sum();
+    let all: usize = config.terrains.iter().map(|&t| config.trials_on(t)).sum();
+    let total = (0..all)
+        .filter(|&k| config.shard.is_none_or(|s| s.holds(k)))
+        .count();
     // Hidden when stderr is not a terminal.
     let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
     bar.set_style(
@@ -90,20 +180,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     })?;
     bar.finish_and_clear();
     let outputs = write_outputs(&args.out, &run.results)?;
-    for t in &run.results.terrains {
-        println!(
-            "{:10} {:3} trials: success {:5.1} % (95 % {:.1}–{:.1}); fall {}, ball lost {}, out of bounds {}, timeout {}",
-            t.terrain,
-            t.trials,
-            t.success_rate_pct,
-            t.ci95_low_pct,
-            t.ci95_high_pct,
-            t.outcomes.fall,
-            t.outcomes.ball_lost,
-            t.outcomes.out_of_bounds,
-            t.outcomes.timeout
-        );
-    }
+    print_terrains(&run.results);
     println!(
         "{} trials in {:.1} s on {} workers: {:.1} trials/min, real-time factor {:.1} ({:.0} s simulated)",
         run.results.trials.len(),

@@ -5,6 +5,7 @@
 use dribble_hal::RobotKind;
 use dribble_hal::sim::terrain::TerrainKind;
 use dribble_runtime::daemon::{DaemonConfig, RunControl, RunSummary, run};
+use dribble_runtime::fixed_skill::FixedSkill;
 use dribble_runtime::shutdown::ShutdownSignals;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -45,6 +46,30 @@ pub struct RunArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Run this one low-level skill with `--command` instead of the high-level actor.
+    #[arg(long, requires = "command")]
+    pub skill: Option<String>,
+    /// The fixed skill's command, one value per dim of its `[command] dims` (a dribbling
+    /// skill: ball vx,vy in m/s).
+    #[arg(long, requires = "skill", value_parser = parse_command, allow_hyphen_values = true)]
+    pub command: Option<CommandValues>,
+}
+
+/// `--command` values.
+#[derive(Clone, Debug)]
+pub struct CommandValues(pub Vec<f32>);
+
+/// Parse `--command 1.0,0.0` for clap.
+pub fn parse_command(text: &str) -> Result<CommandValues, String> {
+    FixedSkill::parse_command(text).map(CommandValues)
+}
+
+/// The fixed skill `--skill` and `--command` name, if given.
+pub fn fixed_skill(skill: &Option<String>, command: &Option<CommandValues>) -> Option<FixedSkill> {
+    skill.as_ref().zip(command.as_ref()).map(|(skill, command)| FixedSkill {
+        skill: skill.clone(),
+        command: command.0.clone(),
+    })
 }
 
 /// The configuration `args` describe: the file (or the built-in demo configuration) with the
@@ -81,6 +106,9 @@ pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error
     }
     if let Some(socket) = &args.control_socket {
         config.control_socket = Some(socket.clone());
+    }
+    if let Some(fixed) = fixed_skill(&args.skill, &args.command) {
+        config.fixed_skill = Some(fixed);
     }
     config.realtime |= args.realtime;
     config.force |= args.force;
@@ -203,11 +231,13 @@ pub fn print_report(s: &RunSummary) {
     }
     let robot = s.ground_truth.as_ref().map_or(String::new(), |g| {
         format!(
-            "; base height {:.3} m at the end (min while running {}), {:.2} m travelled",
+            "; base height {:.3} m at the end (min while running {}), {:.2} m travelled, the ball {}",
             g.final_base_height_m,
             g.min_base_height_running_m
                 .map_or("-".to_string(), |h| format!("{h:.3} m")),
-            g.distance_travelled_m
+            g.distance_travelled_m,
+            g.ball_distance_travelled_m
+                .map_or("-".to_string(), |d| format!("{d:.2} m"))
         )
     });
     println!(

@@ -101,9 +101,16 @@ pub fn success_table_cells(results: &EvalResults) -> Vec<Vec<String>> {
         ts.iter()
             .map(|t| format!("{}–{}", t.ci95_low_pct, t.ci95_high_pct)),
     );
+    let mut with_ball = vec!["with the ball within 1 m %".to_string()];
+    with_ball.extend(ts.iter().map(|t| t.success_with_ball_pct.to_string()));
+    let mut paper = vec!["paper: DribbleBot %".to_string()];
+    paper.extend(ts.iter().map(|t| {
+        t.paper_dribblebot_pct
+            .map_or("—".to_string(), |p| p.to_string())
+    }));
     let mut trials = vec!["trials".to_string()];
     trials.extend(ts.iter().map(|t| t.trials.to_string()));
-    vec![header, rate, interval, trials]
+    vec![header, rate, interval, with_ball, paper, trials]
 }
 
 /// The heat map's cells: per terrain (row) and skill (column), the fraction shown.
@@ -123,7 +130,7 @@ fn draw_success_table(
     let cells = success_table_cells(results);
     let (w, _) = area.dim_in_pixel();
     let columns = cells[0].len();
-    let first = 170i32;
+    let first = 190i32;
     let column_w = ((w as i32 - first - 20) / (columns as i32 - 1)).max(60);
     let row_h = 44i32;
     let top = 70i32;
@@ -137,7 +144,10 @@ fn draw_success_table(
         centred(font(22)),
     ))?;
     area.draw(&Text::new(
-        "success = boundary reached with the ball under control, without a fall".to_string(),
+        format!(
+            "success = tile boundary reached without a fall (the paper's); {}",
+            p.actuation.label()
+        ),
         (w as i32 / 2, 50),
         centred(font(15)),
     ))?;
@@ -298,13 +308,13 @@ fn draw_course(
             course
                 .points
                 .last()
-                .map_or(results.protocol.start_x_m, |q| q.x_m)
+                .map_or(results.protocol.course_start_x_m, |q| q.x_m)
         ),
         (w as i32 / 2, 30),
         centred(font(18)),
     ))?;
     // A metre of the apron behind the start, so points at the start stay visible.
-    let x_min = results.protocol.start_x_m.min(0.0) - 1.0;
+    let x_min = results.protocol.course_start_x_m.min(0.0) - 1.0;
     let x_max = course
         .tiles
         .last()
@@ -413,9 +423,10 @@ fn render(
 pub fn draw_all(dir: &Path, results: &EvalResults) -> Result<FigureFiles, EvalError> {
     register_font()?;
     let columns = results.terrains.len() as u32;
+    let table_rows = success_table_cells(results).len() as u32;
     render(
         &dir.join(SUCCESS_TABLE_FILE),
-        (190 + 200 * columns, 70 + 4 * 44 + 20),
+        (190 + 200 * columns, 70 + table_rows * 44 + 20),
         |a| draw_success_table(a, results),
     )?;
     let rows = results.terrains.len() as u32;
@@ -466,6 +477,9 @@ mod tests {
             time_limit_per_tile_s: 20.0,
             jobs: 1,
             seed: 0,
+            fixed_skill: None,
+            actuation: Default::default(),
+            shard: None,
         };
         let summary = |terrain: &str, fractions: Vec<f64>| TerrainSummary {
             terrain: terrain.into(),
@@ -483,8 +497,12 @@ mod tests {
             success_rate_pct: 66.7,
             ci95_low_pct: 20.8,
             ci95_high_pct: 93.9,
+            success_with_ball_pct: 33.3,
+            paper_dribblebot_pct: Some(100.0),
             mean_time_s: 9.5,
-            mean_distance_m: 8.2,
+            mean_progress_m: 8.2,
+            mean_success_speed_m_s: 0.8,
+            mean_ball_heading_drift_deg: Some(12.0),
             heat_map: HeatRow {
                 trials_counted: 3,
                 steps: 1000,

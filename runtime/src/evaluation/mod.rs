@@ -7,16 +7,21 @@
 //! skill packages loaded, the tasks scheduled in virtual time, the supervisor, the PD stage —
 //! with its own [`SimConfig`]:
 //!
-//! - the robot on the start apron at x = −1 m facing +x; the ball placed by
-//!   [`BallPlacement::WithinTwoMetres`] (0.5–2 m ahead, within ±45° of the heading), seeded
-//!   per trial by [`trial_seed`] from the run's seed, the terrain and the trial index;
+//! The geometry is the environment the paper's protocol comes from (DribbleBot's):
+//!
+//! - a single terrain is one 5 m × 5 m tile; the robot starts at its centre, offset by up to
+//!   ±[`START_OFFSET_M`] in x and y, with a uniformly random yaw (on the course: on the start
+//!   apron at x = −1 m facing +x); the ball is placed by [`BallPlacement::WithinTwoMetres`]
+//!   (0.5–2 m ahead, within ±45° of the heading); all seeded per trial by [`trial_seed`] from
+//!   the run's seed, the terrain and the trial index;
 //! - 0.5 s Passive, the supervisor's 2 s stand-up, then Running with the user command
-//!   (1.0, 0.0) m/s held for the whole trial;
-//! - judged by the [`outcome`] classifier (fall, ball under control, boundary, out of bounds,
-//!   timeout: see its docs) on ground-truth samples taken every [`SAMPLE_PERIOD_NS`]; the trial
-//!   stops at the sample that decides it;
-//! - the time limit is [`EvalConfig::time_limit_per_tile_s`] (20 s) of Running per 10 m tile:
-//!   20 s on a single terrain, 100 s on the five-tile course.
+//!   (1.0, 0.0) m/s (or the fixed skill's command) held for the whole trial;
+//! - judged by the [`outcome`] classifier (fall, boundary, out of bounds, timeout: see its
+//!   docs) on ground-truth samples taken every [`SAMPLE_PERIOD_NS`]; the trial stops at the
+//!   sample that decides it. Success is the paper's: the tile's boundary reached without a
+//!   fall; the stricter rate with the ball within 1 m there is reported beside it;
+//! - the time limit is [`EvalConfig::time_limit_per_tile_s`] (20 s, DribbleBot's episodes) of
+//!   Running per tile: 20 s on a single terrain, 100 s on the five-tile course.
 //!
 //! No telemetry log is written (`telemetry_path = None`; records are still encoded and
 //! discarded, so the loop does the same work). The start-up execution-time measurement runs
@@ -45,14 +50,17 @@
 pub mod figures;
 pub mod outcome;
 pub mod report;
+pub mod shard;
 
 use crate::daemon::{DaemonConfig, DaemonError, PeriodView, run_sim_observed};
+use crate::fixed_skill::FixedSkill;
 use dribble_hal::sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_hal::sim::{
     BALL_PLACEMENT_BEARING_RAD, BALL_PLACEMENT_DISTANCE_M, BallPlacement, SimConfig,
 };
 use dribble_hal::{ImuSample, RobotKind};
 use outcome::{Classifier, Criteria, Geometry, Outcome, Sample};
+pub use shard::{Shard, merge};
 use serde::{Deserialize, Serialize};
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -71,6 +79,20 @@ pub const HEAT_MAP_STEPS: u64 = 10_000;
 
 /// z of the two-sided 95 % normal quantile (the success-rate intervals).
 pub const Z_95: f64 = 1.959_963_984_540_054;
+
+/// A trial's start is offset from the tile centre by up to this in x and y, m (DribbleBot's
+/// `x_init_range`, `y_init_range`).
+pub const START_OFFSET_M: f64 = 0.2;
+
+/// The paper's Table I, DribbleBot's success rates per single terrain, % (flat, ramp up, ramp
+/// down, rough, stair descent).
+pub const PAPER_DRIBBLEBOT_PCT: [(TerrainKind, f64); 5] = [
+    (TerrainKind::Flat, 100.0),
+    (TerrainKind::RampUp, 89.0),
+    (TerrainKind::RampDown, 90.0),
+    (TerrainKind::Rough, 53.0),
+    (TerrainKind::Stairs, 61.0),
+];
 
 /// Stack of a worker thread: MuJoCo and tract are called from it.
 const WORKER_STACK_BYTES: usize = 16 << 20;
@@ -94,6 +116,12 @@ pub struct EvalConfig {
     pub jobs: usize,
     /// Seed of the whole evaluation.
     pub seed: u64,
+    /// Run this one skill with its command instead of the high-level actor.
+    pub fixed_skill: Option<FixedSkill>,
+    /// The simulated actuation (ideal PD or the actuator network) and its delay.
+    pub actuation: dribble_hal::sim::actuation::Actuation,
+    /// Run only this shard of the trials (a batch engine's array job).
+    pub shard: Option<Shard>,
 }
 
 /// Why an evaluation could not run or write its outputs.
@@ -154,14 +182,20 @@ pub struct Protocol {
     pub course_trials: usize,
     /// User command held: vx, vy (m/s), yaw rate (rad/s).
     pub user_command: [f64; 3],
+    /// The fixed skill and its command, when the high level was left out.
+    pub fixed_skill: Option<FixedSkill>,
+    /// The simulated actuation.
+    pub actuation: dribble_hal::sim::actuation::Actuation,
     /// Ball placement: nearest distance ahead, m.
     pub ball_distance_min_m: f64,
     /// Ball placement: farthest distance ahead, m.
     pub ball_distance_max_m: f64,
     /// Ball placement: largest bearing off the heading, degrees.
     pub ball_bearing_max_deg: f64,
-    /// Robot start position along x, m.
-    pub start_x_m: f64,
+    /// Largest start offset from the tile centre in x and y, m (single terrains).
+    pub start_offset_max_m: f64,
+    /// Robot start position along x on the course, m.
+    pub course_start_x_m: f64,
     /// Time in Passive before the stand-up, s.
     pub passive_s: f64,
     /// Stand-up duration, s.
@@ -178,6 +212,8 @@ pub struct Protocol {
     pub heat_map_steps: u64,
     /// Confidence of the success-rate interval, %.
     pub confidence_pct: f64,
+    /// The shard these results hold (`None`: every trial, or merged shards).
+    pub shard: Option<Shard>,
     /// Terrain parameters (tile size, slopes, rough range, stairs).
     pub terrain_params: TerrainParams,
 }
@@ -197,10 +233,17 @@ pub struct TrialRecord {
     pub cause: String,
     /// Running time at the decision, s.
     pub time_s: f64,
-    /// Progress of the base along +x from its start at the decision, m.
-    pub distance_m: f64,
+    /// Forward progress of the base at the decision, m: its planar distance from where
+    /// Running began on a single tile (left in any direction), its progress along +x on the
+    /// course.
+    pub progress_m: f64,
     /// Planar base–ball distance at the decision, m.
     pub ball_distance_m: f64,
+    /// A success with the ball within the control radius at the boundary.
+    pub with_ball: bool,
+    /// Direction of the ball's travel during Running relative to the robot's start heading,
+    /// degrees (positive: to the left; `None` when it moved less than 0.5 m).
+    pub ball_heading_drift_deg: Option<f64>,
     /// Skill steps per low-level skill (the `skills` order).
     pub skill_steps: Vec<u64>,
     /// Supervisor mode at the end.
@@ -214,8 +257,6 @@ pub struct OutcomeCounts {
     pub success: usize,
     /// Falls.
     pub fall: usize,
-    /// Balls lost.
-    pub ball_lost: usize,
     /// Out of bounds.
     pub out_of_bounds: usize,
     /// Timeouts.
@@ -228,7 +269,6 @@ impl OutcomeCounts {
         match outcome {
             Outcome::Success => self.success,
             Outcome::Fall => self.fall,
-            Outcome::BallLost => self.ball_lost,
             Outcome::OutOfBounds => self.out_of_bounds,
             Outcome::Timeout => self.timeout,
         }
@@ -238,7 +278,6 @@ impl OutcomeCounts {
         let slot = match outcome {
             Outcome::Success => &mut self.success,
             Outcome::Fall => &mut self.fall,
-            Outcome::BallLost => &mut self.ball_lost,
             Outcome::OutOfBounds => &mut self.out_of_bounds,
             Outcome::Timeout => &mut self.timeout,
         };
@@ -284,10 +323,18 @@ pub struct TerrainSummary {
     pub ci95_low_pct: f64,
     /// Upper end of the Wilson 95 % interval, % (1 decimal).
     pub ci95_high_pct: f64,
+    /// Successes with the ball within the control radius at the boundary, % (1 decimal).
+    pub success_with_ball_pct: f64,
+    /// The paper's Table I figure for DribbleBot on this terrain, %.
+    pub paper_dribblebot_pct: Option<f64>,
     /// Mean Running time at the decision, s (2 decimals).
     pub mean_time_s: f64,
-    /// Mean progress along +x, m (2 decimals).
-    pub mean_distance_m: f64,
+    /// Mean forward progress, m (2 decimals).
+    pub mean_progress_m: f64,
+    /// Mean speed of the successful trials (progress over time), m/s (3 decimals).
+    pub mean_success_speed_m_s: f64,
+    /// Mean ball heading drift over the trials that have one, degrees (1 decimal).
+    pub mean_ball_heading_drift_deg: Option<f64>,
     /// Skill usage for the heat map.
     pub heat_map: HeatRow,
 }
@@ -418,6 +465,18 @@ fn splitmix64(state: &mut u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// A trial's start on a single tile, from its seed: the offset from the centre, uniform in
+/// ±[`START_OFFSET_M`] per axis, and the yaw, uniform in [−π, π).
+fn start_pose(seed: u64) -> ([f64; 2], f64) {
+    let mut state = seed ^ 0x5EED_0F57_A127_0000;
+    let mut unit = || (splitmix64(&mut state) >> 11) as f64 / (1u64 << 53) as f64;
+    let offset = [
+        START_OFFSET_M * (2.0 * unit() - 1.0),
+        START_OFFSET_M * (2.0 * unit() - 1.0),
+    ];
+    (offset, std::f64::consts::PI * (2.0 * unit() - 1.0))
+}
+
 /// The simulator seed of one trial: a SplitMix64 hash of the evaluation seed, the terrain and
 /// the trial index, so trials are independent and a trial's seed does not depend on which
 /// other terrains or how many trials run.
@@ -481,11 +540,23 @@ impl EvalConfig {
     }
 
     fn sim_config(&self, terrain: TerrainKind, trial: usize) -> SimConfig {
+        let seed = trial_seed(self.seed, terrain, trial);
+        let (start_offset_m, start_yaw_rad) = if terrain == TerrainKind::Course {
+            ([0.0; 2], 0.0)
+        } else {
+            start_pose(seed)
+        };
         SimConfig {
             robot: self.robot,
             terrain,
             ball_placement: BallPlacement::WithinTwoMetres,
-            seed: trial_seed(self.seed, terrain, trial),
+            seed,
+            start_offset_m,
+            start_yaw_rad,
+            physics_dt_s: self
+                .actuation
+                .physics_dt_s(SimConfig::default().physics_dt_s),
+            actuation: self.actuation.clone(),
             ..SimConfig::default()
         }
     }
@@ -500,6 +571,7 @@ impl EvalConfig {
         daemon.measure_calls = 1;
         daemon.force = true;
         daemon.user_command = [1.0, 0.0, 0.0];
+        daemon.fixed_skill = self.fixed_skill.clone();
         // Up to and including the sample at which the time limit expires.
         // Trials never touch the skills directory: no watcher thread per trial.
         daemon.watch_skills = false;
@@ -523,11 +595,14 @@ impl EvalConfig {
             trials_per_terrain: self.trials,
             course_trials: self.course_trials,
             user_command: daemon.user_command.map(f64::from),
+            fixed_skill: self.fixed_skill.clone(),
+            actuation: self.actuation.clone(),
             // The range `BallPlacement::WithinTwoMetres` draws from.
             ball_distance_min_m: BALL_PLACEMENT_DISTANCE_M[0],
             ball_distance_max_m: BALL_PLACEMENT_DISTANCE_M[1],
             ball_bearing_max_deg: BALL_PLACEMENT_BEARING_RAD.to_degrees(),
-            start_x_m: sim.start_x_m,
+            start_offset_max_m: START_OFFSET_M,
+            course_start_x_m: dribble_hal::sim::terrain::COURSE_START_X_M,
             passive_s: daemon.passive_s.unwrap_or(0.0),
             stand_up_s: daemon.supervisor.stand_up_duration_ns as f64 / 1e9,
             time_limit_per_tile_s: self.time_limit_per_tile_s,
@@ -536,6 +611,7 @@ impl EvalConfig {
             trace_period_s: TRACE_PERIOD_NS as f64 / 1e9,
             heat_map_steps: HEAT_MAP_STEPS,
             confidence_pct: 95.0,
+            shard: self.shard,
             terrain_params: sim.terrain_params,
         }
     }
@@ -558,11 +634,32 @@ pub fn terrain_title(kind: TerrainKind, p: &TerrainParams) -> String {
 
 /// The geometry the classifier judges `terrain` against.
 fn geometry_of(terrain: &Terrain) -> Geometry {
+    let centred = terrain.is_centred();
     Geometry {
         boundary_x_m: terrain.end_x_m(),
         half_width_m: terrain.half_width_m(),
-        back_x_m: -terrain.params.apron_m,
+        back_x_m: if centred {
+            terrain.tiles[0].x_start_m
+        } else {
+            -terrain.params.apron_m
+        },
+        every_edge_is_boundary: centred,
     }
+}
+
+/// Below this ball displacement no heading drift is recorded, m.
+const DRIFT_MIN_DISPLACEMENT_M: f64 = 0.5;
+
+/// The ball's travel direction from `from` to `to` relative to `yaw_rad`, degrees in
+/// (−180, 180] (positive: to the left), when it moved far enough.
+fn heading_drift_deg(from: [f64; 3], to: [f64; 3], yaw_rad: f64) -> Option<f64> {
+    let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
+    if dx.hypot(dy) < DRIFT_MIN_DISPLACEMENT_M {
+        return None;
+    }
+    let relative = dy.atan2(dx) - yaw_rad;
+    let wrapped = relative.sin().atan2(relative.cos());
+    Some(round_to(wrapped.to_degrees(), 1))
 }
 
 /// A ground-truth sample of the period the daemon just ran.
@@ -624,15 +721,19 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
     let seed = daemon.sim.seed;
     let terrain = Terrain::build(spec.terrain, daemon.sim.terrain_params);
     let criteria = Criteria::with_time_limit(config.time_limit_s(spec.terrain));
-    let start_x_m = daemon.sim.start_x_m;
+    let start_yaw_rad = daemon.sim.start_yaw_rad;
     let mut classifier = Classifier::new(criteria, geometry_of(&terrain));
     let traced = spec.terrain == TerrainKind::Course && spec.trial == 0;
     let mut trace = Vec::new();
+    let mut first_running: Option<Sample> = None;
     let summary = run_sim_observed(daemon, &mut |view| {
         if view.now_ns % SAMPLE_PERIOD_NS != 0 {
             return ControlFlow::Continue(());
         }
         let sample = sample_of(view);
+        if sample.mode == crate::supervisor::Mode::Running && first_running.is_none() {
+            first_running = Some(sample);
+        }
         if traced
             && view.mode == crate::supervisor::Mode::Running
             && view.now_ns % TRACE_PERIOD_NS == 0
@@ -645,9 +746,16 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         }
     })?;
     let verdict = classifier.finish();
-    let (distance_m, ball_distance_m) = verdict.at.map_or((0.0, 0.0), |s| {
-        (s.base_position_m[0] - start_x_m, s.ball_distance_m())
-    });
+    let centred = terrain.is_centred();
+    let (progress_m, ball_distance_m, drift) = match (first_running, verdict.at) {
+        (Some(from), Some(at)) => {
+            let [dx, dy, _] = core::array::from_fn(|k| at.base_position_m[k] - from.base_position_m[k]);
+            let progress = if centred { dx.hypot(dy) } else { dx };
+            let drift = heading_drift_deg(from.ball_position_m, at.ball_position_m, start_yaw_rad);
+            (progress, at.ball_distance_m(), drift)
+        }
+        (_, at) => (0.0, at.map_or(0.0, |s| s.ball_distance_m()), None),
+    };
     let record = TrialRecord {
         terrain: spec.terrain.name().to_string(),
         trial: spec.trial,
@@ -655,8 +763,10 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         outcome: verdict.outcome,
         cause: verdict.cause,
         time_s: round_to(verdict.time_s, 3),
-        distance_m: round_to(distance_m, 3),
+        progress_m: round_to(progress_m, 3),
         ball_distance_m: round_to(ball_distance_m, 3),
+        with_ball: verdict.with_ball(criteria.control_radius_m),
+        ball_heading_drift_deg: drift,
         skill_steps: summary.skill_usage.iter().map(|u| u.invocations).collect(),
         final_mode: summary.final_mode,
     };
@@ -702,12 +812,13 @@ fn heat_row(trials: &[&TrialRecord], skills: usize) -> HeatRow {
 
 fn summarise(
     terrain: TerrainKind,
-    config: &EvalConfig,
+    protocol: &Protocol,
     trials: &[&TrialRecord],
     skills: usize,
 ) -> TerrainSummary {
-    let built = Terrain::build(terrain, config.sim_config(terrain, 0).terrain_params);
+    let built = Terrain::build(terrain, protocol.terrain_params);
     let geometry = geometry_of(&built);
+    let time_limit_s = protocol.time_limit_per_tile_s * terrain.tiles().len() as f64;
     let mut outcomes = OutcomeCounts::default();
     for t in trials {
         outcomes.add(t.outcome);
@@ -721,24 +832,43 @@ fn summarise(
             round_to(trials.iter().map(|t| f(t)).sum::<f64>() / n as f64, 2)
         }
     };
+    let pct = |count: usize| {
+        if n == 0 {
+            0.0
+        } else {
+            round_to(100.0 * count as f64 / n as f64, 1)
+        }
+    };
+    let speeds: Vec<f64> = trials
+        .iter()
+        .filter(|t| t.outcome == Outcome::Success && t.time_s > 0.0)
+        .map(|t| t.progress_m / t.time_s)
+        .collect();
+    let drifts: Vec<f64> = trials.iter().filter_map(|t| t.ball_heading_drift_deg).collect();
+    let average = |xs: &[f64], decimals| {
+        (!xs.is_empty()).then(|| round_to(xs.iter().sum::<f64>() / xs.len() as f64, decimals))
+    };
     TerrainSummary {
         terrain: terrain.name().to_string(),
         title: terrain_title(terrain, &built.params),
         boundary_x_m: geometry.boundary_x_m,
         half_width_m: geometry.half_width_m,
         back_x_m: geometry.back_x_m,
-        time_limit_s: config.time_limit_s(terrain),
+        time_limit_s,
         trials: n,
         outcomes,
-        success_rate_pct: if n == 0 {
-            0.0
-        } else {
-            round_to(100.0 * outcomes.success as f64 / n as f64, 1)
-        },
+        success_rate_pct: pct(outcomes.success),
         ci95_low_pct: round_to(100.0 * low, 1),
         ci95_high_pct: round_to(100.0 * high, 1),
+        success_with_ball_pct: pct(trials.iter().filter(|t| t.with_ball).count()),
+        paper_dribblebot_pct: PAPER_DRIBBLEBOT_PCT
+            .iter()
+            .find(|(t, _)| *t == terrain)
+            .map(|(_, p)| *p),
         mean_time_s: mean(|t| t.time_s),
-        mean_distance_m: mean(|t| t.distance_m),
+        mean_progress_m: mean(|t| t.progress_m),
+        mean_success_speed_m_s: average(&speeds, 3).unwrap_or(0.0),
+        mean_ball_heading_drift_deg: average(&drifts, 1),
         heat_map: heat_row(trials, skills),
     }
 }
@@ -766,6 +896,9 @@ pub fn run_eval(
         .flat_map(|&terrain| {
             (0..config.trials_on(terrain)).map(move |trial| TrialSpec { terrain, trial })
         })
+        .enumerate()
+        .filter(|(k, _)| config.shard.is_none_or(|s| s.holds(*k)))
+        .map(|(_, spec)| spec)
         .collect();
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
@@ -832,54 +965,79 @@ pub fn run_eval(
     }
     let skills = runs.first().map(|r| r.skills.clone()).unwrap_or_default();
     let simulated_s = runs.iter().map(|r| r.simulated_s).sum();
+    let protocol = config.protocol();
     let course = runs.iter_mut().find_map(|r| {
-        r.trace.take().map(|points| {
-            let built = Terrain::build(
-                TerrainKind::Course,
-                config.sim_config(TerrainKind::Course, 0).terrain_params,
-            );
-            CourseTrace {
-                trial: r.record.trial,
-                seed: r.record.seed,
-                outcome: r.record.outcome,
-                cause: r.record.cause.clone(),
-                tiles: built
-                    .tiles
-                    .iter()
-                    .map(|t| TileSpan {
-                        terrain: t.kind.name().to_string(),
-                        x_start_m: t.x_start_m,
-                        x_end_m: t.x_start_m + built.params.tile_size_m,
-                    })
-                    .collect(),
-                points,
-            }
-        })
+        r.trace
+            .take()
+            .map(|points| course_trace(&protocol, &r.record, points))
     });
     let trials: Vec<TrialRecord> = runs.into_iter().map(|r| r.record).collect();
-    let terrains = config
-        .terrains
+    let terrains: Vec<String> = config.terrains.iter().map(|t| t.name().to_string()).collect();
+    Ok(EvalRun {
+        results: assemble(
+            protocol,
+            &terrains,
+            skills,
+            placeholder_skills,
+            trials,
+            course,
+        ),
+        wall_s,
+        simulated_s,
+    })
+}
+
+/// The course trace of `record`'s trial.
+fn course_trace(protocol: &Protocol, record: &TrialRecord, points: Vec<CoursePoint>) -> CourseTrace {
+    let built = Terrain::build(TerrainKind::Course, protocol.terrain_params);
+    CourseTrace {
+        trial: record.trial,
+        seed: record.seed,
+        outcome: record.outcome,
+        cause: record.cause.clone(),
+        tiles: built
+            .tiles
+            .iter()
+            .map(|t| TileSpan {
+                terrain: t.kind.name().to_string(),
+                x_start_m: t.x_start_m,
+                x_end_m: t.x_start_m + built.params.tile_size_m,
+            })
+            .collect(),
+        points,
+    }
+}
+
+/// The results of `trials` (in terrain then trial order) summarised per terrain, in the order
+/// `terrains` names them: one function for a run and for merged shards, so both give the same
+/// bytes.
+fn assemble(
+    protocol: Protocol,
+    terrains: &[String],
+    skills: Vec<String>,
+    placeholder_skills: Vec<String>,
+    trials: Vec<TrialRecord>,
+    course: Option<CourseTrace>,
+) -> EvalResults {
+    let summaries = terrains
         .iter()
-        .map(|&terrain| {
+        .filter_map(|name| TerrainKind::from_name(name))
+        .map(|terrain| {
             let on: Vec<&TrialRecord> = trials
                 .iter()
                 .filter(|t| t.terrain == terrain.name())
                 .collect();
-            summarise(terrain, config, &on, skills.len())
+            summarise(terrain, &protocol, &on, skills.len())
         })
         .collect();
-    Ok(EvalRun {
-        results: EvalResults {
-            protocol: config.protocol(),
-            skills,
-            placeholder_skills,
-            terrains,
-            trials,
-            course,
-        },
-        wall_s,
-        simulated_s,
-    })
+    EvalResults {
+        protocol,
+        skills,
+        placeholder_skills,
+        terrains: summaries,
+        trials,
+        course,
+    }
 }
 
 #[cfg(test)]
@@ -928,8 +1086,10 @@ mod tests {
             outcome: Outcome::Fall,
             cause: String::new(),
             time_s: 0.0,
-            distance_m: 0.0,
+            progress_m: 0.0,
             ball_distance_m: 0.0,
+            with_ball: false,
+            ball_heading_drift_deg: None,
             skill_steps: steps,
             final_mode: "Damping".into(),
         };

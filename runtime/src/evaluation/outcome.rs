@@ -13,18 +13,16 @@
 //!    the first Running sample.
 //! 3. **Fall**: |roll| or |pitch| beyond [`Criteria::tilt_limit_rad`], or the base lower than
 //!    [`Criteria::fall_height_m`] above the terrain beneath it.
-//! 4. **Out of bounds**: the base leaves the terrain sideways (|y| beyond the half-width) or
-//!    walks back off the start apron (x below [`Geometry::back_x_m`]).
-//! 5. **Boundary**: the base reaches the terrain's far edge ([`Geometry::boundary_x_m`]): a
-//!    **success** when the ball is under control there (planar distance base–ball at most
-//!    [`Criteria::control_radius_m`]), otherwise **ball lost**.
-//! 6. **Ball lost**: the ball has been farther than the control radius for
-//!    [`Criteria::ball_lost_s`] without interruption.
-//! 7. **Timeout**: Running for [`Criteria::time_limit_s`] (or the trajectory ends) undecided.
+//! 4. **Boundary**, a **success** (the paper's definition: the boundary reached without a
+//!    fall): on a single tile ([`Geometry::every_edge_is_boundary`]) the base reaches any edge
+//!    of the tile; on the course, its far edge ([`Geometry::boundary_x_m`]).
+//! 5. **Out of bounds** (the course only): the base leaves it sideways (|y| beyond the
+//!    half-width) or walks back off the start apron (x below [`Geometry::back_x_m`]).
+//! 6. **Timeout**: Running for [`Criteria::time_limit_s`] (or the trajectory ends) undecided.
 //!
-//! "Under control" therefore means: the ball within the control radius when the robot crosses
-//! the boundary, and never outside it for the lost time in a row before that. The ball starts
-//! up to 2 m away, so the lost timer gives the robot the lost time to reach it.
+//! The verdict's sample carries the base–ball distance at the boundary: the stricter rate
+//! reported beside the paper's counts the successes with the ball within
+//! [`Criteria::control_radius_m`] there ([`Verdict::with_ball`]).
 
 use crate::supervisor::Mode;
 use serde::{Deserialize, Serialize};
@@ -37,12 +35,10 @@ const TIME_EPSILON_S: f64 = 1e-9;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Outcome {
-    /// The boundary reached with the ball under control, without a fall.
+    /// The boundary reached without a fall.
     Success,
     /// Damping, tilt beyond the limit or the base too low.
     Fall,
-    /// The ball out of control for too long, or the boundary crossed without it.
-    BallLost,
     /// The time limit reached undecided.
     Timeout,
     /// The robot left the terrain sideways or backwards.
@@ -51,10 +47,9 @@ pub enum Outcome {
 
 impl Outcome {
     /// All outcomes, in the order reports list them.
-    pub const ALL: [Outcome; 5] = [
+    pub const ALL: [Outcome; 4] = [
         Outcome::Success,
         Outcome::Fall,
-        Outcome::BallLost,
         Outcome::OutOfBounds,
         Outcome::Timeout,
     ];
@@ -64,7 +59,6 @@ impl Outcome {
         match self {
             Outcome::Success => "success",
             Outcome::Fall => "fall",
-            Outcome::BallLost => "ball_lost",
             Outcome::Timeout => "timeout",
             Outcome::OutOfBounds => "out_of_bounds",
         }
@@ -74,10 +68,9 @@ impl Outcome {
 /// Thresholds of the classifier (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Criteria {
-    /// The ball is under control within this planar distance of the base, m.
+    /// A success counts "with the ball" when the ball is within this planar distance of the
+    /// base at the boundary, m.
     pub control_radius_m: f64,
-    /// The ball is lost after this long outside the control radius without interruption, s.
-    pub ball_lost_s: f64,
     /// A base lower than this above the terrain is a fall, m (a Go2 stands near 0.25–0.28 m,
     /// a Go1 near 0.26–0.285 m; a lying robot's base is below 0.12 m).
     pub fall_height_m: f64,
@@ -88,12 +81,11 @@ pub struct Criteria {
 }
 
 impl Criteria {
-    /// The bench's thresholds with a time limit: ball within 1 m, lost after 3 s away, fall
-    /// below 0.15 m or beyond 0.8 rad.
+    /// The bench's thresholds with a time limit: ball within 1 m, fall below 0.15 m or beyond
+    /// 0.8 rad.
     pub fn with_time_limit(time_limit_s: f64) -> Self {
         Self {
             control_radius_m: 1.0,
-            ball_lost_s: 3.0,
             fall_height_m: 0.15,
             tilt_limit_rad: 0.8,
             time_limit_s,
@@ -101,15 +93,18 @@ impl Criteria {
     }
 }
 
-/// Where the terrain ends, in the world frame (the robot walks along +x).
+/// Where the terrain ends, in the world frame.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Geometry {
-    /// The far edge of the terrain: reaching it ends the trial, m.
+    /// The +x edge: reaching it is the boundary, m.
     pub boundary_x_m: f64,
     /// Half-width of the terrain along y, m.
     pub half_width_m: f64,
-    /// The back edge of the start apron, m.
+    /// The −x edge (the tile's, or the back of the course's start apron), m.
     pub back_x_m: f64,
+    /// A single tile, left in any direction: every edge is the boundary. The course is walked
+    /// along +x: its other edges are out of bounds.
+    pub every_edge_is_boundary: bool,
 }
 
 /// One sample of a trial (ground truth from the simulator, plus the supervisor's mode).
@@ -157,13 +152,23 @@ pub struct Verdict {
     pub at: Option<Sample>,
 }
 
+impl Verdict {
+    /// A success with the ball within `control_radius_m` of the base at the boundary (the
+    /// stricter rate reported beside the paper's).
+    pub fn with_ball(&self, control_radius_m: f64) -> bool {
+        self.outcome == Outcome::Success
+            && self
+                .at
+                .is_some_and(|s| s.ball_distance_m() <= control_radius_m)
+    }
+}
+
 /// The classifier's state over a trajectory (see the module docs).
 #[derive(Clone, Debug)]
 pub struct Classifier {
     criteria: Criteria,
     geometry: Geometry,
     running_since_s: Option<f64>,
-    ball_away_since_s: Option<f64>,
     last: Option<Sample>,
     verdict: Option<Verdict>,
 }
@@ -175,7 +180,6 @@ impl Classifier {
             criteria,
             geometry,
             running_since_s: None,
-            ball_away_since_s: None,
             last: None,
             verdict: None,
         }
@@ -227,6 +231,13 @@ impl Classifier {
             return Some((Outcome::Fall, cause, t));
         }
         let [x, y, _] = s.base_position_m;
+        let ball = s.ball_distance_m();
+        if g.every_edge_is_boundary
+            && (x >= g.boundary_x_m || x <= g.back_x_m || y.abs() >= g.half_width_m)
+        {
+            let cause = format!("tile edge reached at ({x:.2}, {y:.2}) m, the ball {ball:.2} m away");
+            return Some((Outcome::Success, cause, t));
+        }
         if y.abs() > g.half_width_m {
             let cause = format!("base at y = {y:.2} m, beyond ±{} m", g.half_width_m);
             return Some((Outcome::OutOfBounds, cause, t));
@@ -238,33 +249,12 @@ impl Classifier {
             );
             return Some((Outcome::OutOfBounds, cause, t));
         }
-        let ball_distance = s.ball_distance_m();
         if x >= g.boundary_x_m {
-            return Some(if ball_distance <= c.control_radius_m {
-                let cause = format!(
-                    "boundary x = {} m reached with the ball {:.2} m away",
-                    g.boundary_x_m, ball_distance
-                );
-                (Outcome::Success, cause, t)
-            } else {
-                let cause = format!(
-                    "boundary x = {} m reached with the ball {:.2} m away, beyond {} m",
-                    g.boundary_x_m, ball_distance, c.control_radius_m
-                );
-                (Outcome::BallLost, cause, t)
-            });
-        }
-        if ball_distance > c.control_radius_m {
-            let away_since = *self.ball_away_since_s.get_or_insert(s.time_s);
-            if s.time_s - away_since >= c.ball_lost_s - TIME_EPSILON_S {
-                let cause = format!(
-                    "ball beyond {} m for {} s (now {:.2} m away)",
-                    c.control_radius_m, c.ball_lost_s, ball_distance
-                );
-                return Some((Outcome::BallLost, cause, t));
-            }
-        } else {
-            self.ball_away_since_s = None;
+            let cause = format!(
+                "boundary x = {} m reached with the ball {ball:.2} m away",
+                g.boundary_x_m
+            );
+            return Some((Outcome::Success, cause, t));
         }
         if t >= c.time_limit_s - TIME_EPSILON_S {
             return Some((
@@ -321,6 +311,15 @@ mod tests {
         boundary_x_m: 10.0,
         half_width_m: 5.0,
         back_x_m: -4.0,
+        every_edge_is_boundary: false,
+    };
+
+    /// A 5 m tile around the start at x = −1 m.
+    const TILE: Geometry = Geometry {
+        boundary_x_m: 1.5,
+        half_width_m: 2.5,
+        back_x_m: -3.5,
+        every_edge_is_boundary: true,
     };
 
     fn criteria() -> Criteria {
@@ -412,35 +411,8 @@ mod tests {
     }
 
     #[test]
-    fn a_ball_left_behind_is_lost_after_the_lost_time() {
-        let mut samples = walk(1.0, 0.4, 22.5);
-        // The ball stops at x = 2 m (sample at t = 5.5 s): the robot passes it, and it is
-        // beyond 1 m once the base is past x = 2.995 m (t = 6.495 s, first sample 6.5 s).
-        for s in &mut samples {
-            if s.ball_position_m[0] > 2.0 {
-                s.ball_position_m[0] = 2.0;
-                s.ball_velocity_m_s = [0.0; 3];
-            }
-        }
-        let v = classify(&samples, criteria(), GEOMETRY);
-        assert_eq!(v.outcome, Outcome::BallLost, "{v:?}");
-        // Away from 6.5 s, lost at 9.5 s: 7 s of Running.
-        assert!((v.time_s - 7.0).abs() < 1e-9, "{}", v.time_s);
-        assert_eq!(v.cause, "ball beyond 1 m for 3 s (now 4.00 m away)");
-    }
-
-    #[test]
-    fn a_ball_briefly_away_is_not_lost_but_crossing_without_it_is() {
-        // Ball 1.5 m ahead for 2.88 s, then back at 0.4 m: never lost for 3 s, success.
-        let mut samples = walk(1.0, 0.4, 22.5);
-        for s in &mut samples[150..295] {
-            s.ball_position_m[0] = s.base_position_m[0] + 1.5;
-        }
-        assert_eq!(
-            classify(&samples, criteria(), GEOMETRY).outcome,
-            Outcome::Success
-        );
-        // Ball 2.5 m ahead from x = 8 m on: the boundary is crossed without it before 3 s.
+    fn the_boundary_without_the_ball_is_a_success_but_not_with_the_ball() {
+        // Ball 2.5 m ahead from x = 8 m on: the paper's success, not the stricter one.
         let mut samples = walk(1.0, 0.4, 22.5);
         for s in &mut samples {
             if s.base_position_m[0] >= 8.0 {
@@ -448,11 +420,34 @@ mod tests {
             }
         }
         let v = classify(&samples, criteria(), GEOMETRY);
-        assert_eq!(v.outcome, Outcome::BallLost);
+        assert_eq!(v.outcome, Outcome::Success);
+        assert!(!v.with_ball(criteria().control_radius_m));
         assert_eq!(
             v.cause,
-            "boundary x = 10 m reached with the ball 2.50 m away, beyond 1 m"
+            "boundary x = 10 m reached with the ball 2.50 m away"
         );
+        let v = classify(&walk(1.0, 0.4, 22.5), criteria(), GEOMETRY);
+        assert!(v.with_ball(criteria().control_radius_m));
+    }
+
+    #[test]
+    fn any_edge_of_a_single_tile_is_the_boundary() {
+        // Forward: x = −1 + (t − 2.5) reaches 1.5 at t = 5 s, 2.5 s of Running.
+        let v = classify(&walk(1.0, 0.4, 22.5), criteria(), TILE);
+        assert_eq!(v.outcome, Outcome::Success, "{v:?}");
+        assert!((v.time_s - 2.5).abs() < 1e-9, "{}", v.time_s);
+        // Backwards, where the course would call it out of bounds.
+        let v = classify(&walk(-1.0, -0.4, 22.5), criteria(), TILE);
+        assert_eq!(v.outcome, Outcome::Success, "{v:?}");
+        assert_eq!(v.cause, "tile edge reached at (-3.50, 0.00) m, the ball 0.40 m away");
+        // Sideways.
+        let mut samples = walk(0.0, 0.4, 22.5);
+        for (k, s) in samples.iter_mut().enumerate().skip(125) {
+            s.base_position_m[1] = -((k - 125) as f64) / 50.0;
+        }
+        let v = classify(&samples, criteria(), TILE);
+        assert_eq!(v.outcome, Outcome::Success);
+        assert!((v.time_s - 2.5).abs() < 1e-9, "{}", v.time_s);
     }
 
     #[test]

@@ -64,11 +64,18 @@ pub fn markdown(results: &EvalResults, files: &FigureFiles) -> String {
         );
     }
     md.push_str("## Protocol and criteria\n\n");
+    let tile = p.terrain_params.tile_size_m;
     let _ = writeln!(
         md,
         "- Each trial runs the daemon's control stack (skills, scheduler, supervisor, PD stage) \
-         in virtual time on the simulated robot, starting at x = {} m facing +x.",
-        p.start_x_m
+         in virtual time on the simulated robot with {}. A single terrain is a {tile} m × \
+         {tile} m tile (legged_gym's pyramids around a {} m platform for the ramps and stairs); \
+         the robot starts at its centre, offset up to ±{} m in x and y, with a uniformly random \
+         yaw. On the course it starts at x = {} m facing +x.",
+        p.actuation.label(),
+        p.terrain_params.platform_m,
+        p.start_offset_max_m,
+        p.course_start_x_m
     );
     let _ = writeln!(
         md,
@@ -76,31 +83,29 @@ pub fn markdown(results: &EvalResults, files: &FigureFiles) -> String {
          (seeded per trial).",
         p.ball_distance_min_m, p.ball_distance_max_m, p.ball_bearing_max_deg
     );
+    let command = match &p.fixed_skill {
+        Some(f) => format!("the fixed skill `{}` with the command {:?}", f.skill, f.command),
+        None => format!(
+            "the user command ({}, {}) m/s",
+            p.user_command[0], p.user_command[1]
+        ),
+    };
     let _ = writeln!(
         md,
-        "- Passive for {} s, stand-up for {} s, then Running with the user command ({}, {}) m/s \
-         held; at most {} s of Running per {} m tile.",
-        p.passive_s,
-        p.stand_up_s,
-        p.user_command[0],
-        p.user_command[1],
-        p.time_limit_per_tile_s,
-        p.terrain_params.tile_size_m
+        "- Passive for {} s, stand-up for {} s, then Running with {command} held; at most {} s \
+         of Running per tile.",
+        p.passive_s, p.stand_up_s, p.time_limit_per_tile_s,
     );
     let _ = writeln!(
         md,
         "- Judged on ground truth every {} s, in this order: **fall** (supervisor in Damping, \
-         |roll| or |pitch| beyond {} rad, or the base below {} m above the terrain); **out of \
-         bounds** (the base leaves the terrain sideways or behind the start apron); \
-         **success** when the base reaches the terrain's far edge with the ball within {} m \
-         (planar) of it, **ball lost** when it reaches the edge without; **ball lost** when the \
-         ball stays beyond {} m for {} s in a row; **timeout** at the time limit.",
-        p.sample_period_s,
-        c.tilt_limit_rad,
-        c.fall_height_m,
-        c.control_radius_m,
-        c.control_radius_m,
-        c.ball_lost_s
+         |roll| or |pitch| beyond {} rad, or the base below {} m above the terrain); \
+         **success** (the paper's definition) when the base reaches the tile's boundary in any \
+         direction (on the course: its far edge) without a fall; **out of bounds** (the course \
+         only: the base leaves it sideways or behind the start apron); **timeout** at the time \
+         limit. The stricter rate beside it counts the successes with the ball within {} m \
+         (planar) of the base at the boundary.",
+        p.sample_period_s, c.tilt_limit_rad, c.fall_height_m, c.control_radius_m,
     );
     let _ = writeln!(
         md,
@@ -126,6 +131,15 @@ pub fn markdown(results: &EvalResults, files: &FigureFiles) -> String {
     for t in &results.terrains {
         let _ = write!(md, " {}–{} |", t.ci95_low_pct, t.ci95_high_pct);
     }
+    md.push_str("\n| with the ball within 1 m % |");
+    for t in &results.terrains {
+        let _ = write!(md, " {} |", t.success_with_ball_pct);
+    }
+    md.push_str("\n| paper: DribbleBot % |");
+    for t in &results.terrains {
+        let paper = t.paper_dribblebot_pct.map_or("—".to_string(), |p| p.to_string());
+        let _ = write!(md, " {paper} |");
+    }
     md.push_str("\n| trials |");
     for t in &results.terrains {
         let _ = write!(md, " {} |", t.trials);
@@ -136,11 +150,13 @@ pub fn markdown(results: &EvalResults, files: &FigureFiles) -> String {
     for o in Outcome::ALL {
         let _ = write!(md, " {} |", o.name());
     }
-    md.push_str(" mean time s | mean distance m |\n|---|---|---|");
+    md.push_str(
+        " mean time s | mean progress m | success speed m/s | ball heading drift deg |\n|---|---|---|",
+    );
     for _ in Outcome::ALL {
         md.push_str("---|");
     }
-    md.push_str("---|---|\n");
+    md.push_str("---|---|---|---|\n");
     for t in &results.terrains {
         let _ = write!(
             md,
@@ -150,7 +166,14 @@ pub fn markdown(results: &EvalResults, files: &FigureFiles) -> String {
         for o in Outcome::ALL {
             let _ = write!(md, " {} |", t.outcomes.get(o));
         }
-        let _ = writeln!(md, " {} | {} |", t.mean_time_s, t.mean_distance_m);
+        let drift = t
+            .mean_ball_heading_drift_deg
+            .map_or("—".to_string(), |d| d.to_string());
+        let _ = writeln!(
+            md,
+            " {} | {} | {} | {drift} |",
+            t.mean_time_s, t.mean_progress_m, t.mean_success_speed_m_s
+        );
     }
     md.push('\n');
 
@@ -184,7 +207,7 @@ pub fn markdown(results: &EvalResults, files: &FigureFiles) -> String {
     md.push_str("## Along the course\n\n");
     match (&results.course, &files.course) {
         (Some(course), Some(figure)) => {
-            let reached = course.points.last().map_or(p.start_x_m, |q| q.x_m);
+            let reached = course.points.last().map_or(p.course_start_x_m, |q| q.x_m);
             let _ = writeln!(
                 md,
                 "Course trial {} (seed {}): {} — {}. Active skill, ball speed and ball heading \
