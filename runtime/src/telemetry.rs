@@ -2,14 +2,14 @@
 //! instead of blocking, a writer thread producing a versioned binary log, a reader, and a
 //! byte-level comparison for determinism tests (DESIGN.md §10).
 //!
-//! # File layout (version 3, all integers and floats little-endian)
+//! # File layout (version 4, all integers and floats little-endian)
 //!
 //! Header, [`HEADER_SIZE`] = 32 bytes:
 //!
 //! | offset | type    | field                                   |
 //! |-------:|---------|-----------------------------------------|
 //! | 0      | [u8; 8] | magic `DRBLTEL\0`                       |
-//! | 8      | u32     | format version (3)                      |
+//! | 8      | u32     | format version (4)                      |
 //! | 12     | u32     | record size in bytes ([`RECORD_SIZE`])  |
 //! | 16     | u32     | observation summary length (16)         |
 //! | 20     | u32     | run description length `n`, bytes       |
@@ -18,16 +18,19 @@
 //! Then the run description: `n` bytes of UTF-8 (the daemon writes its configuration as JSON,
 //! which `dribble-rt replay` re-runs), at most [`MAX_DESCRIPTION_LEN`].
 //!
-//! Then records of [`RECORD_SIZE`] = 1174 bytes each, fields in the order of [`FIELDS`] (name,
+//! Then records of [`RECORD_SIZE`] = 1206 bytes each, fields in the order of [`FIELDS`] (name,
 //! offset, element size, element count); `foot_contact` is a bitmask FR=1, FL=2, RR=4, RL=8,
-//! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it. After the
-//! timing come what the runtime believed (the ball estimate it fed the skills, the high-level
-//! command) and, in the simulator, the ground truth beside it (base pose and velocity, ball
-//! position and velocity; `truth.flags` bit 0 set when the backend knows the truth, bit 1 when
-//! the scene has a ball), so a bench can score the estimates from the log alone.
+//! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it. The
+//! `link.*` counters (version 3) are the backend's datagram counters since start, 0 for
+//! backends without a network link. After them (version 4) come what the runtime believed (the
+//! ball estimate it fed the skills, the high-level command) and, in the simulator, the ground
+//! truth beside it (base pose and velocity, ball position and velocity; `truth.flags` bit 0 set
+//! when the backend knows the truth, bit 1 when the scene has a ball), so a bench can score the
+//! estimates from the log alone.
 
-use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
+use crate::control::LinkCounts;
 use dribble_skills::COMMAND_DIMS;
+use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
 use std::fmt;
 use std::io::{self, Write};
 use std::path::Path;
@@ -37,7 +40,7 @@ use std::thread::JoinHandle;
 /// Floats of the observation kept per record (the first ones of the active skill's input).
 pub const OBSERVATION_SUMMARY_LEN: usize = 16;
 /// The log format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 /// Longest run description a reader accepts, bytes.
 pub const MAX_DESCRIPTION_LEN: usize = 1 << 20;
 /// File magic.
@@ -45,7 +48,7 @@ pub const MAGIC: [u8; 8] = *b"DRBLTEL\0";
 /// Header size, bytes.
 pub const HEADER_SIZE: usize = 32;
 /// Record size, bytes.
-pub const RECORD_SIZE: usize = 1174;
+pub const RECORD_SIZE: usize = 1206;
 /// `swap_slot` before any swap was activated.
 pub const NO_SWAP: u8 = 255;
 /// `foot_contact` byte when the robot does not report contacts.
@@ -128,6 +131,8 @@ pub struct TelemetryRecord {
     pub command: LowCommand,
     /// Timing.
     pub timing: RecordTiming,
+    /// The backend's datagram counters (all 0 without a network link).
+    pub link: LinkCounts,
     /// What the runtime believed.
     pub estimate: EstimateRecord,
     /// The simulator's ground truth (all zero, `known` false, elsewhere).
@@ -155,6 +160,12 @@ impl TelemetryRecord {
                 io_execution_ns: 0,
                 deadline_misses: 0,
                 skipped_ticks: 0,
+            },
+            link: LinkCounts {
+                received: 0,
+                dropped: 0,
+                malformed: 0,
+                foreign: 0,
             },
             estimate: EstimateRecord {
                 ball_seen: false,
@@ -200,7 +211,7 @@ const fn field(name: &'static str, offset: usize, element_size: usize, count: us
 
 /// The record layout, in file order; a test checks it tiles [`RECORD_SIZE`] exactly and that
 /// the encoder writes each field where this table says.
-pub const FIELDS: [Field; 39] = [
+pub const FIELDS: [Field; 43] = [
     field("tick", 0, 8, 1),
     field("stamp_ns", 8, 8, 1),
     field("mode", 16, 1, 1),
@@ -228,17 +239,21 @@ pub const FIELDS: [Field; 39] = [
     field("timing.io_execution_ns", 960, 8, 1),
     field("timing.deadline_misses", 968, 4, 1),
     field("timing.skipped_ticks", 972, 4, 1),
-    field("truth.flags", 976, 1, 1),
-    field("estimate.ball_seen", 977, 1, 1),
-    field("estimate.ball_position_base_m", 978, 4, 3),
-    field("estimate.ball_velocity_base_m_s", 990, 4, 3),
-    field("estimate.high_level_command", 1002, 4, COMMAND_DIMS),
-    field("truth.base_position_m", 1022, 8, 3),
-    field("truth.base_quaternion_wxyz", 1046, 8, 4),
-    field("truth.base_linear_velocity_m_s", 1078, 8, 3),
-    field("truth.base_angular_velocity_rad_s", 1102, 8, 3),
-    field("truth.ball_position_m", 1126, 8, 3),
-    field("truth.ball_velocity_m_s", 1150, 8, 3),
+    field("link.received", 976, 8, 1),
+    field("link.dropped", 984, 8, 1),
+    field("link.malformed", 992, 8, 1),
+    field("link.foreign", 1000, 8, 1),
+    field("truth.flags", 1008, 1, 1),
+    field("estimate.ball_seen", 1009, 1, 1),
+    field("estimate.ball_position_base_m", 1010, 4, 3),
+    field("estimate.ball_velocity_base_m_s", 1022, 4, 3),
+    field("estimate.high_level_command", 1034, 4, COMMAND_DIMS),
+    field("truth.base_position_m", 1054, 8, 3),
+    field("truth.base_quaternion_wxyz", 1078, 8, 4),
+    field("truth.base_linear_velocity_m_s", 1110, 8, 3),
+    field("truth.base_angular_velocity_rad_s", 1134, 8, 3),
+    field("truth.ball_position_m", 1158, 8, 3),
+    field("truth.ball_velocity_m_s", 1182, 8, 3),
     field("end", RECORD_SIZE, 0, 0),
 ];
 
@@ -336,6 +351,10 @@ pub fn encode_record(record: &TelemetryRecord, buf: &mut [u8; RECORD_SIZE]) {
     e.bytes(&t.io_execution_ns.to_le_bytes());
     e.bytes(&t.deadline_misses.to_le_bytes());
     e.bytes(&t.skipped_ticks.to_le_bytes());
+    let l = &record.link;
+    for v in [l.received, l.dropped, l.malformed, l.foreign] {
+        e.bytes(&v.to_le_bytes());
+    }
     let (est, truth) = (&record.estimate, &record.truth);
     e.bytes(&[
         u8::from(truth.known) | u8::from(truth.has_ball) << 1,
@@ -389,6 +408,12 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         deadline_misses: d.u32(),
         skipped_ticks: d.u32(),
     };
+    let link = LinkCounts {
+        received: d.u64(),
+        dropped: d.u64(),
+        malformed: d.u64(),
+        foreign: d.u64(),
+    };
     let [flags, seen] = d.take::<2>();
     let estimate = EstimateRecord {
         ball_seen: seen != 0,
@@ -420,6 +445,7 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         observation,
         command,
         timing,
+        link,
         estimate,
         truth,
     }
@@ -1009,6 +1035,26 @@ mod tests {
             .unwrap()
             .offset;
         assert_eq!(buf[at], NO_CONTACT_INFO);
+        // The link counters (version 3) at the end, and back.
+        r.link.foreign = 7;
+        r.link.received = u64::MAX;
+        encode_record(&r, &mut buf);
+        assert_eq!(&buf[1000..1008], &7u64.to_le_bytes());
+        assert_eq!(&buf[976..984], &u64::MAX.to_le_bytes());
+        assert_eq!(decode_record(&buf), r);
+        // The estimate and the ground truth (version 4) where the table says, and back.
+        r.truth.known = true;
+        r.truth.ball_velocity_m_s = [0.0, 0.0, -2.5];
+        r.estimate.ball_seen = true;
+        r.estimate.high_level_command[4] = 0.75;
+        encode_record(&r, &mut buf);
+        let at = |name: &str| FIELDS.iter().find(|f| f.name == name).unwrap().offset;
+        assert_eq!(buf[at("truth.flags")], 1);
+        assert_eq!(buf[at("estimate.ball_seen")], 1);
+        let command = at("estimate.high_level_command") + 4 * 4;
+        assert_eq!(&buf[command..command + 4], &0.75f32.to_le_bytes());
+        assert_eq!(&buf[RECORD_SIZE - 8..], &(-2.5f64).to_le_bytes());
+        assert_eq!(decode_record(&buf), r);
     }
 
     /// A toy plant: each joint accelerates with the commanded torque (unit inertia, no

@@ -89,14 +89,15 @@ fn check_let_offset(name: &str, trained_delay_s: Option<f64>, offset_ns: u64) ->
     }
     let log_path = dir.join("let.tlm");
     let summary = run_sim(fixtures::config(packages, 11, 3.5, log_path.clone())).unwrap();
-    assert_eq!(summary.final_mode, "Running", "{summary:#?}");
+    assert_eq!(summary.mode_at_stop, "Running", "{summary:#?}");
     assert_eq!(summary.step_errors, 0);
     let chosen = summary.skill_usage[0].output_offset_ns;
     assert_eq!(chosen, offset_ns, "the daemon's output offset");
     let bytes = std::fs::read(&log_path).unwrap();
     let log = read_log_file(&log_path).unwrap();
-    let records: &[TelemetryRecord] = &log.records;
-    assert_eq!(records.len(), 1750);
+    assert_eq!(log.records.len(), 1750 + fixtures::STOP_RECORDS);
+    // The 3.5 s of the duration (the stop sequence runs no skill).
+    let records: &[TelemetryRecord] = &log.records[..1750];
     for (k, r) in records.iter().enumerate() {
         assert_eq!(r.stamp_ns, k as u64 * IO_NS);
     }

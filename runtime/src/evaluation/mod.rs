@@ -52,6 +52,7 @@ pub mod outcome;
 pub mod report;
 pub mod shard;
 
+use crate::config::RunLength;
 use crate::daemon::{DaemonConfig, DaemonError, PeriodView, run_sim_observed};
 use crate::fixed_skill::FixedSkill;
 use dribble_hal::sim::terrain::{Terrain, TerrainKind, TerrainParams};
@@ -246,7 +247,7 @@ pub struct TrialRecord {
     pub ball_heading_drift_deg: Option<f64>,
     /// Skill steps per low-level skill (the `skills` order).
     pub skill_steps: Vec<u64>,
-    /// Supervisor mode at the end.
+    /// Supervisor mode when the trial ended (before the stop sequence).
     pub final_mode: String,
 }
 
@@ -575,12 +576,15 @@ impl EvalConfig {
         // Up to and including the sample at which the time limit expires.
         // Trials never touch the skills directory: no watcher thread per trial.
         daemon.watch_skills = false;
-        daemon.duration_s = Some(
-            daemon.passive_s.unwrap_or(0.0)
+        // A trial ends when its time is up: the stop sequence's damping would only add
+        // periods after the verdict.
+        daemon.stop_damping_s = 0.0;
+        daemon.duration_s = Some(RunLength::Seconds(
+            daemon.stand_up().after_s().unwrap_or(0.0)
                 + daemon.supervisor.stand_up_duration_ns as f64 / 1e9
                 + self.time_limit_s(terrain)
                 + SAMPLE_PERIOD_NS as f64 / 1e9,
-        );
+        ));
         daemon
     }
 
@@ -603,7 +607,7 @@ impl EvalConfig {
             ball_bearing_max_deg: BALL_PLACEMENT_BEARING_RAD.to_degrees(),
             start_offset_max_m: START_OFFSET_M,
             course_start_x_m: dribble_hal::sim::terrain::COURSE_START_X_M,
-            passive_s: daemon.passive_s.unwrap_or(0.0),
+            passive_s: daemon.stand_up().after_s().unwrap_or(0.0),
             stand_up_s: daemon.supervisor.stand_up_duration_ns as f64 / 1e9,
             time_limit_per_tile_s: self.time_limit_per_tile_s,
             criteria: Criteria::with_time_limit(self.time_limit_per_tile_s),
@@ -768,7 +772,7 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         with_ball: verdict.with_ball(criteria.control_radius_m),
         ball_heading_drift_deg: drift,
         skill_steps: summary.skill_usage.iter().map(|u| u.invocations).collect(),
-        final_mode: summary.final_mode,
+        final_mode: summary.mode_at_stop,
     };
     Ok(TrialRun {
         record,
