@@ -2,14 +2,14 @@
 //! instead of blocking, a writer thread producing a versioned binary log, a reader, and a
 //! byte-level comparison for determinism tests (DESIGN.md §10).
 //!
-//! # File layout (version 3, all integers and floats little-endian)
+//! # File layout (version 4, all integers and floats little-endian)
 //!
 //! Header, [`HEADER_SIZE`] = 32 bytes:
 //!
 //! | offset | type    | field                                   |
 //! |-------:|---------|-----------------------------------------|
 //! | 0      | [u8; 8] | magic `DRBLTEL\0`                       |
-//! | 8      | u32     | format version (3)                      |
+//! | 8      | u32     | format version (4)                      |
 //! | 12     | u32     | record size in bytes ([`RECORD_SIZE`])  |
 //! | 16     | u32     | observation summary length (16)         |
 //! | 20     | u32     | run description length `n`, bytes       |
@@ -18,13 +18,18 @@
 //! Then the run description: `n` bytes of UTF-8 (the daemon writes its configuration as JSON,
 //! which `dribble-rt replay` re-runs), at most [`MAX_DESCRIPTION_LEN`].
 //!
-//! Then records of [`RECORD_SIZE`] = 1008 bytes each, fields in the order of [`FIELDS`] (name,
+//! Then records of [`RECORD_SIZE`] = 1206 bytes each, fields in the order of [`FIELDS`] (name,
 //! offset, element size, element count); `foot_contact` is a bitmask FR=1, FL=2, RR=4, RL=8,
 //! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it. The
 //! `link.*` counters (version 3) are the backend's datagram counters since start, 0 for
-//! backends without a network link.
+//! backends without a network link. After them (version 4) come what the runtime believed (the
+//! ball estimate it fed the skills, the high-level command) and, in the simulator, the ground
+//! truth beside it (base pose and velocity, ball position and velocity; `truth.flags` bit 0 set
+//! when the backend knows the truth, bit 1 when the scene has a ball), so a bench can score the
+//! estimates from the log alone.
 
 use crate::control::LinkCounts;
+use dribble_skills::COMMAND_DIMS;
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
 use std::fmt;
 use std::io::{self, Write};
@@ -35,7 +40,7 @@ use std::thread::JoinHandle;
 /// Floats of the observation kept per record (the first ones of the active skill's input).
 pub const OBSERVATION_SUMMARY_LEN: usize = 16;
 /// The log format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 /// Longest run description a reader accepts, bytes.
 pub const MAX_DESCRIPTION_LEN: usize = 1 << 20;
 /// File magic.
@@ -43,7 +48,7 @@ pub const MAGIC: [u8; 8] = *b"DRBLTEL\0";
 /// Header size, bytes.
 pub const HEADER_SIZE: usize = 32;
 /// Record size, bytes.
-pub const RECORD_SIZE: usize = 1008;
+pub const RECORD_SIZE: usize = 1206;
 /// `swap_slot` before any swap was activated.
 pub const NO_SWAP: u8 = 255;
 /// `foot_contact` byte when the robot does not report contacts.
@@ -60,6 +65,40 @@ pub struct RecordTiming {
     pub deadline_misses: u32,
     /// Ticks skipped on overrun so far.
     pub skipped_ticks: u32,
+}
+
+/// What the runtime believed in one period: the inputs of its skills beside the truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EstimateRecord {
+    /// The ball estimate had seen the ball.
+    pub ball_seen: bool,
+    /// Estimated ball position, robot frame, m.
+    pub ball_position_base_m: [f32; 3],
+    /// Estimated ball velocity, robot frame, m/s.
+    pub ball_velocity_base_m_s: [f32; 3],
+    /// The high-level command visible in this period (physical units).
+    pub high_level_command: [f32; COMMAND_DIMS],
+}
+
+/// Simulator ground truth of one period (world frame; angular velocity in the body frame).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TruthRecord {
+    /// The backend knows the truth (the simulator).
+    pub known: bool,
+    /// The scene has a ball.
+    pub has_ball: bool,
+    /// Base position, m.
+    pub base_position_m: [f64; 3],
+    /// Base orientation (w, x, y, z).
+    pub base_quaternion_wxyz: [f64; 4],
+    /// Base linear velocity, m/s.
+    pub base_linear_velocity_m_s: [f64; 3],
+    /// Base angular velocity (body frame), rad/s.
+    pub base_angular_velocity_rad_s: [f64; 3],
+    /// Ball position, m.
+    pub ball_position_m: [f64; 3],
+    /// Ball linear velocity, m/s.
+    pub ball_velocity_m_s: [f64; 3],
 }
 
 /// One IO period, fixed-size and `Copy` so it crosses to the writer without allocation.
@@ -94,6 +133,10 @@ pub struct TelemetryRecord {
     pub timing: RecordTiming,
     /// The backend's datagram counters (all 0 without a network link).
     pub link: LinkCounts,
+    /// What the runtime believed.
+    pub estimate: EstimateRecord,
+    /// The simulator's ground truth (all zero, `known` false, elsewhere).
+    pub truth: TruthRecord,
 }
 
 impl TelemetryRecord {
@@ -124,6 +167,22 @@ impl TelemetryRecord {
                 malformed: 0,
                 foreign: 0,
             },
+            estimate: EstimateRecord {
+                ball_seen: false,
+                ball_position_base_m: [0.0; 3],
+                ball_velocity_base_m_s: [0.0; 3],
+                high_level_command: [0.0; COMMAND_DIMS],
+            },
+            truth: TruthRecord {
+                known: false,
+                has_ball: false,
+                base_position_m: [0.0; 3],
+                base_quaternion_wxyz: [0.0; 4],
+                base_linear_velocity_m_s: [0.0; 3],
+                base_angular_velocity_rad_s: [0.0; 3],
+                ball_position_m: [0.0; 3],
+                ball_velocity_m_s: [0.0; 3],
+            },
         }
     }
 }
@@ -152,7 +211,7 @@ const fn field(name: &'static str, offset: usize, element_size: usize, count: us
 
 /// The record layout, in file order; a test checks it tiles [`RECORD_SIZE`] exactly and that
 /// the encoder writes each field where this table says.
-pub const FIELDS: [Field; 32] = [
+pub const FIELDS: [Field; 43] = [
     field("tick", 0, 8, 1),
     field("stamp_ns", 8, 8, 1),
     field("mode", 16, 1, 1),
@@ -184,6 +243,17 @@ pub const FIELDS: [Field; 32] = [
     field("link.dropped", 984, 8, 1),
     field("link.malformed", 992, 8, 1),
     field("link.foreign", 1000, 8, 1),
+    field("truth.flags", 1008, 1, 1),
+    field("estimate.ball_seen", 1009, 1, 1),
+    field("estimate.ball_position_base_m", 1010, 4, 3),
+    field("estimate.ball_velocity_base_m_s", 1022, 4, 3),
+    field("estimate.high_level_command", 1034, 4, COMMAND_DIMS),
+    field("truth.base_position_m", 1054, 8, 3),
+    field("truth.base_quaternion_wxyz", 1078, 8, 4),
+    field("truth.base_linear_velocity_m_s", 1110, 8, 3),
+    field("truth.base_angular_velocity_rad_s", 1134, 8, 3),
+    field("truth.ball_position_m", 1158, 8, 3),
+    field("truth.ball_velocity_m_s", 1182, 8, 3),
     field("end", RECORD_SIZE, 0, 0),
 ];
 
@@ -197,6 +267,11 @@ impl Encoder<'_> {
     fn bytes(&mut self, b: &[u8]) {
         self.buf[self.pos..self.pos + b.len()].copy_from_slice(b);
         self.pos += b.len();
+    }
+    fn f32s(&mut self, values: &[f32]) {
+        for v in values {
+            self.bytes(&v.to_le_bytes());
+        }
     }
     fn f64s(&mut self, values: &[f64]) {
         for v in values {
@@ -226,6 +301,9 @@ impl Decoder<'_> {
     }
     fn f64s<const N: usize>(&mut self) -> [f64; N] {
         core::array::from_fn(|_| f64::from_le_bytes(self.take()))
+    }
+    fn f32s<const N: usize>(&mut self) -> [f32; N] {
+        core::array::from_fn(|_| f32::from_le_bytes(self.take()))
     }
 }
 
@@ -277,6 +355,20 @@ pub fn encode_record(record: &TelemetryRecord, buf: &mut [u8; RECORD_SIZE]) {
     for v in [l.received, l.dropped, l.malformed, l.foreign] {
         e.bytes(&v.to_le_bytes());
     }
+    let (est, truth) = (&record.estimate, &record.truth);
+    e.bytes(&[
+        u8::from(truth.known) | u8::from(truth.has_ball) << 1,
+        u8::from(est.ball_seen),
+    ]);
+    e.f32s(&est.ball_position_base_m);
+    e.f32s(&est.ball_velocity_base_m_s);
+    e.f32s(&est.high_level_command);
+    e.f64s(&truth.base_position_m);
+    e.f64s(&truth.base_quaternion_wxyz);
+    e.f64s(&truth.base_linear_velocity_m_s);
+    e.f64s(&truth.base_angular_velocity_rad_s);
+    e.f64s(&truth.ball_position_m);
+    e.f64s(&truth.ball_velocity_m_s);
     debug_assert_eq!(e.pos, RECORD_SIZE);
 }
 
@@ -322,6 +414,23 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         malformed: d.u64(),
         foreign: d.u64(),
     };
+    let [flags, seen] = d.take::<2>();
+    let estimate = EstimateRecord {
+        ball_seen: seen != 0,
+        ball_position_base_m: d.f32s(),
+        ball_velocity_base_m_s: d.f32s(),
+        high_level_command: d.f32s(),
+    };
+    let truth = TruthRecord {
+        known: flags & 1 != 0,
+        has_ball: flags & 2 != 0,
+        base_position_m: d.f64s(),
+        base_quaternion_wxyz: d.f64s(),
+        base_linear_velocity_m_s: d.f64s(),
+        base_angular_velocity_rad_s: d.f64s(),
+        ball_position_m: d.f64s(),
+        ball_velocity_m_s: d.f64s(),
+    };
     TelemetryRecord {
         tick,
         stamp_ns,
@@ -337,6 +446,8 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         command,
         timing,
         link,
+        estimate,
+        truth,
     }
 }
 
@@ -931,6 +1042,19 @@ mod tests {
         assert_eq!(&buf[1000..1008], &7u64.to_le_bytes());
         assert_eq!(&buf[976..984], &u64::MAX.to_le_bytes());
         assert_eq!(decode_record(&buf), r);
+        // The estimate and the ground truth (version 4) where the table says, and back.
+        r.truth.known = true;
+        r.truth.ball_velocity_m_s = [0.0, 0.0, -2.5];
+        r.estimate.ball_seen = true;
+        r.estimate.high_level_command[4] = 0.75;
+        encode_record(&r, &mut buf);
+        let at = |name: &str| FIELDS.iter().find(|f| f.name == name).unwrap().offset;
+        assert_eq!(buf[at("truth.flags")], 1);
+        assert_eq!(buf[at("estimate.ball_seen")], 1);
+        let command = at("estimate.high_level_command") + 4 * 4;
+        assert_eq!(&buf[command..command + 4], &0.75f32.to_le_bytes());
+        assert_eq!(&buf[RECORD_SIZE - 8..], &(-2.5f64).to_le_bytes());
+        assert_eq!(decode_record(&buf), r);
     }
 
     /// A toy plant: each joint accelerates with the commanded torque (unit inertia, no
@@ -1020,7 +1144,10 @@ mod tests {
                         now_ns: r.release_ns,
                         state: Some(&state),
                         skill: &target,
-                        consecutive_misses: sched.stats(skill).consecutive_misses,
+                        misses: crate::supervisor::MissStreak::of(
+                            "skill",
+                            sched.stats(skill).consecutive_misses,
+                        ),
                     });
                     plant.borrow_mut().command = command;
                     if sched.complete(r, started, clock.now_ns()) == JobOutcome::Published {
