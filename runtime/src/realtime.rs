@@ -47,10 +47,6 @@ impl fmt::Display for Hygiene {
 /// define it for glibc targets).
 const MCL_ONFAULT: libc::c_int = 4;
 
-/// glibc malloc arenas the process may create (one per thread by default, each reserving
-/// 64 MiB of address space and keeping its own free lists): two keep the heap compact.
-const MALLOC_ARENAS: libc::c_int = 2;
-
 /// Stack of the calling (real-time loop) thread faulted in by [`lock_memory`] (256 KiB: the
 /// loop's deepest call chain, inference included, uses far less).
 pub const PREFAULT_STACK_BYTES: usize = 256 * 1024;
@@ -61,12 +57,10 @@ pub const PREFAULT_STACK_BYTES: usize = 256 * 1024;
 /// parts of shared libraries) stays out of RAM; plain `MCL_CURRENT | MCL_FUTURE` would fault all
 /// of it in. The real-time path allocates nothing after start-up and its warm-up touches what
 /// it uses, so its pages are resident and locked before the loop starts; the calling thread's
-/// stack is faulted in here ([`PREFAULT_STACK_BYTES`]). malloc is limited to
-/// [`MALLOC_ARENAS`] arenas first. Falls back to `MCL_CURRENT | MCL_FUTURE` on kernels without
-/// `MCL_ONFAULT`.
+/// stack is faulted in here ([`PREFAULT_STACK_BYTES`]). (Limiting glibc to two malloc arenas
+/// was tried and dropped: wall-clock swaps took about twice as long to stage.) Falls back
+/// to `MCL_CURRENT | MCL_FUTURE` on kernels without `MCL_ONFAULT`.
 pub fn lock_memory() -> Hygiene {
-    // SAFETY: mallopt only changes glibc's allocation policy.
-    unsafe { libc::mallopt(libc::M_ARENA_MAX, MALLOC_ARENAS) };
     // SAFETY: mlockall has no memory-safety preconditions.
     let mut rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE | MCL_ONFAULT) };
     if rc != 0 && std::io::Error::last_os_error().raw_os_error() == Some(libc::EINVAL) {
