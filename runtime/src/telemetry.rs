@@ -29,8 +29,8 @@
 //! estimates from the log alone.
 
 use crate::control::LinkCounts;
-use dribble_skills::COMMAND_DIMS;
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
+use dribble_skills::COMMAND_DIMS;
 use std::fmt;
 use std::io::{self, Write};
 use std::path::Path;
