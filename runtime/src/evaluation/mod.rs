@@ -760,6 +760,7 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         }
         (_, at) => (0.0, at.map_or(0.0, |s| s.ball_distance_m()), None),
     };
+    let with_ball = verdict.with_ball(criteria.control_radius_m);
     let record = TrialRecord {
         terrain: spec.terrain.name().to_string(),
         trial: spec.trial,
@@ -769,7 +770,7 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         time_s: round_to(verdict.time_s, 3),
         progress_m: round_to(progress_m, 3),
         ball_distance_m: round_to(ball_distance_m, 3),
-        with_ball: verdict.with_ball(criteria.control_radius_m),
+        with_ball,
         ball_heading_drift_deg: drift,
         skill_steps: summary.skill_usage.iter().map(|u| u.invocations).collect(),
         final_mode: summary.mode_at_stop,
