@@ -413,6 +413,9 @@ pub struct DaemonConfig {
     pub cpu: Option<usize>,
     /// The control socket's path (`None`: no socket).
     pub control_socket: Option<PathBuf>,
+    /// A group (name or gid) whose members may use the control socket besides the daemon's own
+    /// uid (`None`: the daemon's uid only). The socket is then created `0660` in that group.
+    pub control_group: Option<String>,
     /// Start even when the response-time analysis says a deadline can be missed.
     pub force: bool,
     /// Timed calls per task when measuring execution times at start-up.
@@ -445,6 +448,9 @@ pub struct DaemonConfig {
     pub watch_skills: bool,
     /// Swaps requested at set times (virtual time only).
     pub swaps: Vec<ScheduledSwap>,
+    /// Run this one low-level skill with a fixed command instead of the high-level actor (the
+    /// directory then needs no high level).
+    pub fixed_skill: Option<crate::fixed_skill::FixedSkill>,
 }
 
 impl Default for DaemonConfig {
@@ -459,6 +465,7 @@ impl Default for DaemonConfig {
             realtime: false,
             cpu: None,
             control_socket: None,
+            control_group: None,
             force: false,
             measure_calls: 300,
             wcet_margin: 1.0,
@@ -473,6 +480,7 @@ impl Default for DaemonConfig {
             stall: None,
             watch_skills: true,
             swaps: Vec::new(),
+            fixed_skill: None,
         }
     }
 }
@@ -566,7 +574,7 @@ impl DaemonConfig {
                 path: path.to_path_buf(),
                 line,
                 column,
-                message,
+                message: dribble_skills::manifest::escape_control(&message),
             }
         };
         let config: Self = toml::from_str(text).map_err(|e| {
