@@ -1,16 +1,17 @@
 # dribble-rt — the two commands that work on a fresh machine are `make demo` and `make test`.
 # Everything they need is installed here: a Python virtualenv in .venv holding the MuJoCo wheel
-# (its libmujoco is what the simulator links against) and the reference LCM implementation used
-# by the interop tests. `.cargo/config.toml` is generated so plain `cargo` commands work too.
+# (its libmujoco is what the simulator links against), the reference LCM implementation used
+# by the interop tests and the MCAP reader the export tests read back with. `.cargo/config.toml` is generated so plain `cargo` commands work too.
 
 SHELL        := /bin/bash
 PYTHON       ?= python3
 VENV         := .venv
 MUJOCO_VER   := 3.17.0
 LCM_VER      := 1.5.3
+MCAP_VER     := 1.6.0
 ORT_VER      := 1.23.2
 MUJOCO_LIB   := $(CURDIR)/$(VENV)/mujoco-lib
-STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)
+STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)-$(MCAP_VER)
 CARGO_CONFIG := .cargo/config.toml
 CARGO        ?= cargo
 
@@ -18,19 +19,29 @@ CARGO        ?= cargo
 
 all: build
 
-# The evaluation bench's figures draw text with this font (read at run time, no fontconfig).
+# The evaluation bench's figures and `dribble-rt plot` draw text with this font (read at run
+# time, no fontconfig): Debian's fonts-dejavu-core, installed with apt-get.
 FONT         := /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf
 
-setup: $(STAMP) $(CARGO_CONFIG) $(FONT)
+# `run --record` renders offscreen through EGL on Mesa (software rendering without a GPU):
+# Debian's libegl1 and libgl1-mesa-dri, loaded at run time.
+GL_STAMP     := $(VENV)/.stamp-gl
+
+setup: $(STAMP) $(CARGO_CONFIG) $(FONT) $(GL_STAMP)
 
 $(FONT):
 	apt-get update -qq && apt-get install -y -qq fonts-dejavu-core
+
+$(GL_STAMP): $(STAMP)
+	dpkg -s libegl1 libgl1-mesa-dri >/dev/null 2>&1 || \
+	    { apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri; }
+	touch $@
 
 # The wheel's library is libmujoco.so.$(MUJOCO_VER); the linker wants libmujoco.so beside it.
 $(STAMP):
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check \
-	    "mujoco==$(MUJOCO_VER)" "lcm==$(LCM_VER)"
+	    "mujoco==$(MUJOCO_VER)" "lcm==$(LCM_VER)" "mcap==$(MCAP_VER)"
 	mkdir -p $(MUJOCO_LIB)
 	lib=$$(ls $(VENV)/lib/python3*/site-packages/mujoco/libmujoco.so.$(MUJOCO_VER)) && \
 	    ln -sf "$(CURDIR)/$$lib" $(MUJOCO_LIB)/libmujoco.so.$(MUJOCO_VER) && \
@@ -60,11 +71,15 @@ test: setup
 	$(CARGO) test --workspace --no-fail-fast
 
 # The daemon on the simulated Go2 (runtime/config/demo.toml): check the packages, write a
-# second version of the active skill, then 30 s on the course with a live swap at 15 s.
+# second version of the active skill, then 30 s on the course with a live swap at 15 s; then a
+# 6 s clip of the course (out/course.gif) and the plot of that run (out/course.png).
 demo: build
 	./target/release/dribble-rt check skills/packages
 	./target/release/dribble-rt placeholders out/swap --version 1 --only loco_rough
 	./target/release/dribble-rt run --config runtime/config/demo.toml
+	./target/release/dribble-rt run --terrain course --duration 6 --seed 1 \
+	    --telemetry out/course.log --record out/course.gif
+	./target/release/dribble-rt plot out/course.log --out out/course.png
 
 # The paper's evaluation, short: 10 trials per terrain and one course run with the bundled
 # skills; results.json, report.md and figures in out/eval. Full protocol: --trials 100.
@@ -74,7 +89,7 @@ eval: build
 	@echo "report: out/eval/report.md"
 
 # Real-time factor of physics plus sensors and cameras, Go2 standing on the course, pinned to
-# one core; the 2 ms physics step is printed beside the default 1 ms one.
+# one core; the 1 ms physics step is printed beside the default 2 ms one.
 bench: build
 	@for dt in 0.001 0.002; do \
 	  taskset -c 0 ./target/release/dribble-rt sim --robot go2 --terrain course --controller stand \

@@ -81,7 +81,7 @@ use crate::supervisor::{
     Cause, CycleInput, Mode, OperatorSource, SkillOutput as Target, Supervisor,
 };
 use crate::telemetry::{
-    LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError, TelemetryRecord,
+    BallSummary, LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError, TelemetryRecord,
     TelemetrySender, create_log, spawn_writer,
 };
 use dribble_estimators::{BallEstimate, BallEstimator, ConfigError, RobotMotion};
@@ -283,7 +283,8 @@ pub struct RunSummary {
     pub loop_jitter: JitterSummary,
     /// Start lateness per task.
     pub start_lateness: Vec<TaskJitter>,
-    /// Longest wall-clock execution per task during the run, ns.
+    /// Longest wall-clock execution per task during the run, each task's first (cold) job
+    /// left out, ns.
     pub max_execution_wall: Vec<TaskTime>,
     /// Real-time hygiene steps that could not be applied on the wall clock, with why (empty
     /// when all were, and in virtual time).
@@ -551,6 +552,15 @@ fn measure_wcets(config: &DaemonConfig, skills: &mut SkillSet) -> Result<[u64; 5
     })?;
     writer.finish(tx)?;
     Ok([io_ns, estimator_ns, skill_ns, high_level_ns, telemetry_ns])
+}
+
+/// The telemetry's copy of a ball estimate.
+fn ball_summary(estimate: &BallEstimate) -> BallSummary {
+    BallSummary {
+        seen: estimate.ball_seen,
+        position_base_m: estimate.position_base_m,
+        velocity_base_m_s: estimate.velocity_base_m_s,
+    }
 }
 
 /// A wall-clock or virtual-time lateness histogram per task: job start − release.
@@ -1096,6 +1106,7 @@ fn run_loop(
             if r.task == io_task {
                 let state = plant.read_state().ok();
                 let motion = plant.body_motion();
+                let truth = plant.truth();
                 let visible = skill_cell.read(r.release_ns);
                 let consecutive_misses = [io_task, est_task, skill_task]
                     .iter()
@@ -1152,6 +1163,9 @@ fn run_loop(
                         deadline_misses: misses as u32,
                         skipped_ticks: sched.skipped_ticks() as u32,
                     },
+                    user_command,
+                    ball: ball_summary(&ball_cell.read(r.release_ns)),
+                    truth,
                 };
                 if ring.is_full() {
                     ring.pop_front();
@@ -1355,8 +1369,11 @@ fn run_loop(
                 }
                 sched.complete(r, job_start_ns, clock.now_ns());
             }
-            let elapsed = wall.elapsed().as_nanos() as u64;
-            wall_max[r.task] = wall_max[r.task].max(elapsed);
+            // Each task's first job runs cold (page faults, caches): start-up, not the loop.
+            if r.job_index > 0 {
+                let elapsed = wall.elapsed().as_nanos() as u64;
+                wall_max[r.task] = wall_max[r.task].max(elapsed);
+            }
         }
         let mode = sup.mode();
         let view = LoopView {

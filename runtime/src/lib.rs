@@ -13,10 +13,15 @@ pub mod daemon;
 pub mod evaluation;
 #[cfg(feature = "sim")]
 pub mod plant;
+#[cfg(feature = "sim")]
+pub mod plot;
+#[cfg(feature = "sim")]
+pub mod recording;
 
 #[cfg(test)]
 mod alloc_probe;
 pub mod control;
+pub mod export;
 pub mod pd;
 pub mod realtime;
 pub mod schedule;

@@ -31,6 +31,13 @@ enum Command {
     Placeholders(commands::placeholders::PlaceholdersArgs),
     /// Validate a directory of skill packages without running the robot.
     Check(commands::check::CheckArgs),
+    /// Export a telemetry log to MCAP (Foxglove), CSV or an LCM log.
+    Export(commands::export::ExportArgs),
+    /// Drive a running daemon from the keyboard through its control socket.
+    Teleop(commands::teleop::TeleopArgs),
+    /// Plot a run from its telemetry log (PNG).
+    #[cfg(feature = "sim")]
+    Plot(commands::plot::PlotArgs),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +53,10 @@ fn main() -> ExitCode {
         Command::Eval(args) => commands::eval::run(args),
         Command::Placeholders(args) => commands::placeholders::run(args),
         Command::Check(args) => commands::check::run(args),
+        Command::Export(args) => commands::export::run(args),
+        Command::Teleop(args) => commands::teleop::run(args),
+        #[cfg(feature = "sim")]
+        Command::Plot(args) => commands::plot::run(args),
     };
     match result {
         Ok(code) => code,

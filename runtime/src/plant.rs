@@ -21,6 +21,7 @@
 use crate::config::{BridgeKind, CanImuSource, CanTransportKind, DaemonConfig, HalKind};
 use crate::schedule::{Clock, MonotonicClock, VirtualClock};
 use crate::supervisor::Mode;
+use crate::telemetry::{BallTruth, TruthSample};
 use dribble_estimators::BallEstimate;
 use dribble_hal::can::sim::{ManualClock, SimulatedFirmware, SimulatedMotorBench};
 use dribble_hal::can::{
@@ -105,6 +106,11 @@ pub trait Plant: Hal {
     /// Body velocity and height (see the module docs).
     fn body_motion(&mut self) -> BodyMotion {
         BodyMotion::default()
+    }
+
+    /// The simulator's ground truth now, for telemetry (`None` on hardware).
+    fn truth(&self) -> Option<TruthSample> {
+        None
     }
 
     /// Called after every IO period; `Break` ends the run.
@@ -272,6 +278,20 @@ fn sim_body_motion(robot: &SimRobot) -> BodyMotion {
     }
 }
 
+/// The base and ball of the simulator as one telemetry sample.
+pub fn truth_sample(robot: &SimRobot) -> TruthSample {
+    let base = robot.base_state();
+    TruthSample {
+        base_position_m: base.position_m,
+        base_quaternion_wxyz: base.quaternion_wxyz,
+        base_velocity_m_s: base.linear_velocity_m_s,
+        ball: robot.ball_state().map(|b| BallTruth {
+            position_m: b.position_m,
+            velocity_m_s: b.linear_velocity_m_s,
+        }),
+    }
+}
+
 fn ground_truth(
     robot: &SimRobot,
     start_m: [f64; 3],
@@ -315,6 +335,10 @@ impl Hal for SimPlant<'_> {
 impl Plant for SimPlant<'_> {
     fn body_motion(&mut self) -> BodyMotion {
         sim_body_motion(&self.robot.borrow())
+    }
+
+    fn truth(&self) -> Option<TruthSample> {
+        Some(truth_sample(&self.robot.borrow()))
     }
 
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {

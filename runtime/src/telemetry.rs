@@ -2,14 +2,14 @@
 //! instead of blocking, a writer thread producing a versioned binary log, a reader, and a
 //! byte-level comparison for determinism tests (DESIGN.md §10).
 //!
-//! # File layout (version 2, all integers and floats little-endian)
+//! # File layout (version 3, all integers and floats little-endian)
 //!
 //! Header, [`HEADER_SIZE`] = 32 bytes:
 //!
 //! | offset | type    | field                                   |
 //! |-------:|---------|-----------------------------------------|
 //! | 0      | [u8; 8] | magic `DRBLTEL\0`                       |
-//! | 8      | u32     | format version (2)                      |
+//! | 8      | u32     | format version (3)                      |
 //! | 12     | u32     | record size in bytes ([`RECORD_SIZE`])  |
 //! | 16     | u32     | observation summary length (16)         |
 //! | 20     | u32     | run description length `n`, bytes       |
@@ -18,9 +18,12 @@
 //! Then the run description: `n` bytes of UTF-8 (the daemon writes its configuration as JSON,
 //! which `dribble-rt replay` re-runs), at most [`MAX_DESCRIPTION_LEN`].
 //!
-//! Then records of [`RECORD_SIZE`] = 976 bytes each, fields in the order of [`FIELDS`] (name,
+//! Then records of [`RECORD_SIZE`] = 1166 bytes each, fields in the order of [`FIELDS`] (name,
 //! offset, element size, element count); `foot_contact` is a bitmask FR=1, FL=2, RR=4, RL=8,
 //! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it.
+//! `truth.present` is a bitmask: 1 = the `truth.base_*` fields hold the simulator's ground
+//! truth, 2 = the `truth.ball_*` fields do (both 0 on hardware, where those fields are zero).
+//! Version 3 added `user_command` and everything after it.
 
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
 use std::fmt;
@@ -32,7 +35,7 @@ use std::thread::JoinHandle;
 /// Floats of the observation kept per record (the first ones of the active skill's input).
 pub const OBSERVATION_SUMMARY_LEN: usize = 16;
 /// The log format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 /// Longest run description a reader accepts, bytes.
 pub const MAX_DESCRIPTION_LEN: usize = 1 << 20;
 /// File magic.
@@ -40,7 +43,7 @@ pub const MAGIC: [u8; 8] = *b"DRBLTEL\0";
 /// Header size, bytes.
 pub const HEADER_SIZE: usize = 32;
 /// Record size, bytes.
-pub const RECORD_SIZE: usize = 976;
+pub const RECORD_SIZE: usize = 1166;
 /// `swap_slot` before any swap was activated.
 pub const NO_SWAP: u8 = 255;
 /// `foot_contact` byte when the robot does not report contacts.
@@ -57,6 +60,55 @@ pub struct RecordTiming {
     pub deadline_misses: u32,
     /// Ticks skipped on overrun so far.
     pub skipped_ticks: u32,
+}
+
+/// The ball estimate the skills saw at this period (base frame).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct BallSummary {
+    /// The estimator's `ball_seen`.
+    pub seen: bool,
+    /// Ball centre, m.
+    pub position_base_m: [f64; 3],
+    /// Ball velocity over the ground in base-frame axes, m/s.
+    pub velocity_base_m_s: [f64; 3],
+}
+
+/// The simulator's ground truth at the period's state (world frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TruthSample {
+    /// Base position, m.
+    pub base_position_m: [f64; 3],
+    /// Base orientation (w, x, y, z).
+    pub base_quaternion_wxyz: [f64; 4],
+    /// Base linear velocity, m/s.
+    pub base_velocity_m_s: [f64; 3],
+    /// Ball position and velocity (m, m/s); `None` in a scene without a ball.
+    pub ball: Option<BallTruth>,
+}
+
+/// Ground truth of the ball, world frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BallTruth {
+    /// Centre, m.
+    pub position_m: [f64; 3],
+    /// Linear velocity, m/s.
+    pub velocity_m_s: [f64; 3],
+}
+
+impl TruthSample {
+    const ZERO: Self = Self {
+        base_position_m: [0.0; 3],
+        base_quaternion_wxyz: [0.0; 4],
+        base_velocity_m_s: [0.0; 3],
+        ball: None,
+    };
+}
+
+impl BallTruth {
+    const ZERO: Self = Self {
+        position_m: [0.0; 3],
+        velocity_m_s: [0.0; 3],
+    };
 }
 
 /// One IO period, fixed-size and `Copy` so it crosses to the writer without allocation.
@@ -89,6 +141,12 @@ pub struct TelemetryRecord {
     pub command: LowCommand,
     /// Timing.
     pub timing: RecordTiming,
+    /// The user command in force: forward and leftward velocity (m/s), yaw rate (rad/s).
+    pub user_command: [f32; 3],
+    /// The ball estimate.
+    pub ball: BallSummary,
+    /// The simulator's ground truth (`None` on hardware).
+    pub truth: Option<TruthSample>,
 }
 
 impl TelemetryRecord {
@@ -113,6 +171,13 @@ impl TelemetryRecord {
                 deadline_misses: 0,
                 skipped_ticks: 0,
             },
+            user_command: [0.0; 3],
+            ball: BallSummary {
+                seen: false,
+                position_base_m: [0.0; 3],
+                velocity_base_m_s: [0.0; 3],
+            },
+            truth: None,
         }
     }
 }
@@ -141,7 +206,7 @@ const fn field(name: &'static str, offset: usize, element_size: usize, count: us
 
 /// The record layout, in file order; a test checks it tiles [`RECORD_SIZE`] exactly and that
 /// the encoder writes each field where this table says.
-pub const FIELDS: [Field; 28] = [
+pub const FIELDS: [Field; 38] = [
     field("tick", 0, 8, 1),
     field("stamp_ns", 8, 8, 1),
     field("mode", 16, 1, 1),
@@ -169,6 +234,16 @@ pub const FIELDS: [Field; 28] = [
     field("timing.io_execution_ns", 960, 8, 1),
     field("timing.deadline_misses", 968, 4, 1),
     field("timing.skipped_ticks", 972, 4, 1),
+    field("user_command", 976, 4, 3),
+    field("ball.seen", 988, 1, 1),
+    field("truth.present", 989, 1, 1),
+    field("ball.position_base_m", 990, 8, 3),
+    field("ball.velocity_base_m_s", 1014, 8, 3),
+    field("truth.base_position_m", 1038, 8, 3),
+    field("truth.base_quaternion_wxyz", 1062, 8, 4),
+    field("truth.base_velocity_m_s", 1094, 8, 3),
+    field("truth.ball_position_m", 1118, 8, 3),
+    field("truth.ball_velocity_m_s", 1142, 8, 3),
     field("end", RECORD_SIZE, 0, 0),
 ];
 
@@ -258,6 +333,21 @@ pub fn encode_record(record: &TelemetryRecord, buf: &mut [u8; RECORD_SIZE]) {
     e.bytes(&t.io_execution_ns.to_le_bytes());
     e.bytes(&t.deadline_misses.to_le_bytes());
     e.bytes(&t.skipped_ticks.to_le_bytes());
+    for v in &record.user_command {
+        e.bytes(&v.to_le_bytes());
+    }
+    let ball_truth = record.truth.and_then(|t| t.ball);
+    let present = u8::from(record.truth.is_some()) | (u8::from(ball_truth.is_some()) << 1);
+    e.bytes(&[u8::from(record.ball.seen), present]);
+    e.f64s(&record.ball.position_base_m);
+    e.f64s(&record.ball.velocity_base_m_s);
+    let base = record.truth.unwrap_or(TruthSample::ZERO);
+    e.f64s(&base.base_position_m);
+    e.f64s(&base.base_quaternion_wxyz);
+    e.f64s(&base.base_velocity_m_s);
+    let ball = ball_truth.unwrap_or(BallTruth::ZERO);
+    e.f64s(&ball.position_m);
+    e.f64s(&ball.velocity_m_s);
     debug_assert_eq!(e.pos, RECORD_SIZE);
 }
 
@@ -297,6 +387,24 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         deadline_misses: d.u32(),
         skipped_ticks: d.u32(),
     };
+    let user_command = core::array::from_fn(|_| f32::from_le_bytes(d.take()));
+    let [seen, present] = d.take::<2>();
+    let ball = BallSummary {
+        seen: seen != 0,
+        position_base_m: d.f64s(),
+        velocity_base_m_s: d.f64s(),
+    };
+    let mut truth = TruthSample {
+        base_position_m: d.f64s(),
+        base_quaternion_wxyz: d.f64s(),
+        base_velocity_m_s: d.f64s(),
+        ball: None,
+    };
+    let ball_truth = BallTruth {
+        position_m: d.f64s(),
+        velocity_m_s: d.f64s(),
+    };
+    truth.ball = (present & 2 != 0).then_some(ball_truth);
     TelemetryRecord {
         tick,
         stamp_ns,
@@ -311,6 +419,9 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         observation,
         command,
         timing,
+        user_command,
+        ball,
+        truth: (present & 1 != 0).then_some(truth),
     }
 }
 
@@ -713,6 +824,21 @@ mod tests {
         r.state.foot_contact = Some([true, false, true, tick.is_multiple_of(2)]);
         r.command.kp_nm_rad = [20.0; JOINT_COUNT];
         r.timing.deadline_misses = 7;
+        r.user_command = [0.5, -0.25, 1.0];
+        r.ball = BallSummary {
+            seen: tick % 3 == 0,
+            position_base_m: [0.4, 0.1, -0.2],
+            velocity_base_m_s: [0.0, 0.3, 0.0],
+        };
+        r.truth = (tick % 5 != 0).then_some(TruthSample {
+            base_position_m: [0.01 * tick as f64, 0.0, 0.3],
+            base_quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
+            base_velocity_m_s: [0.5, 0.0, 0.0],
+            ball: tick.is_multiple_of(2).then_some(BallTruth {
+                position_m: [1.0, 0.2, 0.09],
+                velocity_m_s: [0.1, 0.0, 0.0],
+            }),
+        });
         r
     }
 

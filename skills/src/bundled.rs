@@ -326,6 +326,15 @@ pub fn write_go2_packages(root: &Path) -> std::io::Result<Vec<PathBuf>> {
     write_go2_package_versions(root, 0, None)
 }
 
+/// The bundled Go2 packages, by name (the choices of `dribble-rt placeholders --only`).
+pub const GO2_PACKAGE_NAMES: [&str; 5] = [
+    "dribble_1",
+    "dribble_2",
+    "loco_fast",
+    "loco_rough",
+    "high_level",
+];
+
 /// Write version `version` of the Go2 packages under `root` (all five, or only the one named
 /// `only`): version 0 is the bundled set; any other version has the same manifests and layouts
 /// with weights drawn from other seeds, so it is a valid hot-swap candidate for the bundled

@@ -15,6 +15,8 @@ pub mod cameras;
 pub mod faults;
 pub mod mjcf;
 pub mod noise;
+#[cfg(feature = "render")]
+pub mod render;
 pub mod terrain;
 
 use crate::camera::CameraModel;
@@ -177,6 +179,23 @@ fn file_error(path: &str, message: impl Into<String>) -> HalError {
     }
 }
 
+/// The scene `config` generates, as MJCF, with the robot and the ball at their start: what
+/// [`SimRobot::new`] loads when `config.mjcf` is `None` (and what `dribble-rt sim
+/// --export-mjcf` writes for `python -m mujoco.viewer`).
+pub fn generated_scene(config: &SimConfig) -> String {
+    let spec = config.robot.spec();
+    let terrain = Terrain::build(config.terrain, config.terrain_params);
+    let start_z = terrain.height_at(config.start_x_m, 0.0) + standing_height_m(spec) + 0.01;
+    mjcf::scene(
+        spec,
+        &terrain,
+        &config.ball,
+        config.physics_dt_s,
+        [config.start_x_m, 0.0, start_z],
+        ball_start_m(config, &terrain),
+    )
+}
+
 impl SimRobot {
     /// Build the scene and place the robot (default pose) and the ball.
     pub fn new(config: SimConfig) -> Result<Self, HalError> {
@@ -194,14 +213,7 @@ impl SimRobot {
         let ball_start = ball_start_m(&config, &terrain);
         let (model, origin) = match &config.mjcf {
             None => {
-                let xml = mjcf::scene(
-                    spec,
-                    &terrain,
-                    &config.ball,
-                    config.physics_dt_s,
-                    base_start,
-                    ball_start,
-                );
+                let xml = generated_scene(&config);
                 let model = MjModel::from_xml_string(&xml).map_err(|e| {
                     HalError::Simulator(format!("generated scene failed to load: {e:?}"))
                 })?;
@@ -456,6 +468,11 @@ impl SimRobot {
             self.history.pop_front();
         }
         let _ = self.history.push_back(state);
+    }
+
+    /// The generalised coordinates of the whole scene (what a renderer of it needs).
+    pub fn qpos(&self) -> &[f64] {
+        self.data.qpos()
     }
 
     /// Ground truth of the robot's base.

@@ -62,6 +62,15 @@ pub fn parse_terrains(text: &str) -> Result<TerrainList, String> {
 
 /// Run the evaluation and write its outputs.
 pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    // Checked before the trials run, not after them.
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(format!(
+            "--out {}: exists and is not a directory (the evaluation writes results.json, \
+             report.md and its figures into a directory)",
+            args.out.display()
+        )
+        .into());
+    }
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));

@@ -29,8 +29,9 @@ pub fn run(args: PlaceholdersArgs) -> Result<ExitCode, Box<dyn std::error::Error
     .map_err(|e| format!("{}: {e}", args.dir.display()))?;
     if dirs.is_empty() {
         return Err(format!(
-            "no bundled package is named {:?}",
-            args.only.unwrap_or_default()
+            "--only {:?}: no bundled package has that name; the packages are {}",
+            args.only.unwrap_or_default(),
+            dribble_skills::bundled::GO2_PACKAGE_NAMES.join(", ")
         )
         .into());
     }

@@ -2,35 +2,45 @@
 //! `dribble_runtime::config`) and command-line overrides; without a file, the simulated Go2 on
 //! the cross-terrain course.
 
+use super::status::{LiveStatus, StatusOptions};
 use dribble_hal::RobotKind;
 use dribble_hal::sim::terrain::TerrainKind;
-use dribble_runtime::daemon::{DaemonConfig, RunControl, RunSummary, run};
+use dribble_runtime::config::HalKind;
+use dribble_runtime::daemon::{DaemonConfig, PeriodView, RunControl, RunSummary, run};
+use dribble_runtime::recording::Recording;
 use dribble_runtime::shutdown::ShutdownSignals;
+use std::io::IsTerminal;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 /// Arguments of `dribble-rt run`. Flags given override the file's values.
 #[derive(clap::Args)]
 pub struct RunArgs {
-    /// The daemon configuration (TOML; examples in runtime/config/).
+    /// The daemon configuration (TOML; examples in runtime/config/) [default: the simulated Go2
+    /// on the course, the values below].
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Robot: go2 or go1.
+    /// Robot: go2 or go1 [default: go2].
     #[arg(long, value_parser = super::sim::parse_robot)]
     pub robot: Option<RobotKind>,
-    /// Terrain of the simulator: flat, ramp_up, ramp_down, rough, stairs or course.
+    /// Terrain of the simulator: flat, ramp_up, ramp_down, rough, stairs or course [default:
+    /// course].
     #[arg(long, value_parser = super::sim::parse_terrain)]
     pub terrain: Option<TerrainKind>,
-    /// Directory of skill packages.
+    /// Directory of skill packages [default: skills/packages].
     #[arg(long)]
     pub skills: Option<PathBuf>,
-    /// Telemetry log to write.
+    /// Telemetry log to write [default: out/telemetry.log without --config, none with one
+    /// that sets no `telemetry_path`].
     #[arg(long)]
     pub telemetry: Option<PathBuf>,
-    /// Duration, s of the daemon's clock.
-    #[arg(long)]
+    /// Duration, s of the daemon's clock (positive) [default: the file's `duration_s`; without
+    /// a file 30 s; `duration_s` omitted in the file: until SIGINT / SIGTERM].
+    #[arg(long, allow_negative_numbers = true, value_parser = super::sim::parse_duration_s)]
     pub duration: Option<f64>,
-    /// Seed of every random stream.
+    /// Seed of every random stream [default: 0].
     #[arg(long)]
     pub seed: Option<u64>,
     /// Pace the simulator with the wall clock (hardware-in-the-loop mode).
@@ -39,12 +49,20 @@ pub struct RunArgs {
     /// Start even when the response-time analysis finds a deadline that cannot be met.
     #[arg(long)]
     pub force: bool,
-    /// Open the control socket here (Unix domain socket, mode 0600, line-delimited JSON).
+    /// Open the control socket here (Unix domain socket, mode 0600, line-delimited JSON)
+    /// [default: none].
     #[arg(long)]
     pub control_socket: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Print a one-line status every second on stderr [default: when stderr is a terminal].
+    #[arg(long)]
+    pub status: bool,
+    /// Render the sim run offscreen into this video, 30 frames/s, the camera following the
+    /// robot, the ball estimate drawn (.gif; .mp4 through ffmpeg when installed).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
 }
 
 /// The configuration `args` describe: the file (or the built-in demo configuration) with the
@@ -87,6 +105,50 @@ pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error
     Ok(config)
 }
 
+/// The recording `--record` asks for, its renderer built (and EGL checked) before the run.
+fn start_recording(
+    config: &DaemonConfig,
+    args: &RunArgs,
+) -> Result<Option<(Recording, PathBuf)>, Box<dyn std::error::Error>> {
+    let Some(path) = &args.record else {
+        return Ok(None);
+    };
+    if config.hal != HalKind::Sim {
+        return Err(format!(
+            "--record {}: renders the simulator; this configuration drives hal = \"{}\"",
+            path.display(),
+            config.hal.name()
+        )
+        .into());
+    }
+    let Some(duration_s) = config.duration_s else {
+        return Err(format!("--record {}: needs a duration (--duration)", path.display()).into());
+    };
+    create_parent(path)?;
+    let recording = Recording::new(&config.sim, duration_s)
+        .map_err(|e| format!("--record {}: {e}", path.display()))?;
+    Ok(Some((recording, path.clone())))
+}
+
+/// When the live status prints, and what the no-state warning names.
+fn status_options(config: &DaemonConfig, args: &RunArgs, skills: Vec<String>) -> StatusOptions {
+    let backend = match config.hal {
+        HalKind::Sim => None,
+        HalKind::Lcm => Some(format!("the LCM bridge ({})", config.lcm.url)),
+        HalKind::Can => Some("the CAN motors".to_string()),
+    };
+    // The daemon asks to stand up after `passive_s`; half a second later (and at least a second
+    // into the run) a robot still in Passive has sent no state.
+    let due = config
+        .passive_s
+        .map(|p| Duration::from_secs_f64((p + 0.5).max(1.0)));
+    StatusOptions {
+        lines: args.status || std::io::stderr().is_terminal(),
+        no_state_warning: backend.zip(due).map(|(b, d)| (d, b)),
+        skills,
+    }
+}
+
 /// Create the parent folder of a file the daemon writes.
 pub fn create_parent(path: &Path) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -112,18 +174,52 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
             eprintln!("dribble-rt: warning: {locked}");
         }
     }
+    let mut skills = dribble_runtime::export::RunInfo::default();
+    skills.read_skills(&config.skills_dir);
+    let placeholder_note = skills.placeholder_note();
+    if let Some(note) = &placeholder_note {
+        eprintln!("dribble-rt: note: {note}");
+    }
     let signals = ShutdownSignals::install()?;
     let stop = || signals.stop_requested();
     let rescan = || signals.take_rescan();
-    let summary = run(
+    let options = status_options(&config, &args, skills.skills);
+    let watched = options.lines || options.no_state_warning.is_some();
+    let live = LiveStatus::start(options);
+    let mut consume = live.consumer();
+    let mut status_observer = live.observer();
+    let mut recording = start_recording(&config, &args)?;
+    let sim_lines = watched && config.hal == HalKind::Sim;
+    let observed = sim_lines || recording.is_some();
+    let mut observe = |view: &PeriodView<'_>| {
+        if sim_lines {
+            let _ = status_observer(view);
+        }
+        if let Some((r, _)) = recording.as_mut() {
+            r.observe(view);
+        }
+        ControlFlow::Continue(())
+    };
+    let result = run(
         &config,
-        None,
+        observed.then_some(&mut observe as _),
         RunControl {
             stop_requested: Some(&stop),
             rescan_requested: Some(&rescan),
+            status: watched.then_some(&mut consume as _),
             ..RunControl::default()
         },
-    )?;
+    );
+    live.finish();
+    let summary = result?;
+    if let Some((recording, path)) = recording.take() {
+        let frames = recording.write(&path)?;
+        eprintln!(
+            "dribble-rt: recorded {frames} frames ({} frames/s) to {}",
+            dribble_runtime::recording::FRAME_RATE_HZ,
+            path.display()
+        );
+    }
     for warning in &summary.hygiene_warnings {
         eprintln!("dribble-rt: warning: {warning}");
     }
@@ -131,6 +227,9 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         print_report(&summary);
+        if let Some(note) = &placeholder_note {
+            println!("note: {note}");
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -197,7 +296,7 @@ pub fn print_report(s: &RunSummary) {
         }
         println!("loop wake-up lateness {}", s.loop_jitter);
     }
-    println!("longest execution per task (wall clock):");
+    println!("longest execution per task (wall clock, each task's first, cold job left out):");
     for t in &s.max_execution_wall {
         println!("  {:12} {:.1} us", t.task, t.ns as f64 / 1e3);
     }

@@ -25,8 +25,8 @@ pub struct SimArgs {
     /// Velocity gain of the stand controller, N·m·s/rad.
     #[arg(long, default_value_t = 0.5)]
     pub kd: f64,
-    /// Simulated duration, s.
-    #[arg(long, default_value_t = 10.0)]
+    /// Simulated duration, s (positive).
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true, value_parser = parse_duration_s)]
     pub duration: f64,
     /// Seed of every random stream.
     #[arg(long, default_value_t = 0)]
@@ -40,11 +40,25 @@ pub struct SimArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Write the generated scene (robot, terrain, ball) as MJCF to this file and exit; view it
+    /// with `python -m mujoco.viewer --mjcf FILE`.
+    #[arg(long, conflicts_with = "mjcf")]
+    pub export_mjcf: Option<PathBuf>,
 }
 
 /// Parse `go2` / `go1` for clap.
 pub fn parse_robot(name: &str) -> Result<RobotKind, String> {
     RobotKind::from_name(name).ok_or_else(|| format!("unknown robot '{name}' (go2, go1)"))
+}
+
+/// Parse a duration in seconds for clap: a positive, finite number (`-1` reaches here as a value
+/// and is refused with the reason, not taken for a flag).
+pub fn parse_duration_s(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 => Ok(s),
+        Ok(_) => Err("must be a positive, finite number of seconds".into()),
+        Err(_) => Err("not a number of seconds".into()),
+    }
 }
 
 /// Parse a terrain name for clap.
@@ -64,6 +78,18 @@ pub fn run(args: SimArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         physics_dt_s: args.physics_dt,
         ..SimConfig::default()
     };
+    if let Some(path) = &args.export_mjcf {
+        let xml = dribble_hal::sim::generated_scene(&config);
+        std::fs::write(path, xml).map_err(|e| format!("{}: {e}", path.display()))?;
+        println!(
+            "wrote {} ({} on {}); view it with: python -m mujoco.viewer --mjcf {}",
+            path.display(),
+            config.robot,
+            config.terrain.name(),
+            path.display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
     let controller = match args.controller.as_str() {
         "passive" => BuiltinController::Passive,
         _ => BuiltinController::Stand {

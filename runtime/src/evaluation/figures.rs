@@ -8,7 +8,7 @@
 //! fontconfig or freetype library is linked and no font file is shipped. The text each figure
 //! shows is computed by the `*_cells` functions, which the tests compare with the results.
 
-use super::{CourseTrace, EvalError, EvalResults};
+use super::{CoursePoint, CourseTrace, EvalError, EvalResults};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -25,7 +25,7 @@ pub const FONT_PATHS: [&str; 5] = [
 ];
 
 /// The family name figures ask plotters for.
-const FAMILY: &str = "sans-serif";
+pub(crate) const FAMILY: &str = "sans-serif";
 
 /// File names of the figures in the output directory.
 pub const SUCCESS_TABLE_FILE: &str = "success_table.png";
@@ -47,7 +47,7 @@ pub struct FigureFiles {
 
 /// Read the first font of [`FONT_PATHS`] that exists and register it with plotters (once per
 /// process).
-fn register_font() -> Result<(), EvalError> {
+pub(crate) fn register_font() -> Result<(), EvalError> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {
@@ -280,12 +280,41 @@ const TILE_COLOURS: [RGBColor; 5] = [
     RGBColor(240, 240, 240),
 ];
 
+/// What an empty panel says.
+pub const NO_DATA: &str = "no data";
+
+/// Below this spread of the base's x the course figure is drawn against time, m.
+pub const MIN_COURSE_SPAN_M: f64 = 1.0;
+
+/// The course figure's x axis: (against time, start, end). Positions along the course when the
+/// base moved at least [`MIN_COURSE_SPAN_M`], else time (a robot that barely moved would put
+/// every point on one vertical line).
+pub fn course_axis(results: &EvalResults, course: &CourseTrace) -> (bool, f64, f64) {
+    let xs = course.points.iter().map(|q| q.x_m);
+    let span = xs.clone().fold(f64::NEG_INFINITY, f64::max) - xs.fold(f64::INFINITY, f64::min);
+    if course.points.is_empty() || span >= MIN_COURSE_SPAN_M {
+        // A metre of the apron behind the start, so points at the start stay visible.
+        let x_min = results.protocol.start_x_m.min(0.0) - 1.0;
+        let x_max = course
+            .tiles
+            .last()
+            .map_or(1.0, |t| t.x_end_m)
+            .max(course.points.iter().map(|q| q.x_m).fold(0.0, f64::max));
+        return (false, x_min, x_max);
+    }
+    let t_first = course.points.first().map_or(0.0, |q| q.time_s);
+    let t_last = course.points.last().map_or(1.0, |q| q.time_s);
+    (true, t_first, t_last.max(t_first + 1.0))
+}
+
 fn draw_course(
     area: &DrawingArea<BitMapBackend<'_>, Shift>,
     results: &EvalResults,
     course: &CourseTrace,
 ) -> Result<(), Box<dyn std::error::Error>> {
     area.fill(&WHITE)?;
+    let (by_time, x_min, x_max) = course_axis(results, course);
+    let along = |q: &CoursePoint| if by_time { q.time_s } else { q.x_m };
     let (title, body) = area.split_vertically(60);
     let (w, _) = title.dim_in_pixel();
     title.draw(&Text::new(
@@ -299,17 +328,14 @@ fn draw_course(
                 .points
                 .last()
                 .map_or(results.protocol.start_x_m, |q| q.x_m)
-        ),
+        ) + if by_time {
+            "; the base barely moved, so against time"
+        } else {
+            ""
+        },
         (w as i32 / 2, 30),
         centred(font(18)),
     ))?;
-    // A metre of the apron behind the start, so points at the start stay visible.
-    let x_min = results.protocol.start_x_m.min(0.0) - 1.0;
-    let x_max = course
-        .tiles
-        .last()
-        .map_or(1.0, |t| t.x_end_m)
-        .max(course.points.iter().map(|q| q.x_m).fold(0.0, f64::max));
     let panels = body.split_evenly((3, 1));
     let skills = &results.skills;
     let n = skills.len().max(1) as f64;
@@ -350,19 +376,36 @@ fn draw_course(
                 .disable_y_mesh();
         }
         if k == 2 {
-            mesh.x_desc("base position along the course x, m")
-                .y_labels(9)
-                .y_label_formatter(&|v: &f64| format!("{v:.0}"));
+            mesh.x_desc(if by_time {
+                "time since the start of the run, s"
+            } else {
+                "base position along the course x, m"
+            })
+            .y_labels(9)
+            .y_label_formatter(&|v: &f64| format!("{v:.0}"));
         }
         mesh.draw()?;
-        chart.draw_series(course.tiles.iter().enumerate().map(|(i, t)| {
+        let has_data = match k {
+            0 => course.points.iter().any(|q| q.skill.is_some()),
+            1 => !course.points.is_empty(),
+            _ => course.points.iter().any(|q| q.ball_heading_deg.is_some()),
+        };
+        if !has_data {
+            chart.draw_series(std::iter::once(Text::new(
+                NO_DATA,
+                ((x_min + x_max) / 2.0, (y0 + y1) / 2.0),
+                centred(font(18)),
+            )))?;
+        }
+        let tiles = if by_time { &[][..] } else { &course.tiles[..] };
+        chart.draw_series(tiles.iter().enumerate().map(|(i, t)| {
             Rectangle::new(
                 [(t.x_start_m, y0), (t.x_end_m, y1)],
                 TILE_COLOURS[i % TILE_COLOURS.len()].mix(0.45).filled(),
             )
         }))?;
         if k == 0 {
-            chart.draw_series(course.tiles.iter().map(|t| {
+            chart.draw_series(tiles.iter().map(|t| {
                 Text::new(
                     t.terrain.clone(),
                     (t.x_start_m + 0.3, y1 - 0.05 * (y1 - y0)),
@@ -372,7 +415,7 @@ fn draw_course(
             chart.draw_series(course.points.iter().filter_map(|q| {
                 q.skill.map(|s| {
                     Circle::new(
-                        (q.x_m, s as f64),
+                        (along(q), s as f64),
                         3,
                         SKILL_COLOURS[s % SKILL_COLOURS.len()].filled(),
                     )
@@ -380,42 +423,68 @@ fn draw_course(
             }))?;
         } else if k == 1 {
             chart.draw_series(LineSeries::new(
-                course.points.iter().map(|q| (q.x_m, q.ball_speed_m_s)),
+                course.points.iter().map(|q| (along(q), q.ball_speed_m_s)),
                 SKILL_COLOURS[0].stroke_width(2),
             ))?;
-            chart.draw_series(
-                course
-                    .points
-                    .iter()
-                    .map(|q| Circle::new((q.x_m, q.ball_speed_m_s), 2, SKILL_COLOURS[0].filled())),
-            )?;
+            chart.draw_series(course.points.iter().map(|q| {
+                Circle::new((along(q), q.ball_speed_m_s), 2, SKILL_COLOURS[0].filled())
+            }))?;
         } else {
             chart.draw_series(course.points.iter().filter_map(|q| {
                 q.ball_heading_deg
-                    .map(|h| Circle::new((q.x_m, h), 2, SKILL_COLOURS[3].filled()))
+                    .map(|h| Circle::new((along(q), h), 2, SKILL_COLOURS[3].filled()))
             }))?;
         }
     }
     Ok(())
 }
 
+/// The line under every figure when the skills are untrained placeholders.
+pub fn placeholder_banner(results: &EvalResults) -> Option<String> {
+    (!results.placeholder_skills.is_empty()).then(|| {
+        format!(
+            "PLACEHOLDER skills (untrained weights): {}",
+            results.placeholder_skills.join(", ")
+        )
+    })
+}
+
+/// Height of the placeholder strip under a figure, pixels.
+pub const BANNER_HEIGHT: u32 = 28;
+
 fn render(
     path: &Path,
     size: (u32, u32),
+    banner: Option<&str>,
     draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), Box<dyn std::error::Error>>,
 ) -> Result<(), EvalError> {
-    let area = BitMapBackend::new(path, size).into_drawing_area();
-    draw(&area).map_err(|e| figure_error(path, e))?;
+    let strip_h = if banner.is_some() { BANNER_HEIGHT } else { 0 };
+    let area = BitMapBackend::new(path, (size.0, size.1 + strip_h)).into_drawing_area();
+    let (figure, strip) = area.split_vertically(size.1);
+    draw(&figure).map_err(|e| figure_error(path, e))?;
+    if let Some(text) = banner {
+        let drawn = strip.fill(&RGBColor(255, 232, 232)).and_then(|()| {
+            strip.draw(&Text::new(
+                text.to_string(),
+                (size.0 as i32 / 2, strip_h as i32 / 2),
+                centred((FAMILY, 15).into_font().color(&RGBColor(180, 0, 0))),
+            ))
+        });
+        drawn.map_err(|e| figure_error(path, e))?;
+    }
     area.present().map_err(|e| figure_error(path, e))
 }
 
 /// Draw every figure into `dir`.
 pub fn draw_all(dir: &Path, results: &EvalResults) -> Result<FigureFiles, EvalError> {
     register_font()?;
+    let banner = placeholder_banner(results);
+    let banner = banner.as_deref();
     let columns = results.terrains.len() as u32;
     render(
         &dir.join(SUCCESS_TABLE_FILE),
         (190 + 200 * columns, 70 + 4 * 44 + 20),
+        banner,
         |a| draw_success_table(a, results),
     )?;
     let rows = results.terrains.len() as u32;
@@ -425,11 +494,12 @@ pub fn draw_all(dir: &Path, results: &EvalResults) -> Result<FigureFiles, EvalEr
             240 + 150 * results.skills.len().max(1) as u32,
             90 + 56 * rows + 50,
         ),
+        banner,
         |a| draw_skill_usage(a, results),
     )?;
     let course = match &results.course {
         Some(course) => {
-            render(&dir.join(COURSE_FILE), (1400, 900), |a| {
+            render(&dir.join(COURSE_FILE), (1400, 900), banner, |a| {
                 draw_course(a, results, course)
             })?;
             Some(COURSE_FILE.to_string())
@@ -453,21 +523,8 @@ mod tests {
     use dribble_hal::RobotKind;
     use dribble_hal::sim::terrain::TerrainKind;
 
-    /// A synthetic course run that moves: the figures must show it (and can be looked at in
-    /// the temp directory the test names).
-    #[test]
-    fn figures_draw_a_moving_course_run() {
-        let config = EvalConfig {
-            skills_dir: "skills/packages".into(),
-            robot: RobotKind::Go2,
-            terrains: vec![TerrainKind::Flat, TerrainKind::Course],
-            trials: 3,
-            course_trials: 1,
-            time_limit_per_tile_s: 20.0,
-            jobs: 1,
-            seed: 0,
-        };
-        let summary = |terrain: &str, fractions: Vec<f64>| TerrainSummary {
+    fn summary(terrain: &str, fractions: Vec<f64>) -> TerrainSummary {
+        TerrainSummary {
             terrain: terrain.into(),
             title: terrain.into(),
             boundary_x_m: 10.0,
@@ -491,11 +548,28 @@ mod tests {
                 counts: fractions.iter().map(|f| (f * 1000.0) as u64).collect(),
                 fractions,
             },
+        }
+    }
+
+    /// A synthetic course run that moves: the figures must show it (and can be looked at in
+    /// the temp directory the test names).
+    #[test]
+    fn figures_draw_a_moving_course_run() {
+        let config = EvalConfig {
+            skills_dir: "skills/packages".into(),
+            robot: RobotKind::Go2,
+            terrains: vec![TerrainKind::Flat, TerrainKind::Course],
+            trials: 3,
+            course_trials: 1,
+            time_limit_per_tile_s: 20.0,
+            jobs: 1,
+            seed: 0,
         };
         let points = (0..400)
             .map(|k| {
                 let x = (k as f64 - 10.0) / 10.0;
                 CoursePoint {
+                    time_s: k as f64 * 0.1,
                     x_m: x,
                     skill: Some(if (10.0..20.0).contains(&x) {
                         3
@@ -547,5 +621,95 @@ mod tests {
             success_table_cells(&results)[2],
             ["95 % interval", "20.8–93.9", "20.8–93.9"]
         );
+    }
+
+    fn read_png(path: &Path) -> (Vec<u8>, u32, u32, usize) {
+        let decoder =
+            png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+        let mut reader = decoder.read_info().unwrap();
+        let mut data = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut data).unwrap();
+        (data, info.width, info.height, info.color_type.samples())
+    }
+
+    /// A robot that stood still with placeholder skills: the course figure is drawn against
+    /// time, an empty panel says so, and every figure carries the placeholder strip.
+    #[test]
+    fn a_still_placeholder_run_is_drawn_against_time_with_the_banner() {
+        let config = EvalConfig {
+            skills_dir: "skills/packages".into(),
+            robot: RobotKind::Go2,
+            terrains: vec![TerrainKind::Course],
+            trials: 1,
+            course_trials: 1,
+            time_limit_per_tile_s: 20.0,
+            jobs: 1,
+            seed: 0,
+        };
+        let points = (0..300)
+            .map(|k| CoursePoint {
+                time_s: 0.5 + k as f64 * 0.1,
+                x_m: 0.01 * (k as f64 / 300.0),
+                skill: Some(2),
+                ball_speed_m_s: 0.0,
+                ball_heading_deg: None,
+            })
+            .collect();
+        let results = EvalResults {
+            protocol: config.protocol(),
+            skills: ["dribble_1", "dribble_2", "loco_fast", "loco_rough"]
+                .map(String::from)
+                .to_vec(),
+            placeholder_skills: vec!["dribble_1".into(), "loco_fast".into()],
+            terrains: vec![summary("course", vec![0.0, 0.0, 1.0, 0.0])],
+            trials: vec![],
+            course: Some(CourseTrace {
+                trial: 0,
+                seed: 1,
+                outcome: Outcome::Timeout,
+                cause: "synthetic".into(),
+                tiles: vec![],
+                points,
+            }),
+        };
+        let course = results.course.as_ref().unwrap();
+        assert_eq!(
+            course_axis(&results, course),
+            (true, 0.5, 0.5 + 299.0 * 0.1)
+        );
+        assert_eq!(
+            placeholder_banner(&results).as_deref(),
+            Some("PLACEHOLDER skills (untrained weights): dribble_1, loco_fast")
+        );
+        let dir =
+            std::env::temp_dir().join(format!("dribble-figures-still-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        draw_all(&dir, &results).unwrap();
+        for (file, height) in [
+            (SKILL_USAGE_FILE, 90 + 56 + 50),
+            (SUCCESS_TABLE_FILE, 70 + 4 * 44 + 20),
+            (COURSE_FILE, 900),
+        ] {
+            let (data, w, h, n) = read_png(&dir.join(file));
+            assert_eq!(h, height + BANNER_HEIGHT, "{file}");
+            let red = (height..h)
+                .flat_map(|y| (0..w).map(move |x| (x, y)))
+                .filter(|&(x, y)| {
+                    let at = (y * w + x) as usize * n;
+                    data[at] > 150 && data[at + 1] < 60
+                })
+                .count();
+            assert!(red > 100, "{file}: {red} red banner pixels");
+        }
+        // The heading panel (the third of the course body) has no data: dark text mid-panel.
+        let (data, w, _, n) = read_png(&dir.join(COURSE_FILE));
+        let panel_h = (900 - 60) / 3;
+        let (cx, cy) = (w / 2 + 55, 60 + 2 * panel_h + panel_h / 2);
+        let ink = (cy - 12..cy + 12)
+            .flat_map(|y| (cx - 60..cx + 60).map(move |x| (x, y)))
+            .filter(|&(x, y)| data[(y * w + x) as usize * n] < 100)
+            .count();
+        assert!(ink > 50, "{ink} dark pixels where \"{NO_DATA}\" goes");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

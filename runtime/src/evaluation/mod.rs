@@ -306,6 +306,9 @@ pub struct TileSpan {
 /// One point of the course trace.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CoursePoint {
+    /// Time since the run started, s (3 decimals; 0 in results written before it was kept).
+    #[serde(default)]
+    pub time_s: f64,
     /// Base position along the course (x), m (3 decimals).
     pub x_m: f64,
     /// Active low-level skill index, `None` while a native skill drives.
@@ -597,6 +600,7 @@ fn course_point(s: &Sample) -> CoursePoint {
     let [vx, vy, _] = s.ball_velocity_m_s;
     let speed = (vx * vx + vy * vy).sqrt();
     CoursePoint {
+        time_s: round_to(s.time_s, 3),
         x_m: round_to(s.base_position_m[0], 3),
         skill: s.active_skill.map(usize::from),
         ball_speed_m_s: round_to(speed, 3),

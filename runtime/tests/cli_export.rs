@@ -1,0 +1,481 @@
+//! `dribble-rt export` and `dribble-rt plot` on a real sim run, read back by the reference
+//! readers: the Python `mcap` package (channels, schemas, message counts and contents), Python
+//! `lcm.EventLog` with lcm-gen types (every event decodes), and the CSV by its header.
+
+use dribble_runtime::export::{RunInfo, mode_name};
+use dribble_runtime::telemetry::{TelemetryLog, read_log_file};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn dribble_rt(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .current_dir(root())
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "dribble-rt {args:?}: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn python() -> PathBuf {
+    let python = std::env::var("DRIBBLE_PYTHON").expect(
+        "DRIBBLE_PYTHON is not set: run `make setup` (it installs .venv with mcap and lcm)",
+    );
+    PathBuf::from(python)
+}
+
+/// Run a Python script with arguments; its stdout is JSON.
+fn run_python(script: &str, args: &[&Path]) -> Value {
+    let out = Command::new(python())
+        .arg("-c")
+        .arg(script)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// A 3 s sim run on flat ground, logged once for all tests of this file.
+fn run_log() -> &'static (PathBuf, TelemetryLog) {
+    static LOG: OnceLock<(PathBuf, TelemetryLog)> = OnceLock::new();
+    LOG.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("dribble-export-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("run.tlm");
+        let path = log.to_str().unwrap();
+        dribble_rt(&[
+            "run",
+            "--terrain",
+            "flat",
+            "--duration",
+            "3",
+            "--seed",
+            "3",
+            "--force",
+            "--telemetry",
+            path,
+        ]);
+        let decoded = read_log_file(&log).unwrap();
+        assert_eq!(decoded.records.len(), 1500);
+        (log, decoded)
+    })
+}
+
+fn output(name: &str) -> PathBuf {
+    run_log().0.with_file_name(name)
+}
+
+const MCAP_SCRIPT: &str = r#"
+import json, sys
+from mcap.reader import make_reader
+with open(sys.argv[1], "rb") as f:
+    reader = make_reader(f)
+    s = reader.get_summary()
+    out = {
+        "schemas": {c.topic: [s.schemas[c.schema_id].name, s.schemas[c.schema_id].encoding,
+                              json.loads(s.schemas[c.schema_id].data)["title"]]
+                    for c in s.channels.values()},
+        "encodings": {c.topic: c.message_encoding for c in s.channels.values()},
+        "statistics": {s.channels[k].topic: v for k, v in s.statistics.channel_message_counts.items()},
+        "read": {}, "first": {}, "events": [],
+    }
+    for schema, channel, message in reader.iter_messages(log_time_order=True):
+        out["read"][channel.topic] = out["read"].get(channel.topic, 0) + 1
+        body = json.loads(message.data)
+        out["first"].setdefault(channel.topic, body)
+        if channel.topic == "/events":
+            out["events"].append([message.log_time, body["name"], body["message"]])
+json.dump(out, sys.stdout)
+"#;
+
+/// The mode and skill changes of `log`, as the export words them.
+fn expected_events(log: &TelemetryLog, info: &RunInfo) -> Vec<(u64, String, String)> {
+    let mut out = Vec::new();
+    let mut before: Option<&dribble_runtime::telemetry::TelemetryRecord> = None;
+    for r in &log.records {
+        if before.is_none_or(|b| b.mode != r.mode) {
+            let from = before.map_or("start", |b| mode_name(b.mode));
+            out.push((
+                r.stamp_ns,
+                "mode".into(),
+                format!("mode {from} -> {}", mode_name(r.mode)),
+            ));
+        }
+        if before.is_none_or(|b| b.skill != r.skill) {
+            let from = before.map_or("start".into(), |b| info.skill_name(b.skill));
+            out.push((
+                r.stamp_ns,
+                "skill".into(),
+                format!("skill {from} -> {}", info.skill_name(r.skill)),
+            ));
+        }
+        before = Some(r);
+    }
+    out
+}
+
+#[test]
+fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
+    let (log_path, log) = run_log();
+    let mcap = output("run.mcap");
+    let stdout = dribble_rt(&[
+        "export",
+        log_path.to_str().unwrap(),
+        "--format",
+        "mcap",
+        "--out",
+        mcap.to_str().unwrap(),
+    ]);
+    assert!(stdout.contains("1500 records"), "{stdout}");
+    let got = run_python(MCAP_SCRIPT, &[&mcap]);
+
+    let records = log.records.len() as u64;
+    let with_truth = log.records.iter().filter(|r| r.truth.is_some()).count() as u64;
+    assert_eq!(
+        with_truth, records,
+        "a sim log carries ground truth in every record"
+    );
+    let info = RunInfo::of(log, &root());
+    assert_eq!(
+        info.skills,
+        ["dribble_1", "dribble_2", "loco_fast", "loco_rough"]
+    );
+    let events = expected_events(log, &info);
+    assert!(events.len() >= 4, "{events:?}");
+    let expected = [
+        ("/tf", "foxglove.FrameTransform", with_truth),
+        ("/base_pose", "foxglove.PoseInFrame", with_truth),
+        ("/joint_states", "sensor_msgs/msg/JointState", records),
+        ("/ball", "foxglove.SceneUpdate", records),
+        ("/period", "dribble.Period", records),
+        ("/events", "foxglove.Log", events.len() as u64),
+    ];
+    assert_eq!(
+        got["schemas"].as_object().unwrap().len(),
+        expected.len(),
+        "{}",
+        got["schemas"]
+    );
+    for (topic, schema, count) in expected {
+        assert_eq!(
+            got["schemas"][topic],
+            serde_json::json!([schema, "jsonschema", schema]),
+            "{topic}"
+        );
+        assert_eq!(got["encodings"][topic], "json", "{topic}");
+        assert_eq!(
+            got["statistics"][topic].as_u64(),
+            Some(count),
+            "{topic} statistics"
+        );
+        assert_eq!(
+            got["read"][topic].as_u64(),
+            Some(count),
+            "{topic} messages read"
+        );
+    }
+
+    let first = &log.records[0];
+    let truth = first.truth.unwrap();
+    let tf = &got["first"]["/tf"];
+    assert_eq!(
+        tf["translation"]["z"].as_f64(),
+        Some(truth.base_position_m[2])
+    );
+    assert_eq!(
+        tf["rotation"]["w"].as_f64(),
+        Some(truth.base_quaternion_wxyz[0])
+    );
+    assert_eq!(
+        (
+            tf["parent_frame_id"].as_str(),
+            tf["child_frame_id"].as_str()
+        ),
+        (Some("world"), Some("base"))
+    );
+    let joints = &got["first"]["/joint_states"];
+    assert_eq!(joints["name"][0], "FR_hip_joint");
+    for j in 0..12 {
+        assert_eq!(
+            joints["position"][j].as_f64(),
+            Some(first.state.joint_position_rad[j]),
+            "joint {j}"
+        );
+    }
+    let ball = &got["first"]["/ball"]["entities"];
+    let true_ball = truth.ball.expect("the scene has a ball").position_m;
+    assert_eq!(ball[1]["id"], "ball");
+    assert_eq!(
+        ball[1]["spheres"][0]["pose"]["position"]["x"].as_f64(),
+        Some(true_ball[0])
+    );
+    let read_events: Vec<(u64, String, String)> = got["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e[0].as_u64().unwrap(),
+                e[1].as_str().unwrap().into(),
+                e[2].as_str().unwrap().into(),
+            )
+        })
+        .collect();
+    assert_eq!(read_events, events);
+    assert!(
+        events.iter().any(|e| e.2 == "mode StandUp -> Running"),
+        "{events:?}"
+    );
+}
+
+#[test]
+fn csv_export_names_every_column_and_has_a_row_per_period() {
+    let (log_path, log) = run_log();
+    let csv = output("run.csv");
+    dribble_rt(&[
+        "export",
+        log_path.to_str().unwrap(),
+        "--format",
+        "csv",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), log.records.len());
+    assert!(header.iter().all(|h| !h.is_empty()), "{header:?}");
+    let unique: std::collections::BTreeSet<&&str> = header.iter().collect();
+    assert_eq!(unique.len(), header.len(), "duplicate column names");
+    // 3 added columns + every element of the record layout.
+    let elements: usize = dribble_runtime::telemetry::FIELDS
+        .iter()
+        .map(|f| f.count)
+        .sum();
+    assert_eq!(header.len(), 3 + elements);
+    assert!(rows.iter().all(|r| r.len() == header.len()));
+    let column = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("{name} in {header:?}"))
+    };
+    let q = column("state.joint_position_rad.RL_calf_joint");
+    let z = column("truth.base_position_m.z");
+    let vx = column("user_command.vx_m_s");
+    let mode = column("mode_name");
+    for k in [0, 700, 1499] {
+        let r = &log.records[k];
+        assert_eq!(
+            rows[k][q].parse::<f64>().unwrap(),
+            r.state.joint_position_rad[11]
+        );
+        assert_eq!(
+            rows[k][z].parse::<f64>().unwrap(),
+            r.truth.unwrap().base_position_m[2]
+        );
+        assert_eq!(rows[k][vx].parse::<f32>().unwrap(), r.user_command[0]);
+        assert_eq!(rows[k][mode], mode_name(r.mode));
+    }
+}
+
+const LCM_SCRIPT: &str = r#"
+import importlib, json, sys
+sys.path.insert(0, sys.argv[2])
+import lcm
+types = {"leg_control_data": "leg_control_data_lcmt", "state_estimator_data": "state_estimator_lcmt",
+         "pd_plustau_targets": "pd_tau_targets_lcmt"}
+out = {"counts": {}, "first": {}, "events": 0}
+for e in lcm.EventLog(sys.argv[1], "r"):
+    channel = e.channel if isinstance(e.channel, str) else e.channel.decode()
+    name = types[channel]
+    m = getattr(importlib.import_module(name), name).decode(e.data)
+    out["counts"][channel] = out["counts"].get(channel, 0) + 1
+    out["events"] += 1
+    if channel not in out["first"]:
+        out["first"][channel] = {"timestamp": e.timestamp,
+            "values": list(m.q if channel == "leg_control_data" else m.p if channel == "state_estimator_data" else m.kp)}
+json.dump(out, sys.stdout)
+"#;
+
+#[test]
+fn lcm_export_decodes_in_lcm_event_log_with_lcm_gen_types() {
+    let (log_path, log) = run_log();
+    let lcm = output("run.lcmlog");
+    dribble_rt(&[
+        "export",
+        log_path.to_str().unwrap(),
+        "--format",
+        "lcm",
+        "--out",
+        lcm.to_str().unwrap(),
+    ]);
+    let types = output("lcm_types");
+    std::fs::create_dir_all(&types).unwrap();
+    let lcm_gen = python().with_file_name("lcm-gen");
+    let dir = root().join("hal/lcm_types");
+    let status = Command::new(&lcm_gen)
+        .args(["--python", "--ppath"])
+        .arg(&types)
+        .args(
+            [
+                "leg_control_data_lcmt.lcm",
+                "state_estimator_lcmt.lcm",
+                "pd_tau_targets_lcmt.lcm",
+            ]
+            .map(|f| dir.join(f)),
+        )
+        .status()
+        .unwrap_or_else(|e| panic!("{}: {e} (run `make setup`)", lcm_gen.display()));
+    assert!(status.success());
+    let got = run_python(LCM_SCRIPT, &[&lcm, &types]);
+    let n = log.records.len() as u64;
+    assert_eq!(got["events"].as_u64(), Some(3 * n));
+    for channel in [
+        "leg_control_data",
+        "state_estimator_data",
+        "pd_plustau_targets",
+    ] {
+        assert_eq!(got["counts"][channel].as_u64(), Some(n), "{channel}");
+    }
+    let first = &log.records[0];
+    let legs = &got["first"]["leg_control_data"];
+    assert_eq!(legs["timestamp"].as_u64(), Some(first.stamp_ns / 1000));
+    for j in 0..12 {
+        let q = legs["values"][j].as_f64().unwrap();
+        assert_eq!(
+            q as f32, first.state.joint_position_rad[j] as f32,
+            "joint {j}"
+        );
+    }
+    let p = got["first"]["state_estimator_data"]["values"][2]
+        .as_f64()
+        .unwrap();
+    assert_eq!(p as f32, first.truth.unwrap().base_position_m[2] as f32);
+    let kp = got["first"]["pd_plustau_targets"]["values"][0]
+        .as_f64()
+        .unwrap();
+    assert_eq!(kp, first.command.kp_nm_rad[0]);
+}
+
+/// Pixels of `colour` in the rows `y0..y1` of an RGB(A) image.
+fn count_colour(
+    image: &(Vec<u8>, u32, usize),
+    rows: std::ops::Range<u32>,
+    colour: [u8; 3],
+) -> usize {
+    let (data, width, channels) = image;
+    rows.flat_map(|y| (0..*width).map(move |x| (x, y)))
+        .filter(|&(x, y)| {
+            let at = (y as usize * *width as usize + x as usize) * channels;
+            data[at..at + 3] == colour
+        })
+        .count()
+}
+
+#[test]
+fn plot_draws_every_panel_of_the_run() {
+    use dribble_runtime::plot::{PANELS, PLOT_SIZE, TITLE_HEIGHT};
+    let (log_path, _) = run_log();
+    let png = output("run.png");
+    let stdout = dribble_rt(&[
+        "plot",
+        log_path.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(
+        stdout.contains("1500 records, 3.0 s (1500 with ground truth)"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("placeholder skills"),
+        "the bundled skills are placeholders: {stdout}"
+    );
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut data = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut data).unwrap();
+    assert_eq!((info.width, info.height), PLOT_SIZE);
+    let image = (data, info.width, info.color_type.samples());
+    let panel_h = (PLOT_SIZE.1 - TITLE_HEIGHT) / PANELS.len() as u32;
+    let panel = |k: u32| TITLE_HEIGHT + k * panel_h..TITLE_HEIGHT + (k + 1) * panel_h;
+    let (red, blue) = ([214, 39, 40], [31, 119, 180]);
+    // Commanded (red) and measured (blue) velocity; the true ball distance and speed (blue);
+    // the skill and mode dots (blue); the misses line (red).
+    for (k, colour, what) in [
+        (0, red, "commanded velocity"),
+        (0, blue, "measured velocity"),
+        (1, blue, "ball distance"),
+        (2, blue, "ball speed"),
+        (3, blue, "skill"),
+        (4, blue, "mode"),
+        (5, red, "deadline misses"),
+    ] {
+        let n = count_colour(&image, panel(k), colour);
+        assert!(n > 200, "{what}: {n} pixels in panel {k}");
+    }
+}
+
+const MJCF_SCRIPT: &str = r#"
+import json, sys, mujoco
+m = mujoco.MjModel.from_xml_path(sys.argv[1])
+d = mujoco.MjData(m)
+mujoco.mj_forward(m, d)
+names = lambda kind, n: [mujoco.mj_id2name(m, kind, i) for i in range(n)]
+json.dump({"timestep": m.opt.timestep, "joints": names(mujoco.mjtObj.mjOBJ_JOINT, m.njnt),
+           "bodies": names(mujoco.mjtObj.mjOBJ_BODY, m.nbody), "nq": m.nq}, sys.stdout)
+"#;
+
+#[test]
+fn sim_export_mjcf_writes_a_scene_the_mujoco_python_package_loads() {
+    let dir = std::env::temp_dir().join(format!("dribble-mjcf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let xml = dir.join("course.xml");
+    let stdout = dribble_rt(&[
+        "sim",
+        "--terrain",
+        "course",
+        "--export-mjcf",
+        xml.to_str().unwrap(),
+    ]);
+    assert!(
+        stdout.contains("python -m mujoco.viewer --mjcf"),
+        "{stdout}"
+    );
+    let got = run_python(MJCF_SCRIPT, &[&xml]);
+    assert_eq!(got["timestep"].as_f64(), Some(0.002));
+    let joints: Vec<&str> = got["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|j| j.as_str())
+        .collect();
+    for name in dribble_hal::robot::SDK_JOINT_NAMES {
+        assert!(joints.contains(&name), "{name} in {joints:?}");
+    }
+    // Two free joints (base and ball) of 7 coordinates, 12 hinges.
+    assert_eq!(got["nq"].as_u64(), Some(7 + 7 + 12));
+    // The same file drives the Rust simulator.
+    let stdout = dribble_rt(&["sim", "--mjcf", xml.to_str().unwrap(), "--duration", "0.2"]);
+    assert!(stdout.contains("0.2 s simulated"), "{stdout}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

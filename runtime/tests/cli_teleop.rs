@@ -1,0 +1,114 @@
+//! `dribble-rt teleop` against a running daemon: keys piped in become user commands and an
+//! e-stop on the control socket; the daemon's log and summary show both. And `run --status`
+//! prints the live status line once per second.
+
+use dribble_runtime::telemetry::read_log_file;
+use serde_json::Value;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn binary() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dribble-rt"));
+    c.current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
+    c
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dribble-teleop-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn teleop_keys_drive_the_daemon_and_space_is_the_e_stop() {
+    let dir = scratch("keys");
+    let (socket, log) = (dir.join("control.sock"), dir.join("run.tlm"));
+    let daemon = binary()
+        .args([
+            "run",
+            "--terrain",
+            "flat",
+            "--duration",
+            "6",
+            "--realtime",
+            "--force",
+            "--json",
+            "--status",
+        ])
+        .arg("--control-socket")
+        .arg(&socket)
+        .arg("--telemetry")
+        .arg(&log)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while !socket.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "no control socket"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // Let the robot stand up and run first.
+    std::thread::sleep(Duration::from_secs(2));
+    let mut teleop = binary()
+        .arg("teleop")
+        .arg("--control-socket")
+        .arg(&socket)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    teleop
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"wwwdq\ni x")
+        .unwrap();
+    let teleop = teleop.wait_with_output().unwrap();
+    let keys = String::from_utf8_lossy(&teleop.stdout);
+    assert!(teleop.status.success(), "{keys}");
+    let lines: Vec<&str> = keys.lines().collect();
+    assert!(lines[0].starts_with("w/s: vx +/-"), "{keys}");
+    assert_eq!(
+        lines
+            .iter()
+            .filter(|l| l.ends_with("user_command queued"))
+            .count(),
+        5,
+        "{keys}"
+    );
+    assert!(
+        keys.contains("vx +0.30 vy -0.10 yaw +0.20  user_command queued"),
+        "{keys}"
+    );
+    assert!(keys.contains("status: t "), "{keys}");
+    assert!(keys.contains("mode \"damping\" applied: true"), "{keys}");
+
+    let out = daemon.wait_with_output().unwrap();
+    let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let damped_by_operator = summary["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|t| t["to"] == "Damping" && t["cause"] == "operator (ControlSocket)");
+    assert!(damped_by_operator, "{}", summary["transitions"]);
+    let last = *read_log_file(&log).unwrap().records.last().unwrap();
+    assert_eq!(last.user_command, [0.3, -0.1, 0.2]);
+    // The live status: a line per wall second, with the sim's speed and ball distance.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let status: Vec<&str> = stderr.lines().filter(|l| l.contains("misses")).collect();
+    assert!((4..=9).contains(&status.len()), "{stderr}");
+    assert!(
+        status
+            .iter()
+            .any(|l| l.contains("Running  skill ") && l.contains(" ball ")),
+        "{stderr}"
+    );
+    assert!(status.last().unwrap().contains("Damping"), "{stderr}");
+}
