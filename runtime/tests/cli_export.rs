@@ -131,6 +131,16 @@ fn expected_events(log: &TelemetryLog, info: &RunInfo) -> Vec<(u64, String, Stri
     out
 }
 
+/// A JSON number equal to `expected` up to the last bit (serde_json's default float parser may
+/// be one unit in the last place off after Python re-serialised the value).
+fn close(got: &Value, expected: f64) {
+    let got = got.as_f64().unwrap_or_else(|| panic!("{got} is not a number"));
+    assert!(
+        (got - expected).abs() <= 1e-15 * expected.abs().max(1.0),
+        "{got} != {expected}"
+    );
+}
+
 #[test]
 fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
     let (log_path, log) = run_log();
@@ -195,14 +205,8 @@ fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
     let first = &log.records[0];
     let truth = first.truth.unwrap();
     let tf = &got["first"]["/tf"];
-    assert_eq!(
-        tf["translation"]["z"].as_f64(),
-        Some(truth.base_position_m[2])
-    );
-    assert_eq!(
-        tf["rotation"]["w"].as_f64(),
-        Some(truth.base_quaternion_wxyz[0])
-    );
+    close(&tf["translation"]["z"], truth.base_position_m[2]);
+    close(&tf["rotation"]["w"], truth.base_quaternion_wxyz[0]);
     assert_eq!(
         (
             tf["parent_frame_id"].as_str(),
@@ -213,19 +217,12 @@ fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
     let joints = &got["first"]["/joint_states"];
     assert_eq!(joints["name"][0], "FR_hip_joint");
     for j in 0..12 {
-        assert_eq!(
-            joints["position"][j].as_f64(),
-            Some(first.state.joint_position_rad[j]),
-            "joint {j}"
-        );
+        close(&joints["position"][j], first.state.joint_position_rad[j]);
     }
     let ball = &got["first"]["/ball"]["entities"];
     let true_ball = truth.ball.expect("the scene has a ball").position_m;
     assert_eq!(ball[1]["id"], "ball");
-    assert_eq!(
-        ball[1]["spheres"][0]["pose"]["position"]["x"].as_f64(),
-        Some(true_ball[0])
-    );
+    close(&ball[1]["spheres"][0]["pose"]["position"]["x"], true_ball[0]);
     let read_events: Vec<(u64, String, String)> = got["events"]
         .as_array()
         .unwrap()

@@ -112,12 +112,10 @@ impl SceneRenderer {
         self.renderer
             .render()
             .map_err(|e| render_error("render", e))?;
-        let rgb = self
-            .renderer
+        // The renderer has already turned OpenGL's bottom-up rows round.
+        self.renderer
             .rgb_flat()
-            .ok_or_else(|| render_error("render", "no RGB buffer"))?;
-        // OpenGL rows start at the bottom.
-        let row = self.width as usize * 3;
-        Ok(rgb.chunks_exact(row).rev().flatten().copied().collect())
+            .map(<[u8]>::to_vec)
+            .ok_or_else(|| render_error("render", "no RGB buffer"))
     }
 }

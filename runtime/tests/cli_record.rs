@@ -1,0 +1,68 @@
+//! `dribble-rt run --record`: a headless offscreen recording whose frame count, read back by a
+//! GIF decoder, is the duration × 30, and whose frames show the robot in front of the ground.
+
+use dribble_runtime::recording::{FRAME_RATE_HZ, FRAME_SIZE};
+use std::path::Path;
+use std::process::Command;
+
+/// Decoded RGBA frames and their delays (1/100 s).
+fn decode_gif(path: &Path) -> Vec<(Vec<u8>, u16)> {
+    let mut options = gif::DecodeOptions::new();
+    options.set_color_output(gif::ColorOutput::RGBA);
+    let mut decoder = options.read_info(std::fs::File::open(path).unwrap()).unwrap();
+    let mut frames = Vec::new();
+    while let Some(frame) = decoder.read_next_frame().unwrap() {
+        assert_eq!((u32::from(frame.width), u32::from(frame.height)), FRAME_SIZE);
+        frames.push((frame.buffer.to_vec(), frame.delay));
+    }
+    frames
+}
+
+/// Write an RGBA frame as PNG (to look at).
+fn save_png(path: &Path, rgba: &[u8]) {
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut encoder = png::Encoder::new(file, FRAME_SIZE.0, FRAME_SIZE.1);
+    encoder.set_color(png::ColorType::Rgba);
+    encoder.write_header().unwrap().write_image_data(rgba).unwrap();
+}
+
+#[test]
+fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
+    let dir = std::env::temp_dir().join(format!("dribble-record-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let gif_path = dir.join("run.gif");
+    let out = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+        .args(["run", "--terrain", "flat", "--duration", "1.5", "--seed", "2", "--force"])
+        .arg("--record")
+        .arg(&gif_path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("recorded 45 frames (30 frames/s)"), "{stderr}");
+    let frames = decode_gif(&gif_path);
+    assert_eq!(frames.len() as u64, 3 * FRAME_RATE_HZ / 2, "1.5 s at 30 frames/s");
+    let total_cs: u32 = frames.iter().map(|f| u32::from(f.1)).sum();
+    assert_eq!(total_cs, 150, "the delays add up to the duration");
+    let (w, h) = FRAME_SIZE;
+    let last = &frames.last().unwrap().0;
+    save_png(&dir.join("last_frame.png"), last);
+    // The camera tracks the base: the robot (dark grey, 0.2 0.2 0.25) stands in the middle of
+    // the frame, in front of the lighter ground; the bottom corners show ground only.
+    let dark = |x0: u32, y0: u32, x1: u32, y1: u32| {
+        (y0..y1)
+            .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+            .filter(|&(x, y)| {
+                let at = ((y * w + x) * 4) as usize;
+                let p = &last[at..at + 3];
+                p.iter().map(|&c| u32::from(c)).sum::<u32>() < 3 * 70
+            })
+            .count()
+    };
+    let centre = dark(w * 3 / 8, h * 3 / 8, w * 5 / 8, h * 5 / 8);
+    let corners = dark(0, h * 7 / 8, w / 8, h) + dark(w * 7 / 8, h * 7 / 8, w, h);
+    let centre_area = (w / 4 * h / 4) as usize;
+    assert!(centre * 10 > centre_area, "robot pixels in the centre: {centre} of {centre_area}");
+    assert!(corners * 50 < centre_area, "dark pixels in the ground corners: {corners}");
+}
