@@ -4,7 +4,8 @@
 
 use dribble_runtime::telemetry::read_log_file;
 use serde_json::Value;
-use std::io::Write;
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -20,6 +21,18 @@ fn scratch(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+/// The daemon's mode from a `status` request.
+fn mode(socket: &Path) -> String {
+    let Ok(mut stream) = UnixStream::connect(socket) else {
+        return String::new();
+    };
+    let _ = stream.write_all(b"{\"cmd\":\"status\"}\n");
+    let mut reply = String::new();
+    let _ = BufReader::new(stream).read_line(&mut reply);
+    let reply: Value = serde_json::from_str(&reply).unwrap_or_default();
+    reply["status"]["mode"].as_str().unwrap_or_default().to_string()
 }
 
 #[test]
@@ -55,7 +68,10 @@ fn teleop_keys_drive_the_daemon_and_space_is_the_e_stop() {
         std::thread::sleep(Duration::from_millis(50));
     }
     // Let the robot stand up and run first.
-    std::thread::sleep(Duration::from_secs(2));
+    while mode(&socket) != "running" {
+        assert!(start.elapsed() < Duration::from_secs(30), "never Running");
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let mut teleop = binary()
         .arg("teleop")
         .arg("--control-socket")
@@ -107,7 +123,7 @@ fn teleop_keys_drive_the_daemon_and_space_is_the_e_stop() {
     assert!(
         status
             .iter()
-            .any(|l| l.contains("Running  skill ") && l.contains(" ball ")),
+            .all(|l| l.contains("  skill ") && l.contains(" m/s  ball ") && l.contains(" command vx ")),
         "{stderr}"
     );
     assert!(status.last().unwrap().contains("Damping"), "{stderr}");
