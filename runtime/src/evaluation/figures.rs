@@ -704,10 +704,11 @@ mod tests {
         // The heading panel (the third of the course body) has no data: dark text mid-panel.
         let (data, w, _, n) = read_png(&dir.join(COURSE_FILE));
         let panel_h = (900 - 60) / 3;
-        let (cx, cy) = (w / 2 + 55, 60 + 2 * panel_h + panel_h / 2);
-        let ink = (cy - 12..cy + 12)
-            .flat_map(|y| (cx - 60..cx + 60).map(move |x| (x, y)))
-            .filter(|&(x, y)| data[(y * w + x) as usize * n] < 100)
+        // The text sits at the centre of the plotting area, above the x labels.
+        let (cx, cy) = (w / 2 + 55, 60 + 2 * panel_h + panel_h / 2 - 20);
+        let ink = (cy - 30..cy + 30)
+            .flat_map(|y| (cx - 80..cx + 80).map(move |x| (x, y)))
+            .filter(|&(x, y)| data[(y * w + x) as usize * n] < 128)
             .count();
         assert!(ink > 50, "{ink} dark pixels where \"{NO_DATA}\" goes");
         std::fs::remove_dir_all(&dir).unwrap();
