@@ -66,3 +66,27 @@ fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
     assert!(centre * 10 > centre_area, "robot pixels in the centre: {centre} of {centre_area}");
     assert!(corners * 50 < centre_area, "dark pixels in the ground corners: {corners}");
 }
+
+#[test]
+fn eval_record_trials_writes_a_clip_of_the_trial_to_its_decision() {
+    let dir = std::env::temp_dir().join(format!("dribble-record-eval-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+        .args(["eval", "--terrain", "flat", "--trials", "1", "--course-trials", "0", "--jobs", "1"])
+        .args(["--seed", "5", "--record-trials", "1", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
+    let trial = &results["trials"][0];
+    let gif_path = dir.join(format!("trial_flat_{}.gif", trial["trial"]));
+    assert!(stdout.contains(&format!("recorded {}", gif_path.display())), "{stdout}");
+    // Passive 0.5 s and the 2 s stand-up, the trial's running time, half a second more.
+    let duration_s = 0.5 + 2.0 + trial["time_s"].as_f64().unwrap() + 0.5;
+    let frames = decode_gif(&gif_path).len() as f64;
+    assert!((frames - duration_s * 30.0).abs() <= 1.0, "{frames} frames for {duration_s} s");
+}

@@ -5,7 +5,11 @@
 use dribble_hal::RobotKind;
 use dribble_hal::sim::terrain::TerrainKind;
 use dribble_runtime::evaluation::report::write_outputs;
-use dribble_runtime::evaluation::{EvalConfig, run_eval};
+use dribble_runtime::daemon::{self, PeriodView, RunControl};
+use dribble_runtime::evaluation::{EvalConfig, TrialRecord, run_eval};
+use dribble_runtime::recording::Recording;
+use std::ops::ControlFlow;
+use std::path::Path;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -41,6 +45,10 @@ pub struct EvalArgs {
     /// Output directory.
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
+    /// Record the first N trials (in the order of results.json) as GIFs in the output
+    /// directory, 30 frames/s, from the start to half a second after the decision.
+    #[arg(long, default_value_t = 0)]
+    pub record_trials: usize,
 }
 
 /// The terrains chosen on the command line.
@@ -58,6 +66,32 @@ pub fn parse_terrains(text: &str) -> Result<TerrainList, String> {
         .map(|name| super::sim::parse_terrain(name.trim()))
         .collect::<Result<Vec<_>, _>>()
         .map(TerrainList)
+}
+
+/// Run `trial` again (the same seed, so the same run) with a recording, from the start to
+/// half a second after its decision; returns the GIF's path.
+fn record_trial(
+    config: &EvalConfig,
+    trial: &TrialRecord,
+    dir: &Path,
+) -> Result<PathBuf, Box<dyn std::error::Error>> {
+    let terrain = TerrainKind::from_name(&trial.terrain)
+        .ok_or_else(|| format!("results: unknown terrain {:?}", trial.terrain))?;
+    let mut trial_config = config.daemon_config(terrain, trial.trial);
+    // The trial's clock counts running time; Running starts after Passive and the stand-up.
+    let lead_in_s =
+        trial_config.passive_s.unwrap_or(0.0) + trial_config.supervisor.stand_up_duration_ns as f64 / 1e9;
+    let duration_s = lead_in_s + trial.time_s + 0.5;
+    trial_config.duration_s = Some(duration_s);
+    let mut recording = Recording::new(&trial_config.sim, duration_s)?;
+    let mut observe = |view: &PeriodView<'_>| {
+        recording.observe(view);
+        ControlFlow::Continue(())
+    };
+    daemon::run(&trial_config, Some(&mut observe), RunControl::default())?;
+    let path = dir.join(format!("trial_{}_{}.gif", trial.terrain, trial.trial));
+    recording.write(&path)?;
+    Ok(path)
 }
 
 /// Run the evaluation and write its outputs.
@@ -127,5 +161,9 @@ pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         outputs.results.display(),
         outputs.report.display()
     );
+    for trial in run.results.trials.iter().take(args.record_trials) {
+        let path = record_trial(&config, trial, &args.out)?;
+        println!("recorded {}", path.display());
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -493,7 +493,9 @@ impl EvalConfig {
         }
     }
 
-    fn daemon_config(&self, terrain: TerrainKind, trial: usize) -> DaemonConfig {
+    /// The daemon configuration of trial `trial` on `terrain` (what `eval --record-trials`
+    /// re-runs to record it).
+    pub fn daemon_config(&self, terrain: TerrainKind, trial: usize) -> DaemonConfig {
         let mut daemon = DaemonConfig::new(
             self.sim_config(terrain, trial),
             self.skills_dir.clone(),
