@@ -2,14 +2,14 @@
 //! instead of blocking, a writer thread producing a versioned binary log, a reader, and a
 //! byte-level comparison for determinism tests (DESIGN.md §10).
 //!
-//! # File layout (version 3, all integers and floats little-endian)
+//! # File layout (version 4, all integers and floats little-endian)
 //!
 //! Header, [`HEADER_SIZE`] = 32 bytes:
 //!
 //! | offset | type    | field                                   |
 //! |-------:|---------|-----------------------------------------|
 //! | 0      | [u8; 8] | magic `DRBLTEL\0`                       |
-//! | 8      | u32     | format version (3)                      |
+//! | 8      | u32     | format version (4)                      |
 //! | 12     | u32     | record size in bytes ([`RECORD_SIZE`])  |
 //! | 16     | u32     | observation summary length (16)         |
 //! | 20     | u32     | run description length `n`, bytes       |
@@ -18,13 +18,15 @@
 //! Then the run description: `n` bytes of UTF-8 (the daemon writes its configuration as JSON,
 //! which `dribble-rt replay` re-runs), at most [`MAX_DESCRIPTION_LEN`].
 //!
-//! Then records of [`RECORD_SIZE`] = 1166 bytes each, fields in the order of [`FIELDS`] (name,
+//! Then records of [`RECORD_SIZE`] = 1198 bytes each, fields in the order of [`FIELDS`] (name,
 //! offset, element size, element count); `foot_contact` is a bitmask FR=1, FL=2, RR=4, RL=8,
-//! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it.
+//! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it. The
+//! `link.*` counters (version 3) are the backend's datagram counters since start, 0 for
+//! backends without a network link. Version 4 added `user_command` and everything after it;
 //! `truth.present` is a bitmask: 1 = the `truth.base_*` fields hold the simulator's ground
 //! truth, 2 = the `truth.ball_*` fields do (both 0 on hardware, where those fields are zero).
-//! Version 3 added `user_command` and everything after it.
 
+use crate::control::LinkCounts;
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
 use std::fmt;
 use std::io::{self, Write};
@@ -35,7 +37,7 @@ use std::thread::JoinHandle;
 /// Floats of the observation kept per record (the first ones of the active skill's input).
 pub const OBSERVATION_SUMMARY_LEN: usize = 16;
 /// The log format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 /// Longest run description a reader accepts, bytes.
 pub const MAX_DESCRIPTION_LEN: usize = 1 << 20;
 /// File magic.
@@ -43,7 +45,7 @@ pub const MAGIC: [u8; 8] = *b"DRBLTEL\0";
 /// Header size, bytes.
 pub const HEADER_SIZE: usize = 32;
 /// Record size, bytes.
-pub const RECORD_SIZE: usize = 1166;
+pub const RECORD_SIZE: usize = 1198;
 /// `swap_slot` before any swap was activated.
 pub const NO_SWAP: u8 = 255;
 /// `foot_contact` byte when the robot does not report contacts.
@@ -141,6 +143,8 @@ pub struct TelemetryRecord {
     pub command: LowCommand,
     /// Timing.
     pub timing: RecordTiming,
+    /// The backend's datagram counters (all 0 without a network link).
+    pub link: LinkCounts,
     /// The user command in force: forward and leftward velocity (m/s), yaw rate (rad/s).
     pub user_command: [f32; 3],
     /// The ball estimate.
@@ -170,6 +174,12 @@ impl TelemetryRecord {
                 io_execution_ns: 0,
                 deadline_misses: 0,
                 skipped_ticks: 0,
+            },
+            link: LinkCounts {
+                received: 0,
+                dropped: 0,
+                malformed: 0,
+                foreign: 0,
             },
             user_command: [0.0; 3],
             ball: BallSummary {
@@ -206,7 +216,7 @@ const fn field(name: &'static str, offset: usize, element_size: usize, count: us
 
 /// The record layout, in file order; a test checks it tiles [`RECORD_SIZE`] exactly and that
 /// the encoder writes each field where this table says.
-pub const FIELDS: [Field; 38] = [
+pub const FIELDS: [Field; 42] = [
     field("tick", 0, 8, 1),
     field("stamp_ns", 8, 8, 1),
     field("mode", 16, 1, 1),
@@ -234,16 +244,20 @@ pub const FIELDS: [Field; 38] = [
     field("timing.io_execution_ns", 960, 8, 1),
     field("timing.deadline_misses", 968, 4, 1),
     field("timing.skipped_ticks", 972, 4, 1),
-    field("user_command", 976, 4, 3),
-    field("ball.seen", 988, 1, 1),
-    field("truth.present", 989, 1, 1),
-    field("ball.position_base_m", 990, 8, 3),
-    field("ball.velocity_base_m_s", 1014, 8, 3),
-    field("truth.base_position_m", 1038, 8, 3),
-    field("truth.base_quaternion_wxyz", 1062, 8, 4),
-    field("truth.base_velocity_m_s", 1094, 8, 3),
-    field("truth.ball_position_m", 1118, 8, 3),
-    field("truth.ball_velocity_m_s", 1142, 8, 3),
+    field("link.received", 976, 8, 1),
+    field("link.dropped", 984, 8, 1),
+    field("link.malformed", 992, 8, 1),
+    field("link.foreign", 1000, 8, 1),
+    field("user_command", 1008, 4, 3),
+    field("ball.seen", 1020, 1, 1),
+    field("truth.present", 1021, 1, 1),
+    field("ball.position_base_m", 1022, 8, 3),
+    field("ball.velocity_base_m_s", 1046, 8, 3),
+    field("truth.base_position_m", 1070, 8, 3),
+    field("truth.base_quaternion_wxyz", 1094, 8, 4),
+    field("truth.base_velocity_m_s", 1126, 8, 3),
+    field("truth.ball_position_m", 1150, 8, 3),
+    field("truth.ball_velocity_m_s", 1174, 8, 3),
     field("end", RECORD_SIZE, 0, 0),
 ];
 
@@ -333,6 +347,10 @@ pub fn encode_record(record: &TelemetryRecord, buf: &mut [u8; RECORD_SIZE]) {
     e.bytes(&t.io_execution_ns.to_le_bytes());
     e.bytes(&t.deadline_misses.to_le_bytes());
     e.bytes(&t.skipped_ticks.to_le_bytes());
+    let l = &record.link;
+    for v in [l.received, l.dropped, l.malformed, l.foreign] {
+        e.bytes(&v.to_le_bytes());
+    }
     for v in &record.user_command {
         e.bytes(&v.to_le_bytes());
     }
@@ -387,6 +405,12 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         deadline_misses: d.u32(),
         skipped_ticks: d.u32(),
     };
+    let link = LinkCounts {
+        received: d.u64(),
+        dropped: d.u64(),
+        malformed: d.u64(),
+        foreign: d.u64(),
+    };
     let user_command = core::array::from_fn(|_| f32::from_le_bytes(d.take()));
     let [seen, present] = d.take::<2>();
     let ball = BallSummary {
@@ -419,6 +443,7 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         observation,
         command,
         timing,
+        link,
         user_command,
         ball,
         truth: (present & 1 != 0).then_some(truth),
@@ -1024,6 +1049,13 @@ mod tests {
             .unwrap()
             .offset;
         assert_eq!(buf[at], NO_CONTACT_INFO);
+        // The link counters (version 3) at the end, and back.
+        r.link.foreign = 7;
+        r.link.received = u64::MAX;
+        encode_record(&r, &mut buf);
+        assert_eq!(&buf[1000..1008], &7u64.to_le_bytes());
+        assert_eq!(&buf[976..984], &u64::MAX.to_le_bytes());
+        assert_eq!(decode_record(&buf), r);
     }
 
     /// A toy plant: each joint accelerates with the commanded torque (unit inertia, no

@@ -134,7 +134,9 @@ fn expected_events(log: &TelemetryLog, info: &RunInfo) -> Vec<(u64, String, Stri
 /// A JSON number equal to `expected` up to the last bit (serde_json's default float parser may
 /// be one unit in the last place off after Python re-serialised the value).
 fn close(got: &Value, expected: f64) {
-    let got = got.as_f64().unwrap_or_else(|| panic!("{got} is not a number"));
+    let got = got
+        .as_f64()
+        .unwrap_or_else(|| panic!("{got} is not a number"));
     assert!(
         (got - expected).abs() <= 1e-15 * expected.abs().max(1.0),
         "{got} != {expected}"
@@ -222,7 +224,10 @@ fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
     let ball = &got["first"]["/ball"]["entities"];
     let true_ball = truth.ball.expect("the scene has a ball").position_m;
     assert_eq!(ball[1]["id"], "ball");
-    close(&ball[1]["spheres"][0]["pose"]["position"]["x"], true_ball[0]);
+    close(
+        &ball[1]["spheres"][0]["pose"]["position"]["x"],
+        true_ball[0],
+    );
     let read_events: Vec<(u64, String, String)> = got["events"]
         .as_array()
         .unwrap()

@@ -9,10 +9,15 @@ use std::process::Command;
 fn decode_gif(path: &Path) -> Vec<(Vec<u8>, u16)> {
     let mut options = gif::DecodeOptions::new();
     options.set_color_output(gif::ColorOutput::RGBA);
-    let mut decoder = options.read_info(std::fs::File::open(path).unwrap()).unwrap();
+    let mut decoder = options
+        .read_info(std::fs::File::open(path).unwrap())
+        .unwrap();
     let mut frames = Vec::new();
     while let Some(frame) = decoder.read_next_frame().unwrap() {
-        assert_eq!((u32::from(frame.width), u32::from(frame.height)), FRAME_SIZE);
+        assert_eq!(
+            (u32::from(frame.width), u32::from(frame.height)),
+            FRAME_SIZE
+        );
         frames.push((frame.buffer.to_vec(), frame.delay));
     }
     frames
@@ -23,7 +28,11 @@ fn save_png(path: &Path, rgba: &[u8]) {
     let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
     let mut encoder = png::Encoder::new(file, FRAME_SIZE.0, FRAME_SIZE.1);
     encoder.set_color(png::ColorType::Rgba);
-    encoder.write_header().unwrap().write_image_data(rgba).unwrap();
+    encoder
+        .write_header()
+        .unwrap()
+        .write_image_data(rgba)
+        .unwrap();
 }
 
 #[test]
@@ -33,16 +42,32 @@ fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
     let gif_path = dir.join("run.gif");
     let out = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
-        .args(["run", "--terrain", "flat", "--duration", "1.5", "--seed", "2", "--force"])
+        .args([
+            "run",
+            "--terrain",
+            "flat",
+            "--duration",
+            "1.5",
+            "--seed",
+            "2",
+            "--force",
+        ])
         .arg("--record")
         .arg(&gif_path)
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert!(stderr.contains("recorded 45 frames (30 frames/s)"), "{stderr}");
+    assert!(
+        stderr.contains("recorded 45 frames (30 frames/s)"),
+        "{stderr}"
+    );
     let frames = decode_gif(&gif_path);
-    assert_eq!(frames.len() as u64, 3 * FRAME_RATE_HZ / 2, "1.5 s at 30 frames/s");
+    assert_eq!(
+        frames.len() as u64,
+        3 * FRAME_RATE_HZ / 2,
+        "1.5 s at 30 frames/s"
+    );
     let total_cs: u32 = frames.iter().map(|f| u32::from(f.1)).sum();
     assert_eq!(total_cs, 150, "the delays add up to the duration");
     let (w, h) = FRAME_SIZE;
@@ -63,8 +88,14 @@ fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
     let centre = dark(w * 3 / 8, h * 3 / 8, w * 5 / 8, h * 5 / 8);
     let corners = dark(0, h * 7 / 8, w / 8, h) + dark(w * 7 / 8, h * 7 / 8, w, h);
     let centre_area = (w / 4 * h / 4) as usize;
-    assert!(centre * 10 > centre_area, "robot pixels in the centre: {centre} of {centre_area}");
-    assert!(corners * 50 < centre_area, "dark pixels in the ground corners: {corners}");
+    assert!(
+        centre * 10 > centre_area,
+        "robot pixels in the centre: {centre} of {centre_area}"
+    );
+    assert!(
+        corners * 50 < centre_area,
+        "dark pixels in the ground corners: {corners}"
+    );
 }
 
 #[test]
@@ -73,20 +104,40 @@ fn eval_record_trials_writes_a_clip_of_the_trial_to_its_decision() {
     let _ = std::fs::remove_dir_all(&dir);
     let out = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
-        .args(["eval", "--terrain", "flat", "--trials", "1", "--course-trials", "0", "--jobs", "1"])
+        .args([
+            "eval",
+            "--terrain",
+            "flat",
+            "--trials",
+            "1",
+            "--course-trials",
+            "0",
+            "--jobs",
+            "1",
+        ])
         .args(["--seed", "5", "--record-trials", "1", "--out"])
         .arg(&dir)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let results: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
     let trial = &results["trials"][0];
     let gif_path = dir.join(format!("trial_flat_{}.gif", trial["trial"]));
-    assert!(stdout.contains(&format!("recorded {}", gif_path.display())), "{stdout}");
+    assert!(
+        stdout.contains(&format!("recorded {}", gif_path.display())),
+        "{stdout}"
+    );
     // Passive 0.5 s and the 2 s stand-up, the trial's running time, half a second more.
     let duration_s = 0.5 + 2.0 + trial["time_s"].as_f64().unwrap() + 0.5;
     let frames = decode_gif(&gif_path).len() as f64;
-    assert!((frames - duration_s * 30.0).abs() <= 1.0, "{frames} frames for {duration_s} s");
+    assert!(
+        (frames - duration_s * 30.0).abs() <= 1.0,
+        "{frames} frames for {duration_s} s"
+    );
 }

@@ -32,7 +32,10 @@ fn mode(socket: &Path) -> String {
     let mut reply = String::new();
     let _ = BufReader::new(stream).read_line(&mut reply);
     let reply: Value = serde_json::from_str(&reply).unwrap_or_default();
-    reply["status"]["mode"].as_str().unwrap_or_default().to_string()
+    reply["status"]["mode"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string()
 }
 
 #[test]
@@ -121,9 +124,9 @@ fn teleop_keys_drive_the_daemon_and_space_is_the_e_stop() {
     let status: Vec<&str> = stderr.lines().filter(|l| l.contains("misses")).collect();
     assert!((4..=9).contains(&status.len()), "{stderr}");
     assert!(
-        status
-            .iter()
-            .all(|l| l.contains("  skill ") && l.contains(" m/s  ball ") && l.contains(" command vx ")),
+        status.iter().all(|l| l.contains("  skill ")
+            && l.contains(" m/s  ball ")
+            && l.contains(" command vx ")),
         "{stderr}"
     );
     assert!(status.last().unwrap().contains("Damping"), "{stderr}");

@@ -249,13 +249,16 @@ fn every_number_of_the_report_and_the_figures_is_in_results_json() {
     );
     assert_eq!(course.tiles.len(), 5);
 
-    // The figures exist, are PNGs of the sizes drawn and are linked from the report.
-    for (file, size) in [
+    // The figures exist, are PNGs of the sizes drawn (and the placeholder strip under each: the
+    // bundled skills are placeholders) and are linked from the report.
+    assert!(!results.placeholder_skills.is_empty());
+    let strip = dribble_runtime::evaluation::figures::BANNER_HEIGHT;
+    for (file, (w, h)) in [
         ("success_table.png", (190 + 200 * 6, 70 + 4 * 44 + 20)),
         ("skill_usage.png", (240 + 150 * 4, 90 + 56 * 6 + 50)),
         ("course.png", (1400, 900)),
     ] {
-        assert_eq!(png_size(&out.join(file)), size, "{file}");
+        assert_eq!(png_size(&out.join(file)), (w, h + strip), "{file}");
         assert!(md.contains(&format!("]({file})")), "{file} not linked");
     }
 }

@@ -4,13 +4,14 @@
 
 use dribble_hal::RobotKind;
 use dribble_hal::sim::terrain::TerrainKind;
-use dribble_runtime::evaluation::report::write_outputs;
+use dribble_runtime::config::RunLength;
 use dribble_runtime::daemon::{self, PeriodView, RunControl};
+use dribble_runtime::evaluation::report::write_outputs;
 use dribble_runtime::evaluation::{EvalConfig, TrialRecord, run_eval};
 use dribble_runtime::recording::Recording;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ops::ControlFlow;
 use std::path::Path;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -79,10 +80,10 @@ fn record_trial(
         .ok_or_else(|| format!("results: unknown terrain {:?}", trial.terrain))?;
     let mut trial_config = config.daemon_config(terrain, trial.trial);
     // The trial's clock counts running time; Running starts after Passive and the stand-up.
-    let lead_in_s =
-        trial_config.passive_s.unwrap_or(0.0) + trial_config.supervisor.stand_up_duration_ns as f64 / 1e9;
+    let lead_in_s = trial_config.stand_up().after_s().unwrap_or(0.0)
+        + trial_config.supervisor.stand_up_duration_ns as f64 / 1e9;
     let duration_s = lead_in_s + trial.time_s + 0.5;
-    trial_config.duration_s = Some(duration_s);
+    trial_config.duration_s = Some(RunLength::Seconds(duration_s));
     let mut recording = Recording::new(&trial_config.sim, duration_s)?;
     let mut observe = |view: &PeriodView<'_>| {
         recording.observe(view);

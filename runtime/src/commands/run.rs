@@ -5,8 +5,8 @@
 use super::status::{LiveStatus, StatusOptions};
 use dribble_hal::RobotKind;
 use dribble_hal::sim::terrain::TerrainKind;
-use dribble_runtime::config::HalKind;
-use dribble_runtime::daemon::{DaemonConfig, PeriodView, RunControl, RunSummary, run};
+use dribble_runtime::config::{HalKind, RunLength, StandUpTrigger};
+use dribble_runtime::daemon::{DaemonConfig, DaemonError, PeriodView, RunControl, RunSummary, run};
 use dribble_runtime::recording::Recording;
 use dribble_runtime::shutdown::ShutdownSignals;
 use std::io::IsTerminal;
@@ -36,10 +36,15 @@ pub struct RunArgs {
     /// that sets no `telemetry_path`].
     #[arg(long)]
     pub telemetry: Option<PathBuf>,
-    /// Duration, s of the daemon's clock (positive) [default: the file's `duration_s`; without
-    /// a file 30 s; `duration_s` omitted in the file: until SIGINT / SIGTERM].
-    #[arg(long, allow_negative_numbers = true, value_parser = super::sim::parse_duration_s)]
-    pub duration: Option<f64>,
+    /// Duration, s of the daemon's clock, or `until_stopped` [default: 30 s on the simulator,
+    /// until stopped on hardware].
+    #[arg(long, value_parser = parse_run_length, allow_hyphen_values = true)]
+    pub duration: Option<RunLength>,
+    /// Seconds in Passive before the daemon stands the robot up, or `operator` to wait for
+    /// the remote controller or the control socket [default: 0.5 s on the simulator, the
+    /// operator on hardware].
+    #[arg(long, value_parser = parse_stand_up, allow_hyphen_values = true)]
+    pub stand_up_after: Option<StandUpTrigger>,
     /// Seed of every random stream [default: 0].
     #[arg(long)]
     pub seed: Option<u64>,
@@ -94,6 +99,9 @@ pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error
     if let Some(duration) = args.duration {
         config.duration_s = Some(duration);
     }
+    if let Some(trigger) = args.stand_up_after {
+        config.passive_s = Some(trigger);
+    }
     if let Some(seed) = args.seed {
         config.sim.seed = seed;
     }
@@ -103,6 +111,28 @@ pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error
     config.realtime |= args.realtime;
     config.force |= args.force;
     Ok(config)
+}
+
+/// `--duration`: seconds or `until_stopped` (ranges are checked with the configuration's).
+fn parse_run_length(text: &str) -> Result<RunLength, String> {
+    match text {
+        "until_stopped" => Ok(RunLength::UntilStopped),
+        _ => text
+            .parse()
+            .map(RunLength::Seconds)
+            .map_err(|_| format!("'{text}' is neither a number of seconds nor until_stopped")),
+    }
+}
+
+/// `--stand-up-after`: seconds or `operator`.
+fn parse_stand_up(text: &str) -> Result<StandUpTrigger, String> {
+    match text {
+        "operator" => Ok(StandUpTrigger::Operator),
+        _ => text
+            .parse()
+            .map(StandUpTrigger::AfterSeconds)
+            .map_err(|_| format!("'{text}' is neither a number of seconds nor operator")),
+    }
 }
 
 /// The recording `--record` asks for, its renderer built (and EGL checked) before the run.
@@ -121,7 +151,7 @@ fn start_recording(
         )
         .into());
     }
-    let Some(duration_s) = config.duration_s else {
+    let RunLength::Seconds(duration_s) = config.run_length() else {
         return Err(format!("--record {}: needs a duration (--duration)", path.display()).into());
     };
     create_parent(path)?;
@@ -137,10 +167,11 @@ fn status_options(config: &DaemonConfig, args: &RunArgs, skills: Vec<String>) ->
         HalKind::Lcm => Some(format!("the LCM bridge ({})", config.lcm.url)),
         HalKind::Can => Some("the CAN motors".to_string()),
     };
-    // The daemon asks to stand up after `passive_s`; half a second later (and at least a second
-    // into the run) a robot still in Passive has sent no state.
+    // The daemon asks to stand up after this; half a second later (and at least a second into
+    // the run) a robot still in Passive has sent no state.
     let due = config
-        .passive_s
+        .stand_up()
+        .after_s()
         .map(|p| Duration::from_secs_f64((p + 0.5).max(1.0)));
     StatusOptions {
         lines: args.status || std::io::stderr().is_terminal(),
@@ -211,7 +242,13 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
         },
     );
     live.finish();
-    let summary = result?;
+    let summary = match result {
+        Err(DaemonError::StoppedDuringStartUp) => {
+            eprintln!("dribble-rt: stopped during start-up; no command was sent");
+            return Ok(ExitCode::SUCCESS);
+        }
+        result => result?,
+    };
     if let Some((recording, path)) = recording.take() {
         let frames = recording.write(&path)?;
         eprintln!(

@@ -9,14 +9,17 @@ use dribble_hal::robot::SDK_JOINT_NAMES;
 use std::io::{self, Write};
 
 /// Fields stored as 8-byte unsigned integers (every other 8-byte field is an f64).
-const U64_FIELDS: [&str; 7] = [
+const U64_FIELDS: [&str; 10] = [
     "tick",
     "stamp_ns",
     "drops_before",
     "state.stamp_ns",
     "timing.wake_lateness_ns",
     "timing.io_execution_ns",
-    "end",
+    "link.received",
+    "link.dropped",
+    "link.malformed",
+    "link.foreign",
 ];
 
 /// Fields stored as 4-byte floats (every other 4-byte field is a u32).
