@@ -16,7 +16,7 @@ use std::process::{Command, Stdio};
 /// Frames per second of a recording.
 pub const FRAME_RATE_HZ: u64 = 30;
 /// Frame size, pixels.
-pub const FRAME_SIZE: (u32, u32) = (480, 360);
+pub const FRAME_SIZE: (u32, u32) = (320, 240);
 
 /// Why a recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -48,7 +48,8 @@ impl Recording {
     pub fn new(config: &SimConfig, duration_s: f64) -> Result<Self, RecordError> {
         let renderer = SceneRenderer::new(config, FRAME_SIZE.0, FRAME_SIZE.1)?;
         let qpos_len = renderer.qpos_len();
-        let frames = (duration_s * FRAME_RATE_HZ as f64).ceil() as usize + 1;
+        // The stop sequence (damping, then a passive period) runs past the duration.
+        let frames = ((duration_s + 2.0) * FRAME_RATE_HZ as f64).ceil() as usize;
         Ok(Self {
             renderer,
             qpos_len,
@@ -62,9 +63,10 @@ impl Recording {
         self.estimates_m.len()
     }
 
-    /// Time of frame `k`, ns.
+    /// Time of frame `k`, ns: the scene at the end of the frame's 1/30 s, so `d` seconds of
+    /// run give `⌊30 d⌋` frames.
     fn frame_ns(k: usize) -> u64 {
-        k as u64 * 1_000_000_000 / FRAME_RATE_HZ
+        (k as u64 + 1) * 1_000_000_000 / FRAME_RATE_HZ
     }
 
     /// After each IO period: take the frames that are due (no allocation within the reserve).
@@ -143,7 +145,7 @@ impl Sink {
         match self {
             Self::Gif(encoder) => {
                 let (w, h) = FRAME_SIZE;
-                let mut frame = gif::Frame::from_rgb_speed(w as u16, h as u16, rgb, 20);
+                let mut frame = gif::Frame::from_rgb_speed(w as u16, h as u16, rgb, 30);
                 // GIF delays are in 1/100 s: 3 or 4 so that frame k starts at k/30 s.
                 let at = |k: usize| (k as u64 * 100 + FRAME_RATE_HZ / 2) / FRAME_RATE_HZ;
                 frame.delay = (at(k + 1) - at(k)) as u16;

@@ -73,7 +73,8 @@ fn run_log() -> &'static (PathBuf, TelemetryLog) {
             path,
         ]);
         let decoded = read_log_file(&log).unwrap();
-        assert_eq!(decoded.records.len(), 1500);
+        // 3 s, then the stop sequence (damping, a passive period).
+        assert!(decoded.records.len() > 1500, "{}", decoded.records.len());
         (log, decoded)
     })
 }
@@ -155,7 +156,10 @@ fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
         "--out",
         mcap.to_str().unwrap(),
     ]);
-    assert!(stdout.contains("1500 records"), "{stdout}");
+    assert!(
+        stdout.contains(&format!("{} records", log.records.len())),
+        "{stdout}"
+    );
     let got = run_python(MCAP_SCRIPT, &[&mcap]);
 
     let records = log.records.len() as u64;
@@ -396,7 +400,8 @@ fn count_colour(
 #[test]
 fn plot_draws_every_panel_of_the_run() {
     use dribble_runtime::plot::{PANELS, PLOT_SIZE, TITLE_HEIGHT};
-    let (log_path, _) = run_log();
+    let (log_path, log) = run_log();
+    let n = log.records.len();
     let png = output("run.png");
     let stdout = dribble_rt(&[
         "plot",
@@ -405,7 +410,10 @@ fn plot_draws_every_panel_of_the_run() {
         png.to_str().unwrap(),
     ]);
     assert!(
-        stdout.contains("1500 records, 3.0 s (1500 with ground truth)"),
+        stdout.contains(&format!(
+            "{n} records, {:.1} s ({n} with ground truth)",
+            n as f64 * 0.002
+        )),
         "{stdout}"
     );
     assert!(

@@ -65,24 +65,31 @@ fn run_announces_placeholder_skills_and_leaves_the_cold_job_out() {
 
 #[test]
 fn sim_and_run_refuse_durations_that_are_not_positive_with_the_reason() {
-    for (command, value) in [
-        ("sim", "0"),
-        ("sim", "-1"),
-        ("sim", "NaN"),
-        ("sim", "inf"),
-        ("run", "-1"),
-        ("run", "0"),
-    ] {
-        let out = dribble_rt(&[command, "--duration", value]);
+    for value in ["0", "-1", "NaN", "inf"] {
+        let out = dribble_rt(&["sim", "--duration", value]);
         let stderr = text(&out.stderr);
         assert_eq!(
             out.status.code(),
             Some(2),
-            "{command} --duration {value}: {stderr}"
+            "sim --duration {value}: {stderr}"
         );
         assert!(
             stderr.contains(&format!("invalid value '{value}' for '--duration <DURATION>': must be a positive, finite number of seconds")),
-            "{command} --duration {value}: {stderr}"
+            "sim --duration {value}: {stderr}"
+        );
+    }
+    // `run` takes seconds or `until_stopped`, range-checked with the configuration.
+    for value in ["0", "-1", "NaN"] {
+        let out = dribble_rt(&["run", "--duration", value]);
+        let stderr = text(&out.stderr);
+        assert_eq!(
+            out.status.code(),
+            Some(1),
+            "run --duration {value}: {stderr}"
+        );
+        assert!(
+            stderr.contains(&format!("duration_s: {value} is outside the allowed range")),
+            "run --duration {value}: {stderr}"
         );
     }
     let out = dribble_rt(&["sim", "--duration", "ten"]);
@@ -145,7 +152,7 @@ fn run_help_shows_the_defaults() {
         "[default: skills/packages]",
         "[default: out/telemetry.log",
         "[default: 0]",
-        "without a file 30 s",
+        "[default: 30 s on the simulator",
     ] {
         assert!(help.contains(default), "{default} in {help}");
     }

@@ -35,6 +35,21 @@ fn save_png(path: &Path, rgba: &[u8]) {
         .unwrap();
 }
 
+/// The number between `before` and `after` in `text`.
+fn seconds_run(text: &str, before: &str, after: &str) -> f64 {
+    let start = text
+        .find(before)
+        .unwrap_or_else(|| panic!("{before} in {text}"))
+        + before.len();
+    let end = start + text[start..].find(after).unwrap();
+    text[start..end].parse().unwrap()
+}
+
+/// Frames of a run of `run_s` (its last IO period starts 2 ms before the end): one per 1/30 s.
+fn frames_for(run_s: f64) -> usize {
+    ((run_s - 0.002) * FRAME_RATE_HZ as f64 + 1e-6).floor() as usize
+}
+
 #[test]
 fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
     let dir = std::env::temp_dir().join(format!("dribble-record-{}", std::process::id()));
@@ -47,7 +62,7 @@ fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
             "--terrain",
             "flat",
             "--duration",
-            "1.5",
+            "1",
             "--seed",
             "2",
             "--force",
@@ -58,18 +73,19 @@ fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert!(
-        stderr.contains("recorded 45 frames (30 frames/s)"),
-        "{stderr}"
-    );
+    // The run: 1 s, then the stop sequence (damping, a passive period).
+    let run_s = seconds_run(&stderr, "frames/s, ", " s run)");
+    assert!(run_s > 1.0, "{stderr}");
     let frames = decode_gif(&gif_path);
     assert_eq!(
-        frames.len() as u64,
-        3 * FRAME_RATE_HZ / 2,
-        "1.5 s at 30 frames/s"
+        frames.len(),
+        frames_for(run_s),
+        "{run_s} s at 30 frames/s: {stderr}"
     );
     let total_cs: u32 = frames.iter().map(|f| u32::from(f.1)).sum();
-    assert_eq!(total_cs, 150, "the delays add up to the duration");
+    // Delays in 1/100 s, 3 or 4, so that frame k ends at (k + 1)/30 s, rounded.
+    let n = frames.len() as u32;
+    assert_eq!(total_cs, (n * 100 + 15) / 30, "the delays add up");
     let (w, h) = FRAME_SIZE;
     let last = &frames.last().unwrap().0;
     save_png(&dir.join("last_frame.png"), last);
@@ -114,6 +130,8 @@ fn eval_record_trials_writes_a_clip_of_the_trial_to_its_decision() {
             "0",
             "--jobs",
             "1",
+            "--time-limit",
+            "0.5",
         ])
         .args(["--seed", "5", "--record-trials", "1", "--out"])
         .arg(&dir)
@@ -130,14 +148,12 @@ fn eval_record_trials_writes_a_clip_of_the_trial_to_its_decision() {
     let trial = &results["trials"][0];
     let gif_path = dir.join(format!("trial_flat_{}.gif", trial["trial"]));
     assert!(
-        stdout.contains(&format!("recorded {}", gif_path.display())),
+        stdout.contains(&format!("recorded {} (", gif_path.display())),
         "{stdout}"
     );
     // Passive 0.5 s and the 2 s stand-up, the trial's running time, half a second more.
-    let duration_s = 0.5 + 2.0 + trial["time_s"].as_f64().unwrap() + 0.5;
-    let frames = decode_gif(&gif_path).len() as f64;
-    assert!(
-        (frames - duration_s * 30.0).abs() <= 1.0,
-        "{frames} frames for {duration_s} s"
-    );
+    let covered_s = 0.5 + 2.0 + trial["time_s"].as_f64().unwrap() + 0.5;
+    let run_s = seconds_run(&stdout, "frames, ", " s run)");
+    assert!(run_s >= covered_s, "{run_s} s run, {covered_s} s to cover");
+    assert_eq!(decode_gif(&gif_path).len(), frames_for(run_s), "{stdout}");
 }

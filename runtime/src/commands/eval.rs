@@ -70,12 +70,13 @@ pub fn parse_terrains(text: &str) -> Result<TerrainList, String> {
 }
 
 /// Run `trial` again (the same seed, so the same run) with a recording, from the start to
-/// half a second after its decision; returns the GIF's path.
+/// half a second after its decision (then the stop sequence); returns the GIF's path, its
+/// frames and the seconds run.
 fn record_trial(
     config: &EvalConfig,
     trial: &TrialRecord,
     dir: &Path,
-) -> Result<PathBuf, Box<dyn std::error::Error>> {
+) -> Result<(PathBuf, usize, f64), Box<dyn std::error::Error>> {
     let terrain = TerrainKind::from_name(&trial.terrain)
         .ok_or_else(|| format!("results: unknown terrain {:?}", trial.terrain))?;
     let mut trial_config = config.daemon_config(terrain, trial.trial);
@@ -89,10 +90,10 @@ fn record_trial(
         recording.observe(view);
         ControlFlow::Continue(())
     };
-    daemon::run(&trial_config, Some(&mut observe), RunControl::default())?;
+    let summary = daemon::run(&trial_config, Some(&mut observe), RunControl::default())?;
     let path = dir.join(format!("trial_{}_{}.gif", trial.terrain, trial.trial));
-    recording.write(&path)?;
-    Ok(path)
+    let frames = recording.write(&path)?;
+    Ok((path, frames, summary.simulated_s))
 }
 
 /// Run the evaluation and write its outputs.
@@ -163,8 +164,11 @@ pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         outputs.report.display()
     );
     for trial in run.results.trials.iter().take(args.record_trials) {
-        let path = record_trial(&config, trial, &args.out)?;
-        println!("recorded {}", path.display());
+        let (path, frames, run_s) = record_trial(&config, trial, &args.out)?;
+        println!(
+            "recorded {} ({frames} frames, {run_s:.3} s run)",
+            path.display()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

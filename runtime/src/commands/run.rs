@@ -252,8 +252,9 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     if let Some((recording, path)) = recording.take() {
         let frames = recording.write(&path)?;
         eprintln!(
-            "dribble-rt: recorded {frames} frames ({} frames/s) to {}",
+            "dribble-rt: recorded {frames} frames ({} frames/s, {:.3} s run) to {}",
             dribble_runtime::recording::FRAME_RATE_HZ,
+            summary.simulated_s,
             path.display()
         );
     }
