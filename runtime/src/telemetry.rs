@@ -851,11 +851,11 @@ mod tests {
         r.timing.deadline_misses = 7;
         r.user_command = [0.5, -0.25, 1.0];
         r.ball = BallSummary {
-            seen: tick % 3 == 0,
+            seen: tick.is_multiple_of(3),
             position_base_m: [0.4, 0.1, -0.2],
             velocity_base_m_s: [0.0, 0.3, 0.0],
         };
-        r.truth = (tick % 5 != 0).then_some(TruthSample {
+        r.truth = (!tick.is_multiple_of(5)).then_some(TruthSample {
             base_position_m: [0.01 * tick as f64, 0.0, 0.3],
             base_quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
             base_velocity_m_s: [0.5, 0.0, 0.0],
