@@ -12,6 +12,8 @@ pub mod daemon;
 #[cfg(feature = "sim")]
 pub mod evaluation;
 #[cfg(feature = "sim")]
+pub mod fixed_skill;
+#[cfg(feature = "sim")]
 pub mod plant;
 #[cfg(feature = "sim")]
 pub mod plot;
@@ -23,6 +25,7 @@ mod alloc_probe;
 pub mod control;
 pub mod export;
 pub mod instance;
+pub mod let_offset;
 pub mod pd;
 pub mod realtime;
 pub mod remote;

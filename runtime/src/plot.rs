@@ -4,7 +4,7 @@
 
 use crate::evaluation::EvalError;
 use crate::evaluation::figures::{FAMILY, register_font};
-use crate::export::{NATIVE_SKILL, RunInfo, mode_name, time_s};
+use crate::export::{NATIVE_SKILL, RunInfo, ball_estimate, mode_name, time_s, true_ball, truth_of};
 use crate::telemetry::{TelemetryLog, TelemetryRecord};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -37,31 +37,26 @@ fn font(size: u32) -> TextStyle<'static> {
 
 /// The base velocity in the heading frame (forward, left), m/s, from the ground truth.
 fn heading_velocity(r: &TelemetryRecord) -> Option<[f64; 2]> {
-    let t = r.truth?;
+    let t = truth_of(r)?;
     let [w, x, y, z] = t.base_quaternion_wxyz;
     let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
     let (s, c) = yaw.sin_cos();
-    let v = t.base_velocity_m_s;
+    let v = t.base_linear_velocity_m_s;
     Some([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
 }
 
 /// Planar distance from the base to the ball: (estimate, ground truth), m.
 fn ball_distance(r: &TelemetryRecord) -> (f64, Option<f64>) {
-    let p = r.ball.position_base_m;
-    let truth = r.truth.and_then(|t| {
-        let b = t.ball?.position_m;
-        Some((b[0] - t.base_position_m[0]).hypot(b[1] - t.base_position_m[1]))
-    });
+    let (_, p, _) = ball_estimate(r);
+    let base = r.truth.base_position_m;
+    let truth = true_ball(r).map(|(b, _)| (b[0] - base[0]).hypot(b[1] - base[1]));
     (p[0].hypot(p[1]), truth)
 }
 
 /// Planar ball speed: (estimate, ground truth), m/s.
 fn ball_speed(r: &TelemetryRecord) -> (f64, Option<f64>) {
-    let v = r.ball.velocity_base_m_s;
-    let truth = r
-        .truth
-        .and_then(|t| t.ball)
-        .map(|b| b.velocity_m_s[0].hypot(b.velocity_m_s[1]));
+    let (_, _, v) = ball_estimate(r);
+    let truth = true_ball(r).map(|(_, b)| b[0].hypot(b[1]));
     (v[0].hypot(v[1]), truth)
 }
 
@@ -264,15 +259,15 @@ fn draw(
         t_end,
         &[
             (
-                "commanded vx",
+                "high-level command vx",
                 COMMANDED,
-                series(r, |x| Some(f64::from(x.user_command[0]))),
+                series(r, |x| Some(f64::from(x.estimate.high_level_command[2]))),
             ),
             ("measured vx", MEASURED, velocity(0)),
             (
-                "commanded vy",
+                "high-level command vy",
                 SIDEWAYS,
-                series(r, |x| Some(f64::from(x.user_command[1]))),
+                series(r, |x| Some(f64::from(x.estimate.high_level_command[3]))),
             ),
             ("measured vy", ESTIMATE, velocity(1)),
         ],
@@ -287,7 +282,7 @@ fn draw(
             (
                 "estimate",
                 ESTIMATE,
-                series(r, |x| x.ball.seen.then(|| ball_distance(x).0)),
+                series(r, |x| x.estimate.ball_seen.then(|| ball_distance(x).0)),
             ),
             ("ground truth", MEASURED, series(r, |x| ball_distance(x).1)),
         ],
@@ -302,7 +297,7 @@ fn draw(
             (
                 "estimate",
                 ESTIMATE,
-                series(r, |x| x.ball.seen.then(|| ball_speed(x).0)),
+                series(r, |x| x.estimate.ball_seen.then(|| ball_speed(x).0)),
             ),
             ("ground truth", MEASURED, series(r, |x| ball_speed(x).1)),
         ],
@@ -378,7 +373,7 @@ pub fn plot_log(log: &TelemetryLog, info: &RunInfo, path: &Path) -> Result<PlotS
             .records
             .last()
             .map_or(0.0, |r| time_s(r.stamp_ns + log.header.tick_ns)),
-        with_truth: log.records.iter().filter(|r| r.truth.is_some()).count(),
+        with_truth: log.records.iter().filter(|r| r.truth.known).count(),
         deadline_misses: log.records.last().map_or(0, |r| r.timing.deadline_misses),
         skills,
     };

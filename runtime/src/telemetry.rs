@@ -18,15 +18,18 @@
 //! Then the run description: `n` bytes of UTF-8 (the daemon writes its configuration as JSON,
 //! which `dribble-rt replay` re-runs), at most [`MAX_DESCRIPTION_LEN`].
 //!
-//! Then records of [`RECORD_SIZE`] = 1198 bytes each, fields in the order of [`FIELDS`] (name,
+//! Then records of [`RECORD_SIZE`] = 1206 bytes each, fields in the order of [`FIELDS`] (name,
 //! offset, element size, element count); `foot_contact` is a bitmask FR=1, FL=2, RR=4, RL=8,
 //! or 0xFF when the robot does not report contacts; `swap_slot` and `swaps` follow it. The
 //! `link.*` counters (version 3) are the backend's datagram counters since start, 0 for
-//! backends without a network link. Version 4 added `user_command` and everything after it;
-//! `truth.present` is a bitmask: 1 = the `truth.base_*` fields hold the simulator's ground
-//! truth, 2 = the `truth.ball_*` fields do (both 0 on hardware, where those fields are zero).
+//! backends without a network link. After them (version 4) come what the runtime believed (the
+//! ball estimate it fed the skills, the high-level command) and, in the simulator, the ground
+//! truth beside it (base pose and velocity, ball position and velocity; `truth.flags` bit 0 set
+//! when the backend knows the truth, bit 1 when the scene has a ball), so a bench can score the
+//! estimates from the log alone.
 
 use crate::control::LinkCounts;
+use dribble_skills::COMMAND_DIMS;
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
 use std::fmt;
 use std::io::{self, Write};
@@ -45,7 +48,7 @@ pub const MAGIC: [u8; 8] = *b"DRBLTEL\0";
 /// Header size, bytes.
 pub const HEADER_SIZE: usize = 32;
 /// Record size, bytes.
-pub const RECORD_SIZE: usize = 1198;
+pub const RECORD_SIZE: usize = 1206;
 /// `swap_slot` before any swap was activated.
 pub const NO_SWAP: u8 = 255;
 /// `foot_contact` byte when the robot does not report contacts.
@@ -64,53 +67,38 @@ pub struct RecordTiming {
     pub skipped_ticks: u32,
 }
 
-/// The ball estimate the skills saw at this period (base frame).
+/// What the runtime believed in one period: the inputs of its skills beside the truth.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct BallSummary {
-    /// The estimator's `ball_seen`.
-    pub seen: bool,
-    /// Ball centre, m.
-    pub position_base_m: [f64; 3],
-    /// Ball velocity over the ground in base-frame axes, m/s.
-    pub velocity_base_m_s: [f64; 3],
+pub struct EstimateRecord {
+    /// The ball estimate had seen the ball.
+    pub ball_seen: bool,
+    /// Estimated ball position, robot frame, m.
+    pub ball_position_base_m: [f32; 3],
+    /// Estimated ball velocity, robot frame, m/s.
+    pub ball_velocity_base_m_s: [f32; 3],
+    /// The high-level command visible in this period (physical units).
+    pub high_level_command: [f32; COMMAND_DIMS],
 }
 
-/// The simulator's ground truth at the period's state (world frame).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TruthSample {
+/// Simulator ground truth of one period (world frame; angular velocity in the body frame).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TruthRecord {
+    /// The backend knows the truth (the simulator).
+    pub known: bool,
+    /// The scene has a ball.
+    pub has_ball: bool,
     /// Base position, m.
     pub base_position_m: [f64; 3],
     /// Base orientation (w, x, y, z).
     pub base_quaternion_wxyz: [f64; 4],
     /// Base linear velocity, m/s.
-    pub base_velocity_m_s: [f64; 3],
-    /// Ball position and velocity (m, m/s); `None` in a scene without a ball.
-    pub ball: Option<BallTruth>,
-}
-
-/// Ground truth of the ball, world frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BallTruth {
-    /// Centre, m.
-    pub position_m: [f64; 3],
-    /// Linear velocity, m/s.
-    pub velocity_m_s: [f64; 3],
-}
-
-impl TruthSample {
-    const ZERO: Self = Self {
-        base_position_m: [0.0; 3],
-        base_quaternion_wxyz: [0.0; 4],
-        base_velocity_m_s: [0.0; 3],
-        ball: None,
-    };
-}
-
-impl BallTruth {
-    const ZERO: Self = Self {
-        position_m: [0.0; 3],
-        velocity_m_s: [0.0; 3],
-    };
+    pub base_linear_velocity_m_s: [f64; 3],
+    /// Base angular velocity (body frame), rad/s.
+    pub base_angular_velocity_rad_s: [f64; 3],
+    /// Ball position, m.
+    pub ball_position_m: [f64; 3],
+    /// Ball linear velocity, m/s.
+    pub ball_velocity_m_s: [f64; 3],
 }
 
 /// One IO period, fixed-size and `Copy` so it crosses to the writer without allocation.
@@ -145,12 +133,10 @@ pub struct TelemetryRecord {
     pub timing: RecordTiming,
     /// The backend's datagram counters (all 0 without a network link).
     pub link: LinkCounts,
-    /// The user command in force: forward and leftward velocity (m/s), yaw rate (rad/s).
-    pub user_command: [f32; 3],
-    /// The ball estimate.
-    pub ball: BallSummary,
-    /// The simulator's ground truth (`None` on hardware).
-    pub truth: Option<TruthSample>,
+    /// What the runtime believed.
+    pub estimate: EstimateRecord,
+    /// The simulator's ground truth (all zero, `known` false, elsewhere).
+    pub truth: TruthRecord,
 }
 
 impl TelemetryRecord {
@@ -181,13 +167,22 @@ impl TelemetryRecord {
                 malformed: 0,
                 foreign: 0,
             },
-            user_command: [0.0; 3],
-            ball: BallSummary {
-                seen: false,
-                position_base_m: [0.0; 3],
-                velocity_base_m_s: [0.0; 3],
+            estimate: EstimateRecord {
+                ball_seen: false,
+                ball_position_base_m: [0.0; 3],
+                ball_velocity_base_m_s: [0.0; 3],
+                high_level_command: [0.0; COMMAND_DIMS],
             },
-            truth: None,
+            truth: TruthRecord {
+                known: false,
+                has_ball: false,
+                base_position_m: [0.0; 3],
+                base_quaternion_wxyz: [0.0; 4],
+                base_linear_velocity_m_s: [0.0; 3],
+                base_angular_velocity_rad_s: [0.0; 3],
+                ball_position_m: [0.0; 3],
+                ball_velocity_m_s: [0.0; 3],
+            },
         }
     }
 }
@@ -216,7 +211,7 @@ const fn field(name: &'static str, offset: usize, element_size: usize, count: us
 
 /// The record layout, in file order; a test checks it tiles [`RECORD_SIZE`] exactly and that
 /// the encoder writes each field where this table says.
-pub const FIELDS: [Field; 42] = [
+pub const FIELDS: [Field; 43] = [
     field("tick", 0, 8, 1),
     field("stamp_ns", 8, 8, 1),
     field("mode", 16, 1, 1),
@@ -248,16 +243,17 @@ pub const FIELDS: [Field; 42] = [
     field("link.dropped", 984, 8, 1),
     field("link.malformed", 992, 8, 1),
     field("link.foreign", 1000, 8, 1),
-    field("user_command", 1008, 4, 3),
-    field("ball.seen", 1020, 1, 1),
-    field("truth.present", 1021, 1, 1),
-    field("ball.position_base_m", 1022, 8, 3),
-    field("ball.velocity_base_m_s", 1046, 8, 3),
-    field("truth.base_position_m", 1070, 8, 3),
-    field("truth.base_quaternion_wxyz", 1094, 8, 4),
-    field("truth.base_velocity_m_s", 1126, 8, 3),
-    field("truth.ball_position_m", 1150, 8, 3),
-    field("truth.ball_velocity_m_s", 1174, 8, 3),
+    field("truth.flags", 1008, 1, 1),
+    field("estimate.ball_seen", 1009, 1, 1),
+    field("estimate.ball_position_base_m", 1010, 4, 3),
+    field("estimate.ball_velocity_base_m_s", 1022, 4, 3),
+    field("estimate.high_level_command", 1034, 4, COMMAND_DIMS),
+    field("truth.base_position_m", 1054, 8, 3),
+    field("truth.base_quaternion_wxyz", 1078, 8, 4),
+    field("truth.base_linear_velocity_m_s", 1110, 8, 3),
+    field("truth.base_angular_velocity_rad_s", 1134, 8, 3),
+    field("truth.ball_position_m", 1158, 8, 3),
+    field("truth.ball_velocity_m_s", 1182, 8, 3),
     field("end", RECORD_SIZE, 0, 0),
 ];
 
@@ -271,6 +267,11 @@ impl Encoder<'_> {
     fn bytes(&mut self, b: &[u8]) {
         self.buf[self.pos..self.pos + b.len()].copy_from_slice(b);
         self.pos += b.len();
+    }
+    fn f32s(&mut self, values: &[f32]) {
+        for v in values {
+            self.bytes(&v.to_le_bytes());
+        }
     }
     fn f64s(&mut self, values: &[f64]) {
         for v in values {
@@ -300,6 +301,9 @@ impl Decoder<'_> {
     }
     fn f64s<const N: usize>(&mut self) -> [f64; N] {
         core::array::from_fn(|_| f64::from_le_bytes(self.take()))
+    }
+    fn f32s<const N: usize>(&mut self) -> [f32; N] {
+        core::array::from_fn(|_| f32::from_le_bytes(self.take()))
     }
 }
 
@@ -351,21 +355,20 @@ pub fn encode_record(record: &TelemetryRecord, buf: &mut [u8; RECORD_SIZE]) {
     for v in [l.received, l.dropped, l.malformed, l.foreign] {
         e.bytes(&v.to_le_bytes());
     }
-    for v in &record.user_command {
-        e.bytes(&v.to_le_bytes());
-    }
-    let ball_truth = record.truth.and_then(|t| t.ball);
-    let present = u8::from(record.truth.is_some()) | (u8::from(ball_truth.is_some()) << 1);
-    e.bytes(&[u8::from(record.ball.seen), present]);
-    e.f64s(&record.ball.position_base_m);
-    e.f64s(&record.ball.velocity_base_m_s);
-    let base = record.truth.unwrap_or(TruthSample::ZERO);
-    e.f64s(&base.base_position_m);
-    e.f64s(&base.base_quaternion_wxyz);
-    e.f64s(&base.base_velocity_m_s);
-    let ball = ball_truth.unwrap_or(BallTruth::ZERO);
-    e.f64s(&ball.position_m);
-    e.f64s(&ball.velocity_m_s);
+    let (est, truth) = (&record.estimate, &record.truth);
+    e.bytes(&[
+        u8::from(truth.known) | u8::from(truth.has_ball) << 1,
+        u8::from(est.ball_seen),
+    ]);
+    e.f32s(&est.ball_position_base_m);
+    e.f32s(&est.ball_velocity_base_m_s);
+    e.f32s(&est.high_level_command);
+    e.f64s(&truth.base_position_m);
+    e.f64s(&truth.base_quaternion_wxyz);
+    e.f64s(&truth.base_linear_velocity_m_s);
+    e.f64s(&truth.base_angular_velocity_rad_s);
+    e.f64s(&truth.ball_position_m);
+    e.f64s(&truth.ball_velocity_m_s);
     debug_assert_eq!(e.pos, RECORD_SIZE);
 }
 
@@ -411,24 +414,23 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         malformed: d.u64(),
         foreign: d.u64(),
     };
-    let user_command = core::array::from_fn(|_| f32::from_le_bytes(d.take()));
-    let [seen, present] = d.take::<2>();
-    let ball = BallSummary {
-        seen: seen != 0,
-        position_base_m: d.f64s(),
-        velocity_base_m_s: d.f64s(),
+    let [flags, seen] = d.take::<2>();
+    let estimate = EstimateRecord {
+        ball_seen: seen != 0,
+        ball_position_base_m: d.f32s(),
+        ball_velocity_base_m_s: d.f32s(),
+        high_level_command: d.f32s(),
     };
-    let mut truth = TruthSample {
+    let truth = TruthRecord {
+        known: flags & 1 != 0,
+        has_ball: flags & 2 != 0,
         base_position_m: d.f64s(),
         base_quaternion_wxyz: d.f64s(),
-        base_velocity_m_s: d.f64s(),
-        ball: None,
+        base_linear_velocity_m_s: d.f64s(),
+        base_angular_velocity_rad_s: d.f64s(),
+        ball_position_m: d.f64s(),
+        ball_velocity_m_s: d.f64s(),
     };
-    let ball_truth = BallTruth {
-        position_m: d.f64s(),
-        velocity_m_s: d.f64s(),
-    };
-    truth.ball = (present & 2 != 0).then_some(ball_truth);
     TelemetryRecord {
         tick,
         stamp_ns,
@@ -444,9 +446,8 @@ fn decode_record(buf: &[u8]) -> TelemetryRecord {
         command,
         timing,
         link,
-        user_command,
-        ball,
-        truth: (present & 1 != 0).then_some(truth),
+        estimate,
+        truth,
     }
 }
 
@@ -849,21 +850,6 @@ mod tests {
         r.state.foot_contact = Some([true, false, true, tick.is_multiple_of(2)]);
         r.command.kp_nm_rad = [20.0; JOINT_COUNT];
         r.timing.deadline_misses = 7;
-        r.user_command = [0.5, -0.25, 1.0];
-        r.ball = BallSummary {
-            seen: tick.is_multiple_of(3),
-            position_base_m: [0.4, 0.1, -0.2],
-            velocity_base_m_s: [0.0, 0.3, 0.0],
-        };
-        r.truth = (!tick.is_multiple_of(5)).then_some(TruthSample {
-            base_position_m: [0.01 * tick as f64, 0.0, 0.3],
-            base_quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
-            base_velocity_m_s: [0.5, 0.0, 0.0],
-            ball: tick.is_multiple_of(2).then_some(BallTruth {
-                position_m: [1.0, 0.2, 0.09],
-                velocity_m_s: [0.1, 0.0, 0.0],
-            }),
-        });
         r
     }
 
@@ -1056,6 +1042,19 @@ mod tests {
         assert_eq!(&buf[1000..1008], &7u64.to_le_bytes());
         assert_eq!(&buf[976..984], &u64::MAX.to_le_bytes());
         assert_eq!(decode_record(&buf), r);
+        // The estimate and the ground truth (version 4) where the table says, and back.
+        r.truth.known = true;
+        r.truth.ball_velocity_m_s = [0.0, 0.0, -2.5];
+        r.estimate.ball_seen = true;
+        r.estimate.high_level_command[4] = 0.75;
+        encode_record(&r, &mut buf);
+        let at = |name: &str| FIELDS.iter().find(|f| f.name == name).unwrap().offset;
+        assert_eq!(buf[at("truth.flags")], 1);
+        assert_eq!(buf[at("estimate.ball_seen")], 1);
+        let command = at("estimate.high_level_command") + 4 * 4;
+        assert_eq!(&buf[command..command + 4], &0.75f32.to_le_bytes());
+        assert_eq!(&buf[RECORD_SIZE - 8..], &(-2.5f64).to_le_bytes());
+        assert_eq!(decode_record(&buf), r);
     }
 
     /// A toy plant: each joint accelerates with the commanded torque (unit inertia, no
@@ -1145,7 +1144,10 @@ mod tests {
                         now_ns: r.release_ns,
                         state: Some(&state),
                         skill: &target,
-                        consecutive_misses: sched.stats(skill).consecutive_misses,
+                        misses: crate::supervisor::MissStreak::of(
+                            "skill",
+                            sched.stats(skill).consecutive_misses,
+                        ),
                     });
                     plant.borrow_mut().command = command;
                     if sched.complete(r, started, clock.now_ns()) == JobOutcome::Published {

@@ -163,7 +163,7 @@ fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
     let got = run_python(MCAP_SCRIPT, &[&mcap]);
 
     let records = log.records.len() as u64;
-    let with_truth = log.records.iter().filter(|r| r.truth.is_some()).count() as u64;
+    let with_truth = log.records.iter().filter(|r| r.truth.known).count() as u64;
     assert_eq!(
         with_truth, records,
         "a sim log carries ground truth in every record"
@@ -209,7 +209,7 @@ fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
     }
 
     let first = &log.records[0];
-    let truth = first.truth.unwrap();
+    let truth = first.truth;
     let tf = &got["first"]["/tf"];
     close(&tf["translation"]["z"], truth.base_position_m[2]);
     close(&tf["rotation"]["w"], truth.base_quaternion_wxyz[0]);
@@ -226,7 +226,8 @@ fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
         close(&joints["position"][j], first.state.joint_position_rad[j]);
     }
     let ball = &got["first"]["/ball"]["entities"];
-    let true_ball = truth.ball.expect("the scene has a ball").position_m;
+    assert!(truth.has_ball, "the scene has a ball");
+    let true_ball = truth.ball_position_m;
     assert_eq!(ball[1]["id"], "ball");
     close(
         &ball[1]["spheres"][0]["pose"]["position"]["x"],
@@ -286,7 +287,7 @@ fn csv_export_names_every_column_and_has_a_row_per_period() {
     };
     let q = column("state.joint_position_rad.RL_calf_joint");
     let z = column("truth.base_position_m.z");
-    let vx = column("user_command.vx_m_s");
+    let ball_x = column("estimate.ball_position_base_m.x");
     let mode = column("mode_name");
     for k in [0, 700, 1499] {
         let r = &log.records[k];
@@ -296,9 +297,12 @@ fn csv_export_names_every_column_and_has_a_row_per_period() {
         );
         assert_eq!(
             rows[k][z].parse::<f64>().unwrap(),
-            r.truth.unwrap().base_position_m[2]
+            r.truth.base_position_m[2]
         );
-        assert_eq!(rows[k][vx].parse::<f32>().unwrap(), r.user_command[0]);
+        assert_eq!(
+            rows[k][ball_x].parse::<f32>().unwrap(),
+            r.estimate.ball_position_base_m[0]
+        );
         assert_eq!(rows[k][mode], mode_name(r.mode));
     }
 }
@@ -375,7 +379,7 @@ fn lcm_export_decodes_in_lcm_event_log_with_lcm_gen_types() {
     let p = got["first"]["state_estimator_data"]["values"][2]
         .as_f64()
         .unwrap();
-    assert_eq!(p as f32, first.truth.unwrap().base_position_m[2] as f32);
+    assert_eq!(p as f32, first.truth.base_position_m[2] as f32);
     let kp = got["first"]["pd_plustau_targets"]["values"][0]
         .as_f64()
         .unwrap();

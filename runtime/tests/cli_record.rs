@@ -89,28 +89,29 @@ fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
     let (w, h) = FRAME_SIZE;
     let last = &frames.last().unwrap().0;
     save_png(&dir.join("last_frame.png"), last);
-    // The camera tracks the base: the robot (dark grey, 0.2 0.2 0.25) stands in the middle of
-    // the frame, in front of the lighter ground; the bottom corners show ground only.
-    let dark = |x0: u32, y0: u32, x1: u32, y1: u32| {
+    // The camera tracks the base: the robot (dark grey, 0.2 0.2 0.25, lit) stands in the middle
+    // of the frame. Beyond the ground (sky, the end of a tile) MuJoCo clears to black, which is
+    // not the robot; the lit ground is lighter than it.
+    let count = |x0: u32, y0: u32, x1: u32, y1: u32, of: &dyn Fn(u32) -> bool| {
         (y0..y1)
             .flat_map(|y| (x0..x1).map(move |x| (x, y)))
             .filter(|&(x, y)| {
                 let at = ((y * w + x) * 4) as usize;
-                let p = &last[at..at + 3];
-                p.iter().map(|&c| u32::from(c)).sum::<u32>() < 3 * 70
+                of(last[at..at + 3].iter().map(|&c| u32::from(c)).sum::<u32>())
             })
             .count()
     };
-    let centre = dark(w * 3 / 8, h * 3 / 8, w * 5 / 8, h * 5 / 8);
-    let corners = dark(0, h * 7 / 8, w / 8, h) + dark(w * 7 / 8, h * 7 / 8, w, h);
+    let robot = |sum: u32| (10..3 * 70).contains(&sum);
+    let centre = count(w * 3 / 8, h * 3 / 8, w * 5 / 8, h * 5 / 8, &robot);
     let centre_area = (w / 4 * h / 4) as usize;
     assert!(
         centre * 10 > centre_area,
         "robot pixels in the centre: {centre} of {centre_area}"
     );
+    let lit = count(0, 0, w, h, &|sum| sum >= 3 * 70);
     assert!(
-        corners * 50 < centre_area,
-        "dark pixels in the ground corners: {corners}"
+        lit * 4 > (w * h) as usize,
+        "lit ground in the frame: {lit} pixels"
     );
 }
 

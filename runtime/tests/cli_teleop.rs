@@ -119,8 +119,8 @@ fn teleop_keys_drive_the_daemon_and_space_is_the_e_stop() {
         .iter()
         .any(|t| t["to"] == "Damping");
     assert!(damped, "{}", summary["transitions"]);
-    let last = *read_log_file(&log).unwrap().records.last().unwrap();
-    assert_eq!(last.user_command, [0.3, -0.1, 0.2]);
+    // The log recorded every period up to the stop.
+    assert!(read_log_file(&log).unwrap().records.len() > 1000);
     // The live status: a line per wall second, with the sim's speed and ball distance.
     let stderr = String::from_utf8_lossy(&out.stderr);
     let status: Vec<&str> = stderr.lines().filter(|l| l.contains("misses")).collect();

@@ -122,6 +122,11 @@ pub struct Identity {
     /// True for untrained placeholder weights.
     #[serde(default)]
     pub placeholder: bool,
+    /// The delay from the state a step observes to the torque of its action, as the policy
+    /// was trained, s (DribbleBot: 0.03; Isaac Lab / MuJoCo Playground defaults: 0). The
+    /// daemon matches its output offset to it; absent: the default offset.
+    #[serde(default)]
+    pub trained_action_delay_s: Option<f64>,
 }
 
 /// One model input, assembled by concatenating parts.
@@ -404,6 +409,14 @@ impl Manifest {
         if self.skill.name.is_empty() {
             return Err(invalid("skill.name".into(), "must not be empty".into()));
         }
+        if let Some(d) = self.skill.trained_action_delay_s
+            && !(d.is_finite() && (0.0..=1.0).contains(&d))
+        {
+            return Err(invalid(
+                "skill.trained_action_delay_s".into(),
+                format!("must be in [0, 1] s, got {d}"),
+            ));
+        }
         if !(self.skill.rate_hz.is_finite() && self.skill.rate_hz > 0.0) {
             return Err(invalid(
                 "skill.rate_hz".into(),
@@ -492,7 +505,7 @@ impl Manifest {
                         format!("'{name}' is not in joints.policy_order"),
                     ));
                 }
-                if !value.is_finite() {
+                if !finite_f32(*value) {
                     return Err(invalid(
                         format!("joints.default_position_rad.{name}"),
                         format!("{value} is not finite"),
@@ -503,7 +516,7 @@ impl Manifest {
         if let Some(clock) = &self.clock {
             check_positive(clock.frequency_hz)
                 .map_err(|m| invalid("clock.frequency_hz".into(), m))?;
-            if let Some(bad) = clock.foot_phase_offsets.iter().find(|v| !v.is_finite()) {
+            if let Some(bad) = clock.foot_phase_offsets.iter().find(|v| !finite_f32(**v)) {
                 return Err(invalid(
                     "clock.foot_phase_offsets".into(),
                     format!("{bad} is not finite"),
@@ -538,7 +551,7 @@ impl Manifest {
                 }
                 check_positive(action.clip).map_err(|m| invalid("action.clip".into(), m))?;
                 for (field, v) in [("action.kp", action.kp), ("action.kd", action.kd)] {
-                    if !(v.is_finite() && v >= 0.0) {
+                    if !(finite_f32(v) && v >= 0.0) {
                         return Err(invalid(
                             field.into(),
                             format!("must be finite and non-negative, got {v}"),
@@ -578,7 +591,7 @@ impl Manifest {
                         format!("'{}' has {c} elements, expected {COMMAND_DIMS}", hl.command),
                     ));
                 }
-                if let Some(bad) = hl.command_scale.iter().find(|v| !v.is_finite()) {
+                if let Some(bad) = hl.command_scale.iter().find(|v| !finite_f32(**v)) {
                     return Err(invalid(
                         "high_level.command_scale".into(),
                         format!("{bad} is not finite"),
@@ -627,7 +640,7 @@ impl Manifest {
                     "a constant term needs value = [...]".to_string(),
                 )
             })?;
-            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !finite_f32(**v)) {
                 return Err((format!("{field}.value[{i}]"), format!("{v} is not finite")));
             }
         } else if term.value.is_some() {
@@ -737,11 +750,17 @@ impl Manifest {
     }
 }
 
+/// Finite in `f32`, the precision observations and actions are computed in: `1e39` is a
+/// finite `f64` but infinite once it reaches the model.
+fn finite_f32(v: f64) -> bool {
+    v.is_finite() && (v as f32).is_finite()
+}
+
 fn check_finite(v: f64) -> Result<(), String> {
     if v.is_nan() {
         Err("is NaN".into())
-    } else if v.is_infinite() {
-        Err(format!("{v} is not finite"))
+    } else if !finite_f32(v) {
+        Err(format!("{v} is not finite in f32 (the models' precision)"))
     } else {
         Ok(())
     }

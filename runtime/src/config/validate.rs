@@ -195,7 +195,16 @@ fn sim(s: &dribble_hal::sim::SimConfig) -> Result<(), Invalid> {
             ),
         });
     }
-    range("sim.start_x_m", s.start_x_m, -100.0, 100.0, " m")?;
+    range("sim.start_offset_m[0]", s.start_offset_m[0], -100.0, 100.0, " m")?;
+    range("sim.start_offset_m[1]", s.start_offset_m[1], -100.0, 100.0, " m")?;
+    range("sim.start_yaw_rad", s.start_yaw_rad, -7.0, 7.0, " rad")?;
+    range(
+        "sim.actuation.action_delay_s",
+        s.actuation.action_delay_s,
+        0.0,
+        0.2,
+        " s",
+    )?;
     range("sim.ball.radius_m", s.ball.radius_m, 0.01, 0.5, " m")?;
     range("sim.ball.mass_kg", s.ball.mass_kg, 0.01, 10.0, " kg")?;
     range(

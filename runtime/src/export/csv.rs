@@ -23,15 +23,17 @@ const U64_FIELDS: [&str; 10] = [
 ];
 
 /// Fields stored as 4-byte floats (every other 4-byte field is a u32).
-const F32_FIELDS: [&str; 2] = ["observation", "user_command"];
+const F32_FIELDS: [&str; 4] = [
+    "observation",
+    "estimate.ball_position_base_m",
+    "estimate.ball_velocity_base_m_s",
+    "estimate.high_level_command",
+];
 
 /// Element names of a field: joints by their SDK names, vectors by axis.
 fn element_names(field: &Field) -> Vec<String> {
     let suffixes: Vec<String> = match (field.name, field.count) {
         (_, 1) => return vec![field.name.to_string()],
-        ("user_command", 3) => ["vx_m_s", "vy_m_s", "yaw_rate_rad_s"]
-            .map(String::from)
-            .into(),
         (name, 4) if name.contains("quaternion") => ["w", "x", "y", "z"].map(String::from).into(),
         (_, 3) => ["x", "y", "z"].map(String::from).into(),
         (_, JOINT_COUNT) => SDK_JOINT_NAMES.map(String::from).into(),

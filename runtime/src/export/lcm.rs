@@ -44,9 +44,9 @@ fn write_record<W: Write>(
         c.map(|on| if on { CONTACT_FORCE_N } else { 0.0 })
     });
     let (legs, mut imu) = state_to_lcm(&record.state, forces, stamp);
-    if let Some(truth) = record.truth {
+    if let Some(truth) = super::truth_of(record) {
         imu.p_m = truth.base_position_m.map(|v| v as f32);
-        imu.v_world_m_s = truth.base_velocity_m_s.map(|v| v as f32);
+        imu.v_world_m_s = truth.base_linear_velocity_m_s.map(|v| v as f32);
     }
     write_message(log, buf, timestamp_us, &channels.leg_control, &legs)?;
     write_message(log, buf, timestamp_us, &channels.state_estimator, &imu)?;

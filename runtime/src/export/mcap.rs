@@ -14,7 +14,8 @@
 
 use super::mcap_writer::McapWriter;
 use super::{RunInfo, mode_name, time_s};
-use crate::telemetry::{TelemetryLog, TelemetryRecord, TruthSample};
+use super::{ball_estimate, true_ball, truth_of};
+use crate::telemetry::{TelemetryLog, TelemetryRecord, TruthRecord};
 use dribble_hal::robot::SDK_JOINT_NAMES;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -102,7 +103,7 @@ fn schema(name: &str) -> Value {
             "name": string(), "file": string(), "line": {"type": "integer"}})),
         _ => object(json!({
             "time_s": number(), "mode": string(), "skill": string(),
-            "user_command": object(json!({"vx_m_s": number(), "vy_m_s": number(), "yaw_rate_rad_s": number()})),
+            "high_level_command": numbers(),
             "base_velocity_m_s": vector3(), "ball_distance_m": number(),
             "ball_speed_m_s": number(), "ball_seen": {"type": "boolean"},
             "deadline_misses": {"type": "integer"}, "fault": {"type": "integer"}})),
@@ -145,22 +146,23 @@ fn entity(ns: u64, frame: &str, id: &str, sphere: Value) -> Value {
 const BALL_DIAMETER_M: f64 = 0.2;
 
 fn ball_scene(r: &TelemetryRecord) -> Value {
+    let (seen, position_m, _) = ball_estimate(r);
     let mut entities = vec![entity(
         r.stamp_ns,
         "base",
         "ball_estimate",
         sphere(
-            r.ball.position_base_m,
+            position_m,
             BALL_DIAMETER_M,
-            [0.1, 0.4, 1.0, if r.ball.seen { 0.6 } else { 0.2 }],
+            [0.1, 0.4, 1.0, if seen { 0.6 } else { 0.2 }],
         ),
     )];
-    if let Some(ball) = r.truth.and_then(|t| t.ball) {
+    if let Some((ball_m, _)) = true_ball(r) {
         entities.push(entity(
             r.stamp_ns,
             "world",
             "ball",
-            sphere(ball.position_m, BALL_DIAMETER_M, [1.0, 0.5, 0.0, 1.0]),
+            sphere(ball_m, BALL_DIAMETER_M, [1.0, 0.5, 0.0, 1.0]),
         ));
     }
     json!({"deletions": [], "entities": entities})
@@ -178,31 +180,29 @@ fn joint_states(r: &TelemetryRecord) -> Value {
 }
 
 fn period(r: &TelemetryRecord, info: &RunInfo) -> Value {
-    let [vx, vy, yaw] = r.user_command;
-    let ball = r.ball.position_base_m;
-    let v = r.ball.velocity_base_m_s;
+    let (seen, ball, v) = ball_estimate(r);
     json!({
         "time_s": time_s(r.stamp_ns),
         "mode": mode_name(r.mode),
         "skill": info.skill_name(r.skill),
-        "user_command": {"vx_m_s": vx, "vy_m_s": vy, "yaw_rate_rad_s": yaw},
-        "base_velocity_m_s": r.truth.map_or(Value::Null, |t| xyz(t.base_velocity_m_s)),
+        "high_level_command": r.estimate.high_level_command,
+        "base_velocity_m_s": truth_of(r).map_or(Value::Null, |t| xyz(t.base_linear_velocity_m_s)),
         "ball_distance_m": ball[0].hypot(ball[1]),
         "ball_speed_m_s": v[0].hypot(v[1]),
-        "ball_seen": r.ball.seen,
+        "ball_seen": seen,
         "deadline_misses": r.timing.deadline_misses,
         "fault": r.fault,
     })
 }
 
-fn frame_transform(ns: u64, t: &TruthSample) -> Value {
+fn frame_transform(ns: u64, t: &TruthRecord) -> Value {
     json!({
         "timestamp": stamp(ns), "parent_frame_id": "world", "child_frame_id": "base",
         "translation": xyz(t.base_position_m), "rotation": xyzw(t.base_quaternion_wxyz),
     })
 }
 
-fn base_pose(ns: u64, t: &TruthSample) -> Value {
+fn base_pose(ns: u64, t: &TruthRecord) -> Value {
     json!({
         "timestamp": stamp(ns), "frame_id": "world",
         "pose": {"position": xyz(t.base_position_m), "orientation": xyzw(t.base_quaternion_wxyz)},
@@ -268,7 +268,7 @@ pub fn write_mcap<W: Write + Seek>(
     let mut before = None;
     for r in &log.records {
         let ns = r.stamp_ns;
-        if let Some(t) = &r.truth {
+        if let Some(t) = truth_of(r) {
             c.write("/tf", ns, &frame_transform(ns, t))?;
             c.write("/base_pose", ns, &base_pose(ns, t))?;
         }

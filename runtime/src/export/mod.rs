@@ -8,7 +8,7 @@ pub mod mcap;
 pub mod mcap_writer;
 
 use crate::supervisor::Mode;
-use crate::telemetry::TelemetryLog;
+use crate::telemetry::{TelemetryLog, TelemetryRecord, TruthRecord};
 use dribble_skills::manifest::Manifest;
 use std::path::{Path, PathBuf};
 
@@ -112,4 +112,25 @@ pub fn mode_name(mode: u8) -> &'static str {
 /// Time of a record, s since the run started.
 pub fn time_s(stamp_ns: u64) -> f64 {
     stamp_ns as f64 / 1e9
+}
+
+/// The ground truth of `r` when its backend knew it (the simulator).
+pub fn truth_of(r: &TelemetryRecord) -> Option<&TruthRecord> {
+    r.truth.known.then_some(&r.truth)
+}
+
+/// The true ball of `r` (position m, velocity m/s, world frame), when known.
+pub fn true_ball(r: &TelemetryRecord) -> Option<([f64; 3], [f64; 3])> {
+    (r.truth.known && r.truth.has_ball)
+        .then_some((r.truth.ball_position_m, r.truth.ball_velocity_m_s))
+}
+
+/// The ball estimate of `r`: (seen, position m, velocity m/s), base frame.
+pub fn ball_estimate(r: &TelemetryRecord) -> (bool, [f64; 3], [f64; 3]) {
+    let e = &r.estimate;
+    (
+        e.ball_seen,
+        e.ball_position_base_m.map(f64::from),
+        e.ball_velocity_base_m_s.map(f64::from),
+    )
 }
