@@ -363,6 +363,20 @@ pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
+/// `text` with every control character written as its escape (`\n`, `\u{7f}`): names and
+/// values quoted from a file keep an error message on one readable line.
+pub fn escape_control(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
 impl Manifest {
     /// Read and validate `path`.
     pub fn load(path: &Path) -> Result<Self, ManifestError> {
@@ -383,7 +397,7 @@ impl Manifest {
                 path: path.to_path_buf(),
                 line,
                 column,
-                message: e.message().to_string(),
+                message: escape_control(e.message()),
             }
         })?;
         manifest.validate(path)?;
@@ -392,10 +406,12 @@ impl Manifest {
 
     /// Check everything that does not need the model files.
     fn validate(&self, path: &Path) -> Result<(), ManifestError> {
+        // Names from the file are quoted in messages: control characters in them are escaped
+        // so an error is always one readable line.
         let invalid = |field: String, message: String| ManifestError::Invalid {
             path: path.to_path_buf(),
-            field,
-            message,
+            field: escape_control(&field),
+            message: escape_control(&message),
         };
         if self.schema != SCHEMA_VERSION {
             return Err(invalid(

@@ -69,6 +69,9 @@ pub struct RunArgs {
     /// robot, the ball estimate drawn (.gif; .mp4 through ffmpeg when installed).
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// On the wall clock, do not lock memory (the baseline of `make bench-memory`).
+    #[arg(long)]
+    pub no_lock_memory: bool,
     /// Run this one low-level skill with `--command` instead of the high-level actor.
     #[arg(long, requires = "command")]
     pub skill: Option<String>,
@@ -230,7 +233,7 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     if let Some(path) = &config.control_socket {
         create_parent(path)?;
     }
-    if !config.virtual_time() {
+    if !config.virtual_time() && !args.no_lock_memory {
         let locked = dribble_runtime::realtime::lock_memory();
         if !locked.applied() {
             eprintln!("dribble-rt: warning: {locked}");
@@ -396,4 +399,10 @@ pub fn print_report(s: &RunSummary) {
         },
         s.telemetry_records_dropped
     );
+    if let Some(l) = &s.link {
+        println!(
+            "link: {} datagrams received, {} dropped, {} malformed, {} from foreign senders",
+            l.received, l.dropped, l.malformed, l.foreign
+        );
+    }
 }
