@@ -708,7 +708,10 @@ mod tests {
         draw_all(&dir, &results).unwrap();
         for (file, height) in [
             (SKILL_USAGE_FILE, 90 + 56 + 50),
-            (SUCCESS_TABLE_FILE, 70 + 4 * 44 + 20),
+            (
+                SUCCESS_TABLE_FILE,
+                70 + success_table_cells(&results).len() as u32 * 44 + 20,
+            ),
             (COURSE_FILE, 900),
         ] {
             let (data, w, h, n) = read_png(&dir.join(file));
