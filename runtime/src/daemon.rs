@@ -83,8 +83,8 @@ use crate::supervisor::{
     Cause, CycleInput, MissStreak, Mode, OperatorSource, SkillOutput as Target, Supervisor,
 };
 use crate::telemetry::{
-    EstimateRecord, LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError, TelemetryRecord,
-    TelemetrySender, create_log, spawn_writer,
+    EstimateRecord, LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError,
+    TelemetryRecord, TelemetrySender, create_log, spawn_writer,
 };
 use dribble_estimators::{BallEstimate, BallEstimator, ConfigError, RobotMotion};
 use dribble_hal::sim::SimRobot;
@@ -299,7 +299,8 @@ pub struct RunSummary {
     pub loop_jitter: JitterSummary,
     /// Start lateness per task.
     pub start_lateness: Vec<TaskJitter>,
-    /// Longest wall-clock execution per task during the run, ns.
+    /// Longest wall-clock execution per task during the run, each task's first (cold) job
+    /// left out, ns.
     pub max_execution_wall: Vec<TaskTime>,
     /// Real-time hygiene steps that could not be applied on the wall clock, with why (empty
     /// when all were, and in virtual time).
@@ -471,7 +472,9 @@ fn load_skills(config: &DaemonConfig) -> Result<SkillSet, DaemonError> {
         let at = skills
             .iter()
             .position(|s| s.name() == fixed.skill)
-            .ok_or_else(|| set_error(format!("fixed_skill.skill '{}' is not loaded", fixed.skill)))?;
+            .ok_or_else(|| {
+                set_error(format!("fixed_skill.skill '{}' is not loaded", fixed.skill))
+            })?;
         let skill = skills.remove(at);
         let decision = fixed.decision(&skill).map_err(set_error)?;
         return Ok(SkillSet {
@@ -840,7 +843,11 @@ fn activate(
     let n = skills.low.len();
     let running = match slot {
         s if s < n => &mut skills.low[s],
-        s if s == n && let HighLevelSource::Actor(actor) = &mut skills.high_level => actor,
+        s if s == n
+            && let HighLevelSource::Actor(actor) = &mut skills.high_level =>
+        {
+            actor
+        }
         _ => {
             handle.discard(staged, "no such slot in this daemon");
             return None;
@@ -1613,8 +1620,11 @@ fn run_loop(
                 }
                 sched.complete(r, job_start_ns, clock.now_ns());
             }
-            let elapsed = wall.elapsed().as_nanos() as u64;
-            wall_max[r.task] = wall_max[r.task].max(elapsed);
+            // Each task's first job runs cold (page faults, caches): start-up, not the loop.
+            if r.job_index > 0 {
+                let elapsed = wall.elapsed().as_nanos() as u64;
+                wall_max[r.task] = wall_max[r.task].max(elapsed);
+            }
         }
         let mode = sup.mode();
         let view = LoopView {

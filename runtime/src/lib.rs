@@ -15,12 +15,17 @@ pub mod evaluation;
 pub mod fixed_skill;
 #[cfg(feature = "sim")]
 pub mod plant;
+#[cfg(feature = "sim")]
+pub mod plot;
+#[cfg(feature = "sim")]
+pub mod recording;
 
 #[cfg(test)]
 mod alloc_probe;
 pub mod control;
-pub mod let_offset;
+pub mod export;
 pub mod instance;
+pub mod let_offset;
 pub mod pd;
 pub mod realtime;
 pub mod remote;

@@ -24,6 +24,15 @@ fn request(socket: &std::path::Path, line: &str) -> String {
     reply
 }
 
+/// Sets the stop flag when dropped (also while unwinding from a failed assertion).
+struct StopOnDrop<'a>(&'a AtomicBool);
+
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+}
+
 #[test]
 fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
     let dir = std::env::temp_dir().join(format!("dribble-operator-{}", std::process::id()));
@@ -60,6 +69,8 @@ fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
                 },
             )
         });
+        // A failed assertion below must still stop the daemon, or the scope never joins.
+        let _stop_on_exit = StopOnDrop(&stop);
         let started = Instant::now();
         while !socket.exists() && started.elapsed() < Duration::from_secs(60) {
             std::thread::sleep(Duration::from_millis(20));

@@ -55,7 +55,14 @@ fn eval_with(out: &Path, args: &[&str]) -> String {
 #[test]
 fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
     let whole = scratch_dir("shard-whole");
-    let args = ["--terrain", "flat,rough,course", "--trials", "2", "--jobs", "1"];
+    let args = [
+        "--terrain",
+        "flat,rough,course",
+        "--trials",
+        "2",
+        "--jobs",
+        "1",
+    ];
     eval_with(&whole, &args);
     let shards: Vec<PathBuf> = (0..3)
         .map(|i| {
@@ -86,10 +93,17 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
         .arg(&merged)
         .output()
         .unwrap();
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let a = std::fs::read(whole.join("results.json")).unwrap();
     let b = std::fs::read(merged.join("results.json")).unwrap();
-    assert!(a == b, "merged results.json differs from the unsharded run's");
+    assert!(
+        a == b,
+        "merged results.json differs from the unsharded run's"
+    );
     // A missing shard is an error naming it.
     let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .args(["eval", "merge"])
@@ -312,13 +326,16 @@ fn every_number_of_the_report_and_the_figures_is_in_results_json() {
     );
     assert_eq!(course.tiles.len(), 5);
 
-    // The figures exist, are PNGs of the sizes drawn and are linked from the report.
-    for (file, size) in [
+    // The figures exist, are PNGs of the sizes drawn (and the placeholder strip under each: the
+    // bundled skills are placeholders) and are linked from the report.
+    assert!(!results.placeholder_skills.is_empty());
+    let strip = dribble_runtime::evaluation::figures::BANNER_HEIGHT;
+    for (file, (w, h)) in [
         ("success_table.png", (190 + 200 * 6, 70 + 6 * 44 + 20)),
         ("skill_usage.png", (240 + 150 * 4, 90 + 56 * 6 + 50)),
         ("course.png", (1400, 900)),
     ] {
-        assert_eq!(png_size(&out.join(file)), size, "{file}");
+        assert_eq!(png_size(&out.join(file)), (w, h + strip), "{file}");
         assert!(md.contains(&format!("]({file})")), "{file} not linked");
     }
 }

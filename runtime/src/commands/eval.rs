@@ -6,9 +6,14 @@ use super::run::{CommandValues, fixed_skill, parse_command};
 use dribble_hal::RobotKind;
 use dribble_hal::sim::actuation::Actuation;
 use dribble_hal::sim::terrain::TerrainKind;
+use dribble_runtime::config::RunLength;
+use dribble_runtime::daemon::{self, PeriodView, RunControl};
 use dribble_runtime::evaluation::report::write_outputs;
-use dribble_runtime::evaluation::{EvalConfig, EvalResults, Shard, merge, run_eval};
+use dribble_runtime::evaluation::{EvalConfig, EvalResults, Shard, TrialRecord, merge, run_eval};
+use dribble_runtime::recording::Recording;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::ops::ControlFlow;
+use std::path::Path;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -47,6 +52,10 @@ pub struct EvalArgs {
     /// Output directory.
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
+    /// Record the first N trials (in the order of results.json) as GIFs in the output
+    /// directory, 30 frames/s, from the start to half a second after the decision.
+    #[arg(long, default_value_t = 0)]
+    pub record_trials: usize,
     /// Run this one low-level skill with `--command` instead of the high-level actor.
     #[arg(long, requires = "command")]
     pub skill: Option<String>,
@@ -97,6 +106,33 @@ pub fn parse_terrains(text: &str) -> Result<TerrainList, String> {
         .map(TerrainList)
 }
 
+/// Run `trial` again (the same seed, so the same run) with a recording, from the start to
+/// half a second after its decision (then the stop sequence); returns the GIF's path, its
+/// frames and the seconds run.
+fn record_trial(
+    config: &EvalConfig,
+    trial: &TrialRecord,
+    dir: &Path,
+) -> Result<(PathBuf, usize, f64), Box<dyn std::error::Error>> {
+    let terrain = TerrainKind::from_name(&trial.terrain)
+        .ok_or_else(|| format!("results: unknown terrain {:?}", trial.terrain))?;
+    let mut trial_config = config.daemon_config(terrain, trial.trial);
+    // The trial's clock counts running time; Running starts after Passive and the stand-up.
+    let lead_in_s = trial_config.stand_up().after_s().unwrap_or(0.0)
+        + trial_config.supervisor.stand_up_duration_ns as f64 / 1e9;
+    let duration_s = lead_in_s + trial.time_s + 0.5;
+    trial_config.duration_s = Some(RunLength::Seconds(duration_s));
+    let mut recording = Recording::new(&trial_config.sim, duration_s)?;
+    let mut observe = |view: &PeriodView<'_>| {
+        recording.observe(view);
+        ControlFlow::Continue(())
+    };
+    let summary = daemon::run(&trial_config, Some(&mut observe), RunControl::default())?;
+    let path = dir.join(format!("trial_{}_{}.gif", trial.terrain, trial.trial));
+    let frames = recording.write(&path)?;
+    Ok((path, frames, summary.simulated_s))
+}
+
 /// The actuation `--actuation` and `--action-delay-ms` name.
 fn actuation(args: &EvalArgs) -> Actuation {
     let delay_s = args.action_delay_ms / 1e3;
@@ -133,6 +169,15 @@ fn print_terrains(results: &EvalResults) {
 
 /// Run the evaluation (or merge shards) and write its outputs.
 pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    // Checked before the trials run, not after them.
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(format!(
+            "--out {}: exists and is not a directory (the evaluation writes results.json, \
+             report.md and its figures into a directory)",
+            args.out.display()
+        )
+        .into());
+    }
     if let Some(EvalAction::Merge { dirs, out }) = &args.action {
         let results = merge(dirs)?;
         let outputs = write_outputs(out, &results)?;
@@ -195,5 +240,12 @@ pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         outputs.results.display(),
         outputs.report.display()
     );
+    for trial in run.results.trials.iter().take(args.record_trials) {
+        let (path, frames, run_s) = record_trial(&config, trial, &args.out)?;
+        println!(
+            "recorded {} ({frames} frames, {run_s:.3} s run)",
+            path.display()
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

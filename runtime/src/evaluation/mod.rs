@@ -61,8 +61,8 @@ use dribble_hal::sim::{
 };
 use dribble_hal::{ImuSample, RobotKind};
 use outcome::{Classifier, Criteria, Geometry, Outcome, Sample};
-pub use shard::{Shard, merge};
 use serde::{Deserialize, Serialize};
+pub use shard::{Shard, merge};
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -354,6 +354,9 @@ pub struct TileSpan {
 /// One point of the course trace.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CoursePoint {
+    /// Time since the run started, s (3 decimals; 0 in results written before it was kept).
+    #[serde(default)]
+    pub time_s: f64,
     /// Base position along the course (x), m (3 decimals).
     pub x_m: f64,
     /// Active low-level skill index, `None` while a native skill drives.
@@ -562,7 +565,9 @@ impl EvalConfig {
         }
     }
 
-    fn daemon_config(&self, terrain: TerrainKind, trial: usize) -> DaemonConfig {
+    /// The daemon configuration of trial `trial` on `terrain` (what `eval --record-trials`
+    /// re-runs to record it).
+    pub fn daemon_config(&self, terrain: TerrainKind, trial: usize) -> DaemonConfig {
         let mut daemon = DaemonConfig::new(
             self.sim_config(terrain, trial),
             self.skills_dir.clone(),
@@ -698,6 +703,7 @@ fn course_point(s: &Sample) -> CoursePoint {
     let [vx, vy, _] = s.ball_velocity_m_s;
     let speed = (vx * vx + vy * vy).sqrt();
     CoursePoint {
+        time_s: round_to(s.time_s, 3),
         x_m: round_to(s.base_position_m[0], 3),
         skill: s.active_skill.map(usize::from),
         ball_speed_m_s: round_to(speed, 3),
@@ -753,7 +759,8 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
     let centred = terrain.is_centred();
     let (progress_m, ball_distance_m, drift) = match (first_running, verdict.at) {
         (Some(from), Some(at)) => {
-            let [dx, dy, _] = core::array::from_fn(|k| at.base_position_m[k] - from.base_position_m[k]);
+            let [dx, dy, _] =
+                core::array::from_fn(|k| at.base_position_m[k] - from.base_position_m[k]);
             let progress = if centred { dx.hypot(dy) } else { dx };
             let drift = heading_drift_deg(from.ball_position_m, at.ball_position_m, start_yaw_rad);
             (progress, at.ball_distance_m(), drift)
@@ -849,7 +856,10 @@ fn summarise(
         .filter(|t| t.outcome == Outcome::Success && t.time_s > 0.0)
         .map(|t| t.progress_m / t.time_s)
         .collect();
-    let drifts: Vec<f64> = trials.iter().filter_map(|t| t.ball_heading_drift_deg).collect();
+    let drifts: Vec<f64> = trials
+        .iter()
+        .filter_map(|t| t.ball_heading_drift_deg)
+        .collect();
     let average = |xs: &[f64], decimals| {
         (!xs.is_empty()).then(|| round_to(xs.iter().sum::<f64>() / xs.len() as f64, decimals))
     };
@@ -977,7 +987,11 @@ pub fn run_eval(
             .map(|points| course_trace(&protocol, &r.record, points))
     });
     let trials: Vec<TrialRecord> = runs.into_iter().map(|r| r.record).collect();
-    let terrains: Vec<String> = config.terrains.iter().map(|t| t.name().to_string()).collect();
+    let terrains: Vec<String> = config
+        .terrains
+        .iter()
+        .map(|t| t.name().to_string())
+        .collect();
     Ok(EvalRun {
         results: assemble(
             protocol,
@@ -993,7 +1007,11 @@ pub fn run_eval(
 }
 
 /// The course trace of `record`'s trial.
-fn course_trace(protocol: &Protocol, record: &TrialRecord, points: Vec<CoursePoint>) -> CourseTrace {
+fn course_trace(
+    protocol: &Protocol,
+    record: &TrialRecord,
+    points: Vec<CoursePoint>,
+) -> CourseTrace {
     let built = Terrain::build(TerrainKind::Course, protocol.terrain_params);
     CourseTrace {
         trial: record.trial,
