@@ -14,7 +14,7 @@ STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)
 CARGO_CONFIG := .cargo/config.toml
 CARGO        ?= cargo
 
-.PHONY: all setup build test demo eval bench fuzz check-can lint clean
+.PHONY: all setup build test demo eval bench train fuzz check-can lint clean
 
 all: build
 
@@ -84,6 +84,14 @@ bench: build
 	$(CARGO) bench -p dribble-estimators
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check "onnxruntime==$(ORT_VER)"
 	$(CARGO) bench -p dribble-skills --features ort-bench --bench skill_inference
+
+# Train loco_fast from scratch on this machine's cores (checkpoints, curves.csv/png and the
+# exported package in out/train/loco_fast; add RESUME=--resume to continue a run).
+TRAIN_CONFIG ?= skills/train/configs/loco_fast.toml
+TRAIN_OUT    ?= out/train/loco_fast
+train: setup
+	$(CARGO) build --release -p dribble-train --bin dribble-train
+	nice -n 5 ./target/release/dribble-train --config $(TRAIN_CONFIG) --out $(TRAIN_OUT) $(RESUME)
 
 # One million inputs per parser (LCM datagrams, reassembly, LCM types, log files, MIT frames).
 fuzz: setup

@@ -193,6 +193,27 @@ impl OnnxGraph {
         let bias: Vec<f32> = (0..out_features)
             .map(|_| self.rng.random_range(-bound..=bound))
             .collect();
+        self.linear_with(x, weight, bias, style)
+    }
+
+    /// A fully connected layer with given parameters: `weight` row-major `[out][in]` (as
+    /// `nn.Linear` stores it), `bias` `[out]`; the output width is `bias.len()`. Used to export
+    /// trained networks.
+    pub fn linear_with(
+        &mut self,
+        x: &Value,
+        weight: Vec<f32>,
+        bias: Vec<f32>,
+        style: LinearStyle,
+    ) -> Value {
+        let in_features = x.width;
+        let out_features = bias.len();
+        assert_eq!(
+            weight.len(),
+            in_features * out_features,
+            "weight of {} elements for a {in_features} -> {out_features} layer",
+            weight.len()
+        );
         let layer_id = self.layers.len();
         let weight_name = format!("layer{layer_id}.weight");
         let bias_name = format!("layer{layer_id}.bias");

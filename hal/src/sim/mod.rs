@@ -514,6 +514,18 @@ impl SimRobot {
         self.data.forward();
     }
 
+    /// Add `mass_kg` to the base body (a payload; training randomises it per episode). The
+    /// model belongs to this robot alone, so the change lasts for its lifetime.
+    pub fn add_base_mass_kg(&mut self, mass_kg: f64) {
+        let model = self.data.model() as *const MjModel as *mut MjModel;
+        // SAFETY: the model is owned by this robot (its data holds the only other handle) and
+        // no step is running; body_mass has nbody entries and base.body is one of them.
+        unsafe {
+            let m = (*model).ffi_mut();
+            *m.body_mass.add(self.base.body) += mass_kg;
+        }
+    }
+
     /// The ray-cast height of the collision surface under (x, y), m: the geometry as MuJoCo
     /// sees it, used to check the built terrain.
     pub fn ray_height_m(&mut self, x_m: f64, y_m: f64) -> Option<f64> {

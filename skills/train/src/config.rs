@@ -1,0 +1,314 @@
+//! The training configuration (TOML): run, package, environment, rewards, PPO and network.
+//! Every reward term and weight lives here; nothing about a run is compiled in.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Why a configuration could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The TOML does not parse or does not match the schema.
+    #[error("{path}: {message}")]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said (with line and column).
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("{path}: {field}: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The field.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// A complete training configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Run size, seed, logging and checkpoints.
+    pub run: RunConfig,
+    /// The package being trained.
+    pub package: PackageConfig,
+    /// The simulated worlds.
+    pub env: EnvConfig,
+    /// Reward terms and their weights.
+    pub rewards: RewardConfig,
+    /// PPO hyperparameters.
+    pub ppo: PpoConfig,
+    /// Network sizes.
+    pub network: NetworkConfig,
+}
+
+/// Run size, seed, logging and checkpoints.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Seed of every random stream (worlds, network initialisation, minibatches).
+    pub seed: u64,
+    /// Worker threads stepping the worlds (0: all cores).
+    pub threads: usize,
+    /// Parallel worlds.
+    pub worlds: usize,
+    /// Policy steps per world per PPO iteration.
+    pub steps_per_iteration: usize,
+    /// PPO iterations.
+    pub iterations: usize,
+    /// Write a checkpoint every this many iterations.
+    pub checkpoint_every: usize,
+    /// Print a plain progress line every this many iterations when stdout is not a terminal.
+    pub log_every: usize,
+    /// Stop after this much wall time, s (0: no limit); the last checkpoint and the package are
+    /// written either way.
+    #[serde(default)]
+    pub wall_time_limit_s: f64,
+}
+
+/// The package being trained: its manifest template is the observation and action contract.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PackageConfig {
+    /// A `skill.toml` whose one model (`policy.onnx`) is the actor; its sha256 is filled at
+    /// export. Relative paths are relative to the configuration file.
+    pub manifest: PathBuf,
+    /// The version written into the exported manifest.
+    pub version: String,
+}
+
+/// Which environment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EnvKind {
+    /// The MuJoCo robot walking to velocity commands.
+    Locomotion,
+    /// A point mass driven to the origin (a seconds-long task for tests).
+    PointMass,
+}
+
+/// The simulated worlds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvConfig {
+    /// Which environment.
+    pub kind: EnvKind,
+    /// Episode length, s.
+    pub episode_s: f64,
+    /// A new command every this many seconds.
+    pub command_resample_s: f64,
+    /// Commanded body vx range, m/s.
+    pub command_vx_m_s: [f64; 2],
+    /// Commanded body vy range, m/s.
+    pub command_vy_m_s: [f64; 2],
+    /// Commanded yaw rate range, rad/s.
+    pub command_yaw_rad_s: [f64; 2],
+    /// Probability that a drawn command is zero (standing still).
+    pub command_zero_probability: f64,
+    /// Terminate when the base is lower than this above the terrain, m (base contact).
+    pub termination_height_m: f64,
+    /// Terminate when the body tilts more than this, rad.
+    pub termination_tilt_rad: f64,
+    /// Terrains and the curriculum.
+    pub terrain: TerrainCurriculum,
+    /// Domain randomisation.
+    pub randomisation: Randomisation,
+    /// Sensor noise (the bench's noise model) on every state read; false: clean.
+    pub sensor_noise: bool,
+}
+
+/// Terrain curriculum (legged_gym's): each world has a level; a world that walked far enough in
+/// its episode moves up, one that walked less than half its commanded distance moves down.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainCurriculum {
+    /// Terrain kinds the worlds are spread over (flat, rough, ramp_up, ramp_down, stairs_down).
+    pub kinds: Vec<String>,
+    /// Number of difficulty levels; level l scales roughness, slope and step height by
+    /// (l + 1) / levels.
+    pub levels: usize,
+    /// Starting level (the highest level a world may start at).
+    pub start_level: usize,
+    /// Distance walked in an episode that promotes a world, m.
+    pub promote_distance_m: f64,
+}
+
+/// Domain randomisation, drawn per episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Randomisation {
+    /// Ground friction coefficient range.
+    pub friction: [f64; 2],
+    /// Mass added to the base, kg.
+    pub added_mass_kg: [f64; 2],
+    /// Motor strength factor (scales kp and kd together).
+    pub motor_strength: [f64; 2],
+    /// kp factor.
+    pub kp_factor: [f64; 2],
+    /// kd factor.
+    pub kd_factor: [f64; 2],
+    /// Action delay, s (commands reach the motors this late, in physics steps).
+    pub action_delay_s: [f64; 2],
+    /// Push every this many seconds (0: no pushes).
+    pub push_interval_s: f64,
+    /// Push force magnitude range, N (horizontal, random direction).
+    pub push_force_n: [f64; 2],
+    /// Push duration, s.
+    pub push_duration_s: f64,
+}
+
+/// Reward terms: weight per term (0 disables it) and kernel widths. Terms are summed times the
+/// policy period (legged_gym scales by dt), optionally clipped at zero.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RewardConfig {
+    /// Weight per term name (see [`crate::reward::TERMS`]).
+    pub weights: BTreeMap<String, f64>,
+    /// Tracking kernel width: exp(−error² / sigma).
+    pub tracking_sigma: f64,
+    /// Air time the feet-air-time reward is measured against, s.
+    pub feet_air_time_target_s: f64,
+    /// Base height the base-height penalty is measured against, m.
+    pub base_height_target_m: f64,
+    /// legged_gym's `only_positive_rewards`: clip each step's total at zero.
+    pub only_positive: bool,
+}
+
+/// PPO hyperparameters (rsl_rl's names and defaults).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Learning rate (start value with the adaptive schedule).
+    pub learning_rate: f64,
+    /// KL-adaptive schedule target; 0 keeps the rate fixed.
+    pub desired_kl: f64,
+    /// Discount.
+    pub gamma: f64,
+    /// GAE lambda.
+    pub lam: f64,
+    /// Surrogate clip.
+    pub clip_param: f64,
+    /// Value loss coefficient.
+    pub value_loss_coef: f64,
+    /// Clip the value loss like the surrogate.
+    pub use_clipped_value_loss: bool,
+    /// Entropy bonus coefficient.
+    pub entropy_coef: f64,
+    /// Epochs over each batch.
+    pub learning_epochs: usize,
+    /// Minibatches per epoch.
+    pub mini_batches: usize,
+    /// Gradient-norm clip.
+    pub max_grad_norm: f64,
+}
+
+/// Network sizes (ELU MLPs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// Actor hidden widths.
+    pub actor_hidden: Vec<usize>,
+    /// Critic hidden widths.
+    pub critic_hidden: Vec<usize>,
+    /// Initial action standard deviation.
+    pub init_std: f64,
+}
+
+impl TrainConfig {
+    /// Read and validate `path`; the package manifest path is resolved against its folder.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut config = Self::parse(path, &text)?;
+        if config.package.manifest.is_relative() {
+            let base = path.parent().unwrap_or(Path::new("."));
+            config.package.manifest = base.join(&config.package.manifest);
+        }
+        Ok(config)
+    }
+
+    /// Parse and validate `text` (read from `path`, for messages).
+    pub fn parse(path: &Path, text: &str) -> Result<Self, ConfigError> {
+        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Syntax {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let invalid = |field: &str, message: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            field: field.to_string(),
+            message,
+        };
+        let r = &self.run;
+        for (field, v) in [
+            ("run.worlds", r.worlds),
+            ("run.steps_per_iteration", r.steps_per_iteration),
+            ("run.checkpoint_every", r.checkpoint_every),
+            ("run.log_every", r.log_every),
+            ("ppo.learning_epochs", self.ppo.learning_epochs),
+            ("ppo.mini_batches", self.ppo.mini_batches),
+            ("env.terrain.levels", self.env.terrain.levels),
+        ] {
+            if v == 0 {
+                return Err(invalid(field, "must be at least 1".into()));
+            }
+        }
+        if (r.worlds * r.steps_per_iteration) % self.ppo.mini_batches != 0 {
+            return Err(invalid(
+                "ppo.mini_batches",
+                format!(
+                    "{} must divide worlds × steps_per_iteration = {}",
+                    self.ppo.mini_batches,
+                    r.worlds * r.steps_per_iteration
+                ),
+            ));
+        }
+        if self.env.terrain.start_level >= self.env.terrain.levels {
+            return Err(invalid(
+                "env.terrain.start_level",
+                format!("must be below levels = {}", self.env.terrain.levels),
+            ));
+        }
+        for name in self.rewards.weights.keys() {
+            if !crate::reward::TERMS.contains(&name.as_str()) {
+                return Err(invalid(
+                    "rewards.weights",
+                    format!(
+                        "unknown term '{name}' (known: {})",
+                        crate::reward::TERMS.join(", ")
+                    ),
+                ));
+            }
+        }
+        for (i, kind) in self.env.terrain.kinds.iter().enumerate() {
+            if dribble_hal::sim::terrain::TerrainKind::from_name(kind).is_none() {
+                return Err(invalid(
+                    &format!("env.terrain.kinds[{i}]"),
+                    format!("unknown terrain '{kind}'"),
+                ));
+            }
+        }
+        if self.env.terrain.kinds.is_empty() {
+            return Err(invalid("env.terrain.kinds", "name at least one".into()));
+        }
+        Ok(())
+    }
+}

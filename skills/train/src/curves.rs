@@ -1,0 +1,128 @@
+//! Training curves: a CSV with one row per iteration and a PNG of return, episode length,
+//! tracking errors and throughput.
+
+use crate::trainer::CurveRow;
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The CSV text of `rows` (fixed columns, then the per-term columns of the first row).
+pub fn csv(rows: &[CurveRow]) -> String {
+    let mut s = String::from(
+        "iteration,env_steps,wall_s,steps_per_s,mean_step_reward,mean_return,mean_episode_length,episodes,surrogate,value,entropy,kl,learning_rate,grad_norm,mean_std,collect_s,learn_s",
+    );
+    let names: Vec<String> = rows
+        .first()
+        .map_or(Vec::new(), |r| r.terms.iter().map(|t| t.0.clone()).collect());
+    for n in &names {
+        let _ = write!(s, ",{n}");
+    }
+    s.push('\n');
+    for r in rows {
+        let u = &r.update;
+        let _ = write!(
+            s,
+            "{},{},{:.2},{:.1},{:.6},{:.4},{:.1},{},{:.5},{:.5},{:.4},{:.5},{:.3e},{:.4},{:.4},{:.3},{:.3}",
+            r.iteration,
+            r.env_steps,
+            r.wall_s,
+            r.steps_per_s,
+            r.mean_step_reward,
+            r.mean_return,
+            r.mean_episode_length,
+            r.episodes,
+            u.surrogate,
+            u.value,
+            u.entropy,
+            u.kl,
+            u.learning_rate,
+            u.grad_norm,
+            r.mean_std,
+            r.collect_s,
+            r.learn_s
+        );
+        for n in &names {
+            let v = r.terms.iter().find(|t| &t.0 == n).map_or(f64::NAN, |t| t.1);
+            let _ = write!(s, ",{v:.5}");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Where the curves' font is looked for (Debian's fonts-dejavu-core first, as the bench's
+/// figures do).
+const FONT_PATHS: [&str; 3] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+];
+
+/// Register the first font found with plotters (once per process); whether one was.
+fn register_font() -> bool {
+    static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *REGISTERED.get_or_init(|| {
+        FONT_PATHS.iter().any(|path| {
+            std::fs::read(path).is_ok_and(|bytes| {
+                // plotters keeps fonts for the life of the process.
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok()
+            })
+        })
+    })
+}
+
+fn series(rows: &[CurveRow], f: impl Fn(&CurveRow) -> f64) -> Vec<(f64, f64)> {
+    rows.iter()
+        .map(|r| (r.env_steps as f64 / 1e6, f(r)))
+        .filter(|p| p.1.is_finite())
+        .collect()
+}
+
+fn term(r: &CurveRow, name: &str) -> f64 {
+    r.terms.iter().find(|t| t.0 == name).map_or(f64::NAN, |t| t.1)
+}
+
+/// Draw the curves to `path` (PNG, 1200 × 800). Text needs DejaVu Sans where the bench's
+/// figures find it; without the font the panels are drawn without labels.
+pub fn draw(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1200, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let panels = root.split_evenly((2, 2));
+    let font = register_font();
+    let specs: [(&str, Vec<(f64, f64)>); 4] = [
+        ("mean return", series(rows, |r| r.mean_return)),
+        ("episode length (steps)", series(rows, |r| r.mean_episode_length)),
+        (
+            "tracking error lin (m/s)",
+            series(rows, |r| term(r, "tracking_error_lin_m_s")),
+        ),
+        ("env steps/s", series(rows, |r| r.steps_per_s)),
+    ];
+    for (area, (title, data)) in panels.iter().zip(specs) {
+        let x_max = data.iter().map(|p| p.0).fold(1e-3, f64::max);
+        let (lo, hi) = data
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+        let (lo, hi) = if lo.is_finite() && hi > lo { (lo, hi) } else { (0.0, 1.0) };
+        let mut builder = ChartBuilder::on(area);
+        builder.margin(15).x_label_area_size(35).y_label_area_size(55);
+        if font {
+            builder.caption(title, ("sans-serif", 20));
+        }
+        let mut chart = builder
+            .build_cartesian_2d(0.0..x_max, lo..hi)
+            .map_err(|e| e.to_string())?;
+        if font {
+            chart
+                .configure_mesh()
+                .x_desc("env steps (M)")
+                .draw()
+                .map_err(|e| e.to_string())?;
+        }
+        chart
+            .draw_series(LineSeries::new(data, &BLUE))
+            .map_err(|e| e.to_string())?;
+    }
+    root.present().map_err(|e| e.to_string())
+}

@@ -1,0 +1,644 @@
+//! The locomotion environment: many MuJoCo worlds (the bench's [`SimRobot`]: PD at physics
+//! rate, sensor noise, terrains, pushes) stepped in parallel on worker threads.
+//!
+//! The actor's observation is built by the `skills` crate's [`ObservationPlan`] compiled from
+//! the manifest of the package being trained, from the same [`Signals`] the runtime fills, and
+//! its action is decoded by the same [`ActionDecoder`]: the manifest is the one contract for
+//! training and for the robot. The critic sees the actor's newest frame plus privileged sim
+//! state (true body velocities, height, contacts, the randomised parameters, the push).
+
+use crate::config::{EnvConfig, RewardConfig};
+use crate::reward::{StepTruth, TERMS, Terms};
+use crate::rollout::{EpisodeStats, Rollout, StepBatch};
+use dribble_hal::sim::faults::{FaultPlan, Push, SensorNoise};
+use dribble_hal::sim::terrain::{TerrainKind, TerrainParams};
+use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot, rotate_inverse};
+use dribble_hal::{Hal, JOINT_COUNT, JointArray, LowCommand, RobotKind, SimulatedRobot};
+use dribble_skills::{ActionDecoder, JointAction, JointMap, Manifest, ObservationPlan, Signals};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Privileged critic inputs after the actor's newest frame: body velocity 3, angular velocity
+/// 3, gravity 3, height 1, foot contacts 4, the six randomised parameters, push force 3.
+pub const PRIVILEGED_LEN: usize = 23;
+
+/// Physics steps between policy steps are taken in this many-ns increments (2 ms).
+const PHYSICS_DT_S: f64 = 0.002;
+
+/// Seconds after a command change excluded from the tracking error (settling).
+const SETTLE_S: f64 = 1.0;
+
+/// Why the environment could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    /// The manifest cannot drive this environment.
+    #[error("{0}")]
+    Manifest(String),
+    /// The simulator failed.
+    #[error(transparent)]
+    Sim(#[from] dribble_hal::HalError),
+}
+
+/// What the manifest compiles to: shared by every world.
+#[derive(Clone, Debug)]
+pub struct Contract {
+    /// The manifest.
+    pub manifest: Manifest,
+    /// The robot.
+    pub robot: RobotKind,
+    /// Observation plan (cloned per world).
+    pub plan: ObservationPlan,
+    /// Action decoder.
+    pub decoder: ActionDecoder,
+    /// High-level command dims the skill reads (vx, vy, yaw rate in order).
+    pub command_dims: Vec<usize>,
+    /// Policy period, s.
+    pub period_s: f64,
+}
+
+impl Contract {
+    /// Compile a low-level skill's manifest.
+    pub fn compile(manifest: &Manifest) -> Result<Self, EnvError> {
+        let bad = |m: &str| EnvError::Manifest(format!("skill '{}': {m}", manifest.skill.name));
+        let robot = RobotKind::from_name(&manifest.skill.robot)
+            .ok_or_else(|| bad(&format!("unknown robot '{}'", manifest.skill.robot)))?;
+        let (Some(joints), Some(action)) = (&manifest.joints, &manifest.action) else {
+            return Err(bad("a trained skill needs [joints] and [action]"));
+        };
+        let map = JointMap::by_name(&joints.policy_order, robot.spec()).map_err(|m| bad(&m))?;
+        let plan = ObservationPlan::compile(manifest, Some(&map)).map_err(|m| bad(&m))?;
+        let default_policy: [f64; JOINT_COUNT] = core::array::from_fn(|i| {
+            joints
+                .default_position_rad
+                .get(&joints.policy_order[i])
+                .copied()
+                .unwrap_or(0.0)
+        });
+        let decoder = ActionDecoder::new(action, map, &joints.policy_order, &default_policy);
+        let command_dims = manifest.command.as_ref().map_or(Vec::new(), |c| c.dims.clone());
+        if command_dims.len() != 3 {
+            return Err(bad("[command] dims must name vx, vy and yaw rate (3 dims)"));
+        }
+        Ok(Self {
+            manifest: manifest.clone(),
+            robot,
+            plan,
+            decoder,
+            command_dims,
+            period_s: 1.0 / manifest.skill.rate_hz,
+        })
+    }
+
+    /// Actor observation length.
+    pub fn actor_len(&self) -> usize {
+        self.plan.frame_len() * self.plan.history_len()
+    }
+}
+
+/// Parameters drawn per episode.
+#[derive(Clone, Copy, Debug, Default)]
+struct Draw {
+    friction: f64,
+    added_mass_kg: f64,
+    motor_strength: f64,
+    kp_factor: f64,
+    kd_factor: f64,
+    delay_ns: u64,
+}
+
+/// A finished episode.
+#[derive(Clone, Debug)]
+struct Episode {
+    ret: f64,
+    steps: usize,
+    seconds: f64,
+    terms: [f64; TERMS.len()],
+    lin_error_m_s: f64,
+    yaw_error_rad_s: f64,
+    fell: bool,
+    level: usize,
+}
+
+/// One world: a simulated robot, its observation plan and episode state.
+struct World {
+    robot: SimRobot,
+    plan: ObservationPlan,
+    signals: Signals,
+    rng: ChaCha8Rng,
+    draw: Draw,
+    kind: TerrainKind,
+    level: usize,
+    command: [f64; 3],
+    command_age_s: f64,
+    steps: usize,
+    pending: Vec<(u64, LowCommand)>,
+    action: JointAction,
+    previous_policy_action: [f32; JOINT_COUNT],
+    previous_dq: JointArray,
+    air_time_s: [f64; 4],
+    last_contact: [bool; 4],
+    start_xy: [f64; 2],
+    commanded_distance_m: f64,
+    ret: f64,
+    terms: [f64; TERMS.len()],
+    tracking: (f64, f64, usize),
+    critic: Vec<f32>,
+    reward: f32,
+    done: bool,
+    timeout: bool,
+    finished: Option<Episode>,
+}
+
+/// The batch of locomotion worlds.
+pub struct LocomotionEnv {
+    contract: Contract,
+    config: EnvConfig,
+    terms: Terms,
+    threads: usize,
+    worlds: Vec<World>,
+    finished: Vec<Episode>,
+}
+
+fn uniform(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
+    if range[1] > range[0] {
+        rng.random_range(range[0]..range[1])
+    } else {
+        range[0]
+    }
+}
+
+impl LocomotionEnv {
+    /// `worlds` worlds of `contract`'s robot, stepped on `threads` threads, seeded by `seed`
+    /// (world `i`'s streams depend only on `seed` and `i`, not on the thread count).
+    pub fn new(
+        contract: Contract,
+        config: &EnvConfig,
+        rewards: &RewardConfig,
+        worlds: usize,
+        threads: usize,
+        seed: u64,
+    ) -> Result<Self, EnvError> {
+        let kinds: Vec<TerrainKind> = config
+            .terrain
+            .kinds
+            .iter()
+            .filter_map(|k| TerrainKind::from_name(k))
+            .collect();
+        let mut built = Vec::with_capacity(worlds);
+        for index in 0..worlds {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            let level = rng.random_range(0..=config.terrain.start_level);
+            let robot = SimRobot::new(SimConfig::default())?;
+            let mut world = World {
+                robot,
+                plan: contract.plan.clone(),
+                signals: Signals::ZERO,
+                rng,
+                draw: Draw::default(),
+                kind: kinds[index % kinds.len()],
+                level,
+                command: [0.0; 3],
+                command_age_s: 0.0,
+                steps: 0,
+                pending: Vec::with_capacity(4),
+                action: JointAction::ZERO,
+                previous_policy_action: [0.0; JOINT_COUNT],
+                previous_dq: [0.0; JOINT_COUNT],
+                air_time_s: [0.0; 4],
+                last_contact: [true; 4],
+                start_xy: [0.0; 2],
+                commanded_distance_m: 0.0,
+                ret: 0.0,
+                terms: [0.0; TERMS.len()],
+                tracking: (0.0, 0.0, 0),
+                critic: vec![0.0; contract.plan.frame_len() + PRIVILEGED_LEN],
+                reward: 0.0,
+                done: false,
+                timeout: false,
+                finished: None,
+            };
+            world.reset(&contract, config)?;
+            world.fill_critic();
+            built.push(world);
+        }
+        Ok(Self {
+            contract,
+            config: config.clone(),
+            terms: Terms::new(rewards),
+            threads: threads.max(1),
+            worlds: built,
+            finished: Vec::new(),
+        })
+    }
+
+    /// The compiled contract.
+    pub fn contract(&self) -> &Contract {
+        &self.contract
+    }
+
+    /// Physics steps taken by every world so far.
+    pub fn physics_steps(&self) -> u64 {
+        self.worlds.iter().map(|w| w.robot.stats().physics_steps).sum()
+    }
+}
+
+impl World {
+    /// A new episode: a freshly built world with newly drawn terrain and parameters.
+    fn reset(&mut self, contract: &Contract, config: &EnvConfig) -> Result<(), EnvError> {
+        let r = &config.randomisation;
+        let rng = &mut self.rng;
+        self.draw = Draw {
+            friction: uniform(rng, r.friction),
+            added_mass_kg: uniform(rng, r.added_mass_kg),
+            motor_strength: uniform(rng, r.motor_strength),
+            kp_factor: uniform(rng, r.kp_factor),
+            kd_factor: uniform(rng, r.kd_factor),
+            delay_ns: ((uniform(rng, r.action_delay_s) / PHYSICS_DT_S).round() * PHYSICS_DT_S
+                * 1e9) as u64,
+        };
+        let fraction = (self.level + 1) as f64 / config.terrain.levels as f64;
+        let paper = TerrainParams::default();
+        let terrain_params = TerrainParams {
+            tile_size_m: 40.0,
+            apron_m: 30.0,
+            ramp_slope: paper.ramp_slope * 1.5 * fraction,
+            rough_elevation_range_m: paper.rough_elevation_range_m * 1.5 * fraction,
+            rough_seed: rng.random(),
+            stair_height_m: paper.stair_height_m * 1.5 * fraction,
+            friction: self.draw.friction,
+            ..paper
+        };
+        let episode_s = config.episode_s;
+        let mut pushes = Vec::new();
+        if r.push_interval_s > 0.0 {
+            let mut t = r.push_interval_s * rng.random_range(0.5..1.0);
+            while t < episode_s {
+                let heading: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                let force = uniform(rng, r.push_force_n);
+                pushes.push(Push {
+                    at_s: t,
+                    duration_s: r.push_duration_s,
+                    force_n: [force * heading.cos(), force * heading.sin(), 0.0],
+                });
+                t += r.push_interval_s * rng.random_range(0.75..1.25);
+            }
+        }
+        let sim = SimConfig {
+            robot: contract.robot,
+            terrain: self.kind,
+            terrain_params,
+            ball_placement: BallPlacement::At([-25.0, 20.0]),
+            seed: rng.random(),
+            sensor_noise: if config.sensor_noise {
+                SensorNoise::default()
+            } else {
+                SensorNoise::NONE
+            },
+            faults: FaultPlan {
+                pushes,
+                ..FaultPlan::default()
+            },
+            start_x_m: 1.0,
+            ..SimConfig::default()
+        };
+        self.robot = SimRobot::new(sim)?;
+        self.robot.add_base_mass_kg(self.draw.added_mass_kg);
+        let base = self.robot.base_state();
+        self.start_xy = [base.position_m[0], base.position_m[1]];
+        self.commanded_distance_m = 0.0;
+        self.steps = 0;
+        self.ret = 0.0;
+        self.terms = [0.0; TERMS.len()];
+        self.tracking = (0.0, 0.0, 0);
+        self.pending.clear();
+        self.air_time_s = [0.0; 4];
+        self.last_contact = [true; 4];
+        self.previous_policy_action = [0.0; JOINT_COUNT];
+        self.previous_dq = [0.0; JOINT_COUNT];
+        // The default pose held at the episode's gains until the first action.
+        let zero = [0.0f32; JOINT_COUNT];
+        let _ = contract.decoder.decode(&zero, &mut self.action);
+        let hold = self.low_command();
+        let _ = self.robot.write_command(&hold);
+        self.draw_command(config);
+        self.signals = Signals::ZERO;
+        self.plan.reset();
+        self.observe(contract)?;
+        Ok(())
+    }
+
+    fn draw_command(&mut self, config: &EnvConfig) {
+        let rng = &mut self.rng;
+        self.command = if rng.random_bool(config.command_zero_probability.clamp(0.0, 1.0)) {
+            [0.0; 3]
+        } else {
+            [
+                uniform(rng, config.command_vx_m_s),
+                uniform(rng, config.command_vy_m_s),
+                uniform(rng, config.command_yaw_rad_s),
+            ]
+        };
+        if self.command[0].hypot(self.command[1]) < 0.2 {
+            self.command[0] = 0.0;
+            self.command[1] = 0.0;
+        }
+        self.command_age_s = 0.0;
+    }
+
+    /// The decoded action as motor commands, with this episode's gain factors.
+    fn low_command(&self) -> LowCommand {
+        let d = &self.draw;
+        LowCommand {
+            position_rad: self.action.position_rad,
+            velocity_rad_s: [0.0; JOINT_COUNT],
+            kp_nm_rad: self
+                .action
+                .kp_nm_rad
+                .map(|k| k * d.kp_factor * d.motor_strength),
+            kd_nm_s_rad: self
+                .action
+                .kd_nm_s_rad
+                .map(|k| k * d.kd_factor * d.motor_strength),
+            torque_ff_nm: [0.0; JOINT_COUNT],
+        }
+    }
+
+    /// Read the sensors into the signals and build the observation (the runtime's path).
+    fn observe(&mut self, contract: &Contract) -> Result<(), EnvError> {
+        let state = self.robot.read_state()?;
+        self.signals.update_from_low_state(&state);
+        for (k, &dim) in contract.command_dims.iter().enumerate() {
+            self.signals.high_level_command[dim] = self.command[k] as f32;
+        }
+        self.plan.step(&self.signals);
+        Ok(())
+    }
+
+    /// One policy step: decode, deliver after the action delay, step physics, observe,
+    /// reward, and reset at the episode's end.
+    fn step(&mut self, contract: &Contract, config: &EnvConfig, terms: &Terms, policy: &[f32]) {
+        let previous_action = self.previous_policy_action;
+        if contract.decoder.decode(policy, &mut self.action).is_err() {
+            // A non-finite action: hold the previous targets (the runtime does the same).
+        }
+        let period_ns = (contract.period_s * 1e9).round() as u64;
+        let start_ns = self.robot.now_ns();
+        let command = self.low_command();
+        self.pending.push((start_ns + self.draw.delay_ns, command));
+        let dt_ns = self.robot.physics_dt_ns();
+        let mut t = start_ns;
+        while t < start_ns + period_ns {
+            if let Some(i) = self.pending.iter().rposition(|(at, _)| *at <= t) {
+                let (_, due) = self.pending[i];
+                let _ = self.robot.write_command(&due);
+                self.pending.drain(..=i);
+            }
+            t += dt_ns;
+            self.robot.step_to(t);
+        }
+        let raw = self.action.raw_sdk;
+        self.signals.push_action(&raw);
+        let policy_action: [f32; JOINT_COUNT] = core::array::from_fn(|i| {
+            policy.get(i).copied().unwrap_or(0.0).clamp(-100.0, 100.0)
+        });
+        self.previous_policy_action = policy_action;
+        let truth = self.truth(contract, config, &previous_action, &policy_action);
+        let mut contributions = [0.0; TERMS.len()];
+        let reward = terms.evaluate(&truth, contract.period_s, &mut contributions);
+        self.steps += 1;
+        self.command_age_s += contract.period_s;
+        self.commanded_distance_m += self.command[0].hypot(self.command[1]) * contract.period_s;
+        if self.command_age_s >= SETTLE_S {
+            let v = truth.linear_velocity_m_s;
+            let lin = (self.command[0] - v[0]).hypot(self.command[1] - v[1]);
+            let yaw = (self.command[2] - truth.angular_velocity_rad_s[2]).abs();
+            self.tracking = (self.tracking.0 + lin, self.tracking.1 + yaw, self.tracking.2 + 1);
+        }
+        self.ret += reward;
+        for (sum, c) in self.terms.iter_mut().zip(contributions) {
+            *sum += c;
+        }
+        self.reward = reward as f32;
+        let elapsed_s = self.steps as f64 * contract.period_s;
+        let base = self.robot.base_state();
+        let half = 0.5 * 40.0 - 1.0;
+        let out_of_bounds = base.position_m[1].abs() > half || base.position_m[0] < -28.0;
+        self.timeout = !truth.terminated && (elapsed_s >= config.episode_s || out_of_bounds);
+        self.done = truth.terminated || self.timeout;
+        if self.done {
+            self.finish(config, contract.period_s, truth.terminated);
+            // A reset failure leaves the old world running; the episode statistics record it.
+            let _ = self.reset(contract, config);
+        } else {
+            if self.command_age_s >= config.command_resample_s {
+                self.draw_command(config);
+            }
+            let _ = self.observe(contract);
+        }
+        self.fill_critic();
+    }
+
+    fn finish(&mut self, config: &EnvConfig, period_s: f64, fell: bool) {
+        let base = self.robot.base_state();
+        let walked = (base.position_m[0] - self.start_xy[0]).hypot(base.position_m[1] - self.start_xy[1]);
+        let c = &config.terrain;
+        let up = walked > c.promote_distance_m;
+        let down = !up && walked < 0.5 * self.commanded_distance_m;
+        if up {
+            self.level = if self.level + 1 >= c.levels {
+                self.rng.random_range(0..c.levels)
+            } else {
+                self.level + 1
+            };
+        } else if down {
+            self.level = self.level.saturating_sub(1);
+        }
+        let n = self.tracking.2.max(1) as f64;
+        self.finished = Some(Episode {
+            ret: self.ret,
+            steps: self.steps,
+            seconds: self.steps as f64 * period_s,
+            terms: self.terms,
+            lin_error_m_s: self.tracking.0 / n,
+            yaw_error_rad_s: self.tracking.1 / n,
+            fell,
+            level: self.level,
+        });
+    }
+
+    /// Ground truth for the reward; updates air times and the joint-velocity memory.
+    fn truth(
+        &mut self,
+        contract: &Contract,
+        config: &EnvConfig,
+        previous_action: &[f32; JOINT_COUNT],
+        action: &[f32; JOINT_COUNT],
+    ) -> StepTruth {
+        let base = self.robot.base_state();
+        let clean = SimulatedRobot::state(&self.robot);
+        let gravity = clean.imu.projected_gravity();
+        let spec = contract.robot.spec();
+        let dq = clean.joint_velocity_rad_s;
+        let contact = clean.foot_contact.unwrap_or([true; 4]);
+        let mut touchdown = [0.0; 4];
+        for foot in 0..4 {
+            let filtered = contact[foot] || self.last_contact[foot];
+            if self.air_time_s[foot] > 0.0 && filtered {
+                touchdown[foot] = self.air_time_s[foot] + contract.period_s;
+            }
+            self.air_time_s[foot] = if filtered {
+                0.0
+            } else {
+                self.air_time_s[foot] + contract.period_s
+            };
+            self.last_contact[foot] = contact[foot];
+        }
+        let default = contract.decoder.default_sdk();
+        let truth = StepTruth {
+            command: self.command,
+            linear_velocity_m_s: rotate_inverse(base.quaternion_wxyz, base.linear_velocity_m_s),
+            angular_velocity_rad_s: base.angular_velocity_rad_s,
+            projected_gravity: gravity,
+            base_height_m: self.robot.base_height_m(),
+            torque_nm: clean.joint_torque_estimate_nm,
+            joint_acceleration_rad_s2: core::array::from_fn(|i| {
+                (dq[i] - self.previous_dq[i]) / contract.period_s
+            }),
+            joint_offset_rad: core::array::from_fn(|i| clean.joint_position_rad[i] - default[i]),
+            joint_limit_excess_rad: core::array::from_fn(|i| {
+                let (lo, hi) = (spec.position_min_rad[i], spec.position_max_rad[i]);
+                let (mid, half) = (0.5 * (lo + hi), 0.45 * (hi - lo));
+                let q = clean.joint_position_rad[i];
+                (mid - half - q).max(0.0) + (q - mid - half).max(0.0)
+            }),
+            action_change: core::array::from_fn(|i| f64::from(action[i] - previous_action[i])),
+            touchdown_air_time_s: touchdown,
+            terminated: self.robot.base_height_m() < config.termination_height_m
+                || gravity[2] > -config.termination_tilt_rad.cos(),
+        };
+        self.previous_dq = dq;
+        truth
+    }
+
+    fn fill_critic(&mut self) {
+        let frame = self.plan.frame();
+        let n = frame.len();
+        self.critic[..n].copy_from_slice(frame);
+        let base = self.robot.base_state();
+        let clean = SimulatedRobot::state(&self.robot);
+        let v = rotate_inverse(base.quaternion_wxyz, base.linear_velocity_m_s);
+        let w = base.angular_velocity_rad_s;
+        let g = clean.imu.projected_gravity();
+        let contact = clean.foot_contact.unwrap_or([true; 4]);
+        let d = &self.draw;
+        let t_s = self.robot.now_ns() as f64 * 1e-9;
+        let push = self.robot.config().faults.push_force_n(t_s);
+        let p = [
+            2.0 * v[0],
+            2.0 * v[1],
+            2.0 * v[2],
+            0.25 * w[0],
+            0.25 * w[1],
+            0.25 * w[2],
+            g[0],
+            g[1],
+            g[2],
+            self.robot.base_height_m(),
+            f64::from(u8::from(contact[0])),
+            f64::from(u8::from(contact[1])),
+            f64::from(u8::from(contact[2])),
+            f64::from(u8::from(contact[3])),
+            d.friction,
+            d.added_mass_kg / 5.0,
+            d.motor_strength,
+            d.kp_factor,
+            d.kd_factor,
+            d.delay_ns as f64 * 1e-9 / 0.03,
+            push[0] / 50.0,
+            push[1] / 50.0,
+            self.command_age_s / 5.0,
+        ];
+        for (o, x) in self.critic[n..].iter_mut().zip(p) {
+            *o = x as f32;
+        }
+    }
+}
+
+impl Rollout for LocomotionEnv {
+    fn worlds(&self) -> usize {
+        self.worlds.len()
+    }
+
+    fn actor_obs_len(&self) -> usize {
+        self.contract.actor_len()
+    }
+
+    fn critic_obs_len(&self) -> usize {
+        self.contract.plan.frame_len() + PRIVILEGED_LEN
+    }
+
+    fn action_len(&self) -> usize {
+        JOINT_COUNT
+    }
+
+    fn observe(&self, actor: &mut [f32], critic: &mut [f32]) {
+        let (a, c) = (self.actor_obs_len(), self.critic_obs_len());
+        for (i, w) in self.worlds.iter().enumerate() {
+            actor[i * a..(i + 1) * a].copy_from_slice(w.plan.history());
+            critic[i * c..(i + 1) * c].copy_from_slice(&w.critic);
+        }
+    }
+
+    fn step(&mut self, actions: &[f32], out: &mut StepBatch) {
+        let per_thread = self.worlds.len().div_ceil(self.threads);
+        let (contract, config, terms) = (&self.contract, &self.config, &self.terms);
+        std::thread::scope(|scope| {
+            for (chunk, acts) in self
+                .worlds
+                .chunks_mut(per_thread)
+                .zip(actions.chunks(per_thread * JOINT_COUNT))
+            {
+                scope.spawn(move || {
+                    for (w, a) in chunk.iter_mut().zip(acts.chunks(JOINT_COUNT)) {
+                        w.step(contract, config, terms, a);
+                    }
+                });
+            }
+        });
+        for (i, w) in self.worlds.iter_mut().enumerate() {
+            out.rewards[i] = w.reward;
+            out.dones[i] = w.done;
+            out.timeouts[i] = w.timeout;
+            if let Some(e) = w.finished.take() {
+                self.finished.push(e);
+            }
+        }
+    }
+
+    fn take_episode_stats(&mut self) -> EpisodeStats {
+        let n = self.finished.len();
+        let mean = |f: &dyn Fn(&Episode) -> f64| {
+            self.finished.iter().map(f).sum::<f64>() / n.max(1) as f64
+        };
+        let terms = TERMS
+            .iter()
+            .enumerate()
+            .map(|(k, t)| (t.to_string(), mean(&|e: &Episode| e.terms[k] / e.seconds.max(1e-9))))
+            .collect();
+        let extras = vec![
+            ("tracking_error_lin_m_s".to_string(), mean(&|e: &Episode| e.lin_error_m_s)),
+            ("tracking_error_yaw_rad_s".to_string(), mean(&|e: &Episode| e.yaw_error_rad_s)),
+            ("fall_fraction".to_string(), mean(&|e: &Episode| f64::from(u8::from(e.fell)))),
+            ("terrain_level".to_string(), mean(&|e: &Episode| e.level as f64)),
+        ];
+        let stats = EpisodeStats {
+            count: n,
+            mean_return: mean(&|e: &Episode| e.ret),
+            mean_length: mean(&|e: &Episode| e.steps as f64),
+            terms,
+            extras,
+        };
+        self.finished.clear();
+        stats
+    }
+}

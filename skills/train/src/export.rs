@@ -1,0 +1,191 @@
+//! Export: the trained actor as ONNX (fixed shapes, `Gemm` + `Elu` as torch exports
+//! `nn.Linear` / `nn.ELU`), a complete skill package (the manifest template with the model's
+//! sha256, `placeholder = false` and the version) and a provenance file.
+
+use crate::config::TrainConfig;
+use crate::model::Mlp;
+use crate::trainer::CurveRow;
+use dribble_onnx::author::{BatchAxis, LinearStyle, OnnxGraph, WeightStorage};
+use dribble_skills::sha256_hex;
+use dribble_skills::skill::MANIFEST_FILE;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// The model file of an exported package.
+pub const POLICY_FILE: &str = "policy.onnx";
+/// The provenance file of an exported package.
+pub const PROVENANCE_FILE: &str = "provenance.toml";
+/// The training configuration copied into an exported package.
+pub const CONFIG_FILE: &str = "train.toml";
+/// The placeholder hash a manifest template carries for the policy.
+pub const TEMPLATE_SHA256: &str = "0000000000000000000000000000000000000000000000000000000000000000";
+
+/// Why an export failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The manifest template is not usable.
+    #[error("{path}: {message}")]
+    Template {
+        /// The template.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Reading the weights failed.
+    #[error("weights: {0}")]
+    Weights(#[from] candle_core::Error),
+}
+
+/// What the provenance file records.
+#[derive(Clone, Debug, Serialize)]
+pub struct Provenance {
+    /// Skill name.
+    pub skill: String,
+    /// Package version.
+    pub version: String,
+    /// Run seed.
+    pub seed: u64,
+    /// Worker threads.
+    pub threads: usize,
+    /// Git commit of the training code (`git rev-parse HEAD`, "unknown" outside a checkout).
+    pub commit: String,
+    /// Iterations trained.
+    pub iterations: usize,
+    /// Environment steps.
+    pub env_steps: u64,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+    /// The last iteration's mean return and episode length.
+    pub final_mean_return: f64,
+    /// Mean episode length, steps.
+    pub final_mean_episode_length: f64,
+    /// Last iteration's per-term episode sums per second, tracking errors, falls.
+    pub final_terms: std::collections::BTreeMap<String, f64>,
+    /// The configuration file of the run (also copied as `train.toml`).
+    pub config_file: String,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ExportError + '_ {
+    move |source| ExportError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// The actor as an ONNX graph: input `obs` `[1, in]`, output `actions` `[1, out]`.
+pub fn actor_graph(actor: &Mlp, name: &str) -> Result<OnnxGraph, ExportError> {
+    let layers = actor.export_layers()?;
+    let mut g = OnnxGraph::new(name, 0, BatchAxis::Fixed);
+    let in_features = layers[0].0.len() / layers[0].1.len();
+    let mut h = g.input("obs", in_features);
+    let last = layers.len() - 1;
+    for (k, (w, b)) in layers.into_iter().enumerate() {
+        h = g.linear_with(&h, w, b, LinearStyle::Gemm);
+        if k != last {
+            h = g.elu(&h);
+        }
+    }
+    g.output("actions", &h);
+    Ok(g)
+}
+
+/// The git commit of the working directory, or "unknown".
+pub fn git_commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map_or_else(|| "unknown".to_string(), |s| s.trim().to_string())
+}
+
+/// Fill a manifest template: the policy's hash, `placeholder = false`, the version.
+pub fn fill_template(template: &str, sha256: &str, version: &str) -> Result<String, String> {
+    if !template.contains(TEMPLATE_SHA256) {
+        return Err(format!("no model with sha256 = \"{TEMPLATE_SHA256}\" to fill"));
+    }
+    let mut out = String::with_capacity(template.len());
+    let mut version_done = false;
+    for line in template.lines() {
+        let trimmed = line.trim_start();
+        if trimmed.starts_with("placeholder") {
+            out.push_str("placeholder = false");
+        } else if !version_done && trimmed.starts_with("version") {
+            out.push_str(&format!("version = \"{version}\""));
+            version_done = true;
+        } else {
+            out.push_str(&line.replace(TEMPLATE_SHA256, sha256));
+        }
+        out.push('\n');
+    }
+    Ok(out)
+}
+
+/// Write the package `dir`: `policy.onnx`, `skill.toml`, `provenance.toml`, `train.toml`.
+pub fn write_package(
+    dir: &Path,
+    actor: &Mlp,
+    config: &TrainConfig,
+    config_text: &str,
+    provenance: &Provenance,
+) -> Result<PathBuf, ExportError> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let template_path = &config.package.manifest;
+    let template = std::fs::read_to_string(template_path).map_err(io(template_path))?;
+    let graph = actor_graph(actor, &provenance.skill)?;
+    let model_path = dir.join(POLICY_FILE);
+    graph
+        .write(&model_path, WeightStorage::Embedded)
+        .map_err(io(&model_path))?;
+    let bytes = std::fs::read(&model_path).map_err(io(&model_path))?;
+    let manifest = fill_template(&template, &sha256_hex(&bytes), &config.package.version)
+        .map_err(|message| ExportError::Template {
+            path: template_path.clone(),
+            message,
+        })?;
+    let manifest = format!(
+        "# Trained by dribble-train (skills/train); provenance in {PROVENANCE_FILE}, the run's\n# configuration in {CONFIG_FILE}.\n{}",
+        manifest
+            .lines()
+            .filter(|l| !l.starts_with("# TEMPLATE"))
+            .collect::<Vec<_>>()
+            .join("\n")
+            + "\n"
+    );
+    let manifest_path = dir.join(MANIFEST_FILE);
+    std::fs::write(&manifest_path, manifest).map_err(io(&manifest_path))?;
+    let prov = toml::to_string(provenance).map_err(|e| ExportError::Template {
+        path: dir.join(PROVENANCE_FILE),
+        message: e.to_string(),
+    })?;
+    std::fs::write(dir.join(PROVENANCE_FILE), prov).map_err(io(&dir.join(PROVENANCE_FILE)))?;
+    std::fs::write(dir.join(CONFIG_FILE), config_text).map_err(io(&dir.join(CONFIG_FILE)))?;
+    Ok(dir.to_path_buf())
+}
+
+/// The provenance of a run at its last curve row.
+pub fn provenance(config: &TrainConfig, skill: &str, last: Option<&CurveRow>, wall_s: f64, env_steps: u64, config_file: &str) -> Provenance {
+    Provenance {
+        skill: skill.to_string(),
+        version: config.package.version.clone(),
+        seed: config.run.seed,
+        threads: config.run.threads,
+        commit: git_commit(),
+        iterations: last.map_or(0, |r| r.iteration),
+        env_steps,
+        wall_time_s: wall_s,
+        final_mean_return: last.map_or(f64::NAN, |r| r.mean_return),
+        final_mean_episode_length: last.map_or(f64::NAN, |r| r.mean_episode_length),
+        final_terms: last.map_or_else(Default::default, |r| r.terms.iter().cloned().collect()),
+        config_file: config_file.to_string(),
+    }
+}

@@ -1,0 +1,68 @@
+//! dribble-train: the project's own training pipeline, on CPUs.
+//!
+//! # What a run does
+//!
+//! `dribble-train --config FILE --out DIR` ([`run::train`]) reads a [`config::TrainConfig`]
+//! (TOML: run size and seed, the package's manifest template, the environment, every reward
+//! term and weight, PPO, the network), builds the worlds, and loops: collect a rollout, update
+//! with PPO, print a progress line, every `checkpoint_every` iterations write
+//! `checkpoint.safetensors` + `checkpoint.json`, `curves.csv`, `curves.png` and the exported
+//! package `package/<skill>/`. `--resume` continues from DIR's checkpoint.
+//!
+//! - [`env::LocomotionEnv`]: many MuJoCo worlds — each the bench's `SimRobot` (ideal PD at
+//!   physics rate, 2 ms physics step, its sensor-noise model, its terrains, pushes through its
+//!   fault plan) — stepped in parallel on std scoped threads. The actor's observation is built
+//!   by [`dribble_skills::ObservationPlan`] compiled **from the manifest of the package being
+//!   trained**, from the same `Signals` the runtime fills; actions are decoded by the same
+//!   [`dribble_skills::ActionDecoder`]. The critic sees the actor's newest frame and privileged
+//!   sim state. Resets build a fresh world per episode (new terrain, friction, mass, gains,
+//!   delay, push schedule); episodes end on timeouts (bootstrapped), on a fall (base below
+//!   `termination_height_m`, tilt beyond `termination_tilt_rad`) or at the terrain's edge.
+//!   Domain randomisation: ground friction, added base mass, motor strength, kp/kd factors,
+//!   action delay (whole physics steps), pushes, sensor noise. Terrain curriculum over levels as
+//!   legged_gym (promote by distance walked, demote below half the commanded distance).
+//! - [`reward`]: legged_gym / walk-these-ways terms (exponential tracking kernels; penalties on
+//!   vertical velocity, roll/pitch rates, orientation, torques, joint accelerations, action
+//!   rate, joint limits, standing still; feet air time), per-term episode sums logged.
+//! - [`ppo`]: rsl_rl's PPO (clipped surrogate, clipped value loss, GAE, entropy bonus,
+//!   KL-adaptive learning rate, minibatch epochs, gradient-norm clipping; Gaussian policy with
+//!   a learned log-std; asymmetric critic); [`model`] the ELU MLPs and Adam.
+//! - [`export`]: the actor as ONNX (fixed `[1, n]` shapes, `Gemm` + `Elu`), the manifest filled
+//!   in (sha256, `placeholder = false`, version), `provenance.toml`, `train.toml`.
+//!
+//! # Autodiff library: candle
+//!
+//! One PPO update of loco_fast's network (actor 225-256-128-64-12, critic 68-256-128-64-1,
+//! 12,288 samples, 5 epochs × 4 minibatches) measured by `cargo bench -p dribble-train
+//! --features burn-bench --bench ppo_update` on this 2-core machine (shared with other builds):
+//! see the table in the crate README. candle is used: see the README for the numbers and why.
+//!
+//! # Scaling out
+//!
+//! Rollouts sit behind [`rollout::Rollout`]. The PPO loop needs from a batch of worlds only
+//! observations, rewards and episode ends, so a `Rollout` whose `step` sends the actions to
+//! worker processes and gathers their results spreads the worlds over processes or machines
+//! without touching the trainer. On a cluster, use an existing engine for that: Ray actors
+//! (one actor per group of worlds, `ray.get` on their `step` futures) or Slurm array jobs
+//! for independent seeds and configurations (`--array`, one `dribble-train --config` per
+//! task, each writing its own `--out`). This crate ships the in-process threaded batch only.
+//!
+//! # Determinism
+//!
+//! The network's initial weights, the action noise and the minibatch order come from the run
+//! seed; each world's streams from the seed and the world's index. The same seed and thread
+//! count give the same run (tested). A resumed run restarts the worlds and reseeds from the
+//! checkpoint's iteration: reproducible itself, not bit-identical to an uninterrupted run.
+
+pub mod config;
+pub mod curves;
+pub mod env;
+pub mod evaluate;
+pub mod export;
+pub mod model;
+pub mod point_mass;
+pub mod ppo;
+pub mod reward;
+pub mod rollout;
+pub mod run;
+pub mod trainer;

@@ -1,0 +1,126 @@
+//! Locomotion reward terms as legged_gym and walk-these-ways define them. Each term is a
+//! function of one policy step's ground truth; the configuration weights them, and the total
+//! is `Σ weight · term · dt` (optionally clipped at zero).
+
+use crate::config::RewardConfig;
+use dribble_hal::JOINT_COUNT;
+
+/// Every term name a configuration may weight, in the order [`Terms::values`] returns them.
+pub const TERMS: [&str; 13] = [
+    "tracking_lin_vel",
+    "tracking_ang_vel",
+    "lin_vel_z",
+    "ang_vel_xy",
+    "orientation",
+    "torques",
+    "dof_acc",
+    "action_rate",
+    "feet_air_time",
+    "base_height",
+    "dof_pos_limits",
+    "stand_still",
+    "termination",
+];
+
+/// Ground truth of one policy step, the reward's input.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepTruth {
+    /// Commanded vx, vy (m/s), yaw rate (rad/s).
+    pub command: [f64; 3],
+    /// Base linear velocity, body frame, m/s.
+    pub linear_velocity_m_s: [f64; 3],
+    /// Base angular velocity, body frame, rad/s.
+    pub angular_velocity_rad_s: [f64; 3],
+    /// Gravity in the body frame (unit).
+    pub projected_gravity: [f64; 3],
+    /// Base height above the terrain, m.
+    pub base_height_m: f64,
+    /// Applied joint torques, N·m.
+    pub torque_nm: [f64; JOINT_COUNT],
+    /// Joint accelerations over the step, rad/s².
+    pub joint_acceleration_rad_s2: [f64; JOINT_COUNT],
+    /// Joint positions relative to the default pose, rad.
+    pub joint_offset_rad: [f64; JOINT_COUNT],
+    /// How far each joint is outside its soft limits, rad.
+    pub joint_limit_excess_rad: [f64; JOINT_COUNT],
+    /// Action minus the previous action (policy units).
+    pub action_change: [f64; JOINT_COUNT],
+    /// Per foot: air time at touch-down, s (0 when the foot did not touch down this step).
+    pub touchdown_air_time_s: [f64; 4],
+    /// The episode ended by a fall (not a timeout).
+    pub terminated: bool,
+}
+
+fn square_sum(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum()
+}
+
+/// The weighted terms, compiled from a configuration.
+#[derive(Clone, Debug)]
+pub struct Terms {
+    weights: [f64; TERMS.len()],
+    config: RewardConfig,
+}
+
+impl Terms {
+    /// Compile `config`.
+    pub fn new(config: &RewardConfig) -> Self {
+        Self {
+            weights: TERMS.map(|t| config.weights.get(t).copied().unwrap_or(0.0)),
+            config: config.clone(),
+        }
+    }
+
+    /// The unweighted term values of one step.
+    pub fn values(&self, s: &StepTruth) -> [f64; TERMS.len()] {
+        let c = &self.config;
+        let v = &s.linear_velocity_m_s;
+        let w = &s.angular_velocity_rad_s;
+        let lin_error = (s.command[0] - v[0]).powi(2) + (s.command[1] - v[1]).powi(2);
+        let yaw_error = (s.command[2] - w[2]).powi(2);
+        let moving = s.command[0].hypot(s.command[1]) > 0.1;
+        let air: f64 = s
+            .touchdown_air_time_s
+            .iter()
+            .filter(|&&t| t > 0.0)
+            .map(|t| t - c.feet_air_time_target_s)
+            .sum();
+        let still = s.command[0].hypot(s.command[1]) < 0.1 && s.command[2].abs() < 0.1;
+        [
+            (-lin_error / c.tracking_sigma).exp(),
+            (-yaw_error / c.tracking_sigma).exp(),
+            v[2] * v[2],
+            w[0] * w[0] + w[1] * w[1],
+            s.projected_gravity[0].powi(2) + s.projected_gravity[1].powi(2),
+            square_sum(&s.torque_nm),
+            square_sum(&s.joint_acceleration_rad_s2),
+            square_sum(&s.action_change),
+            if moving { air } else { 0.0 },
+            (s.base_height_m - c.base_height_target_m).powi(2),
+            s.joint_limit_excess_rad.iter().sum(),
+            if still {
+                s.joint_offset_rad.iter().map(|x| x.abs()).sum()
+            } else {
+                0.0
+            },
+            if s.terminated { 1.0 } else { 0.0 },
+        ]
+    }
+
+    /// Weighted, dt-scaled contributions of one step and their total.
+    pub fn evaluate(&self, s: &StepTruth, dt_s: f64, out: &mut [f64; TERMS.len()]) -> f64 {
+        let values = self.values(s);
+        for ((o, v), w) in out.iter_mut().zip(values).zip(self.weights) {
+            *o = w * v * dt_s;
+        }
+        // legged_gym clips the sum of the other terms, then adds the termination penalty.
+        let last = TERMS.len() - 1;
+        let rest: f64 = out[..last].iter().sum();
+        let rest = if self.config.only_positive {
+            rest.max(0.0)
+        } else {
+            rest
+        };
+        rest + out[last]
+    }
+}

@@ -1,0 +1,246 @@
+//! A whole run from a configuration file: the environment, the loop with progress lines,
+//! checkpoints, curves and the exported package.
+
+use crate::config::{EnvKind, TrainConfig};
+use crate::curves;
+use crate::env::{Contract, LocomotionEnv};
+use crate::export;
+use crate::point_mass::PointMassEnv;
+use crate::rollout::Rollout;
+use crate::trainer::{CurveRow, Trainer};
+use dribble_skills::Manifest;
+use std::io::{IsTerminal, Write as _};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// The configuration file.
+    pub config: PathBuf,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Continue from the checkpoint in `out`.
+    pub resume: bool,
+    /// Iteration count override.
+    pub iterations: Option<usize>,
+    /// Thread count override.
+    pub threads: Option<usize>,
+    /// World count override.
+    pub worlds: Option<usize>,
+}
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The configuration.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// The package manifest.
+    #[error(transparent)]
+    Manifest(#[from] dribble_skills::ManifestError),
+    /// The environment.
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    /// The network or the update.
+    #[error("training: {0}")]
+    Tensor(#[from] candle_core::Error),
+    /// Output files.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Export.
+    #[error(transparent)]
+    Export(#[from] export::ExportError),
+}
+
+/// Threads to use for `requested` (0: all cores).
+pub fn thread_count(requested: usize) -> usize {
+    if requested > 0 {
+        requested
+    } else {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    }
+}
+
+/// Load `options.config` with its overrides applied.
+pub fn load_config(options: &RunOptions) -> Result<(TrainConfig, String), RunError> {
+    let text = std::fs::read_to_string(&options.config).map_err(|source| RunError::Io {
+        path: options.config.clone(),
+        source,
+    })?;
+    let mut config = TrainConfig::load(&options.config)?;
+    if let Some(n) = options.iterations {
+        config.run.iterations = n;
+    }
+    if let Some(n) = options.threads {
+        config.run.threads = n;
+    }
+    if let Some(n) = options.worlds {
+        config.run.worlds = n;
+    }
+    Ok((config, text))
+}
+
+/// Build the configured environment's worlds.
+pub fn build_locomotion(config: &TrainConfig) -> Result<LocomotionEnv, RunError> {
+    let manifest = Manifest::load(&config.package.manifest)?;
+    let contract = Contract::compile(&manifest)?;
+    Ok(LocomotionEnv::new(
+        contract,
+        &config.env,
+        &config.rewards,
+        config.run.worlds,
+        thread_count(config.run.threads),
+        config.run.seed,
+    )?)
+}
+
+/// Train per `options`; returns a closing summary.
+pub fn train(options: &RunOptions) -> Result<String, RunError> {
+    let (config, text) = load_config(options)?;
+    match config.env.kind {
+        EnvKind::Locomotion => {
+            let env = build_locomotion(&config)?;
+            let skill = env.contract().manifest.skill.name.clone();
+            run_loop(env, &config, &text, options, &skill)
+        }
+        EnvKind::PointMass => {
+            let env = PointMassEnv::new(config.run.worlds, config.run.seed);
+            run_loop(env, &config, &text, options, "point_mass")
+        }
+    }
+}
+
+fn io_at(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
+    move |source| RunError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// One progress line.
+pub fn progress_line(row: &CurveRow, iterations: usize, eta_s: f64) -> String {
+    let term = |name: &str| {
+        row.terms
+            .iter()
+            .find(|t| t.0 == name)
+            .map_or(f64::NAN, |t| t.1)
+    };
+    format!(
+        "it {:>5}/{iterations}  steps {:>6.2} M  {:>6.0} steps/s  return {:>8.3}  ep len {:>6.1}  lin err {:.3} m/s  yaw err {:.3} rad/s  falls {:.2}  std {:.3}  lr {:.1e}  collect {:.1} s  learn {:.1} s  ETA {}",
+        row.iteration,
+        row.env_steps as f64 / 1e6,
+        row.steps_per_s,
+        row.mean_return,
+        row.mean_episode_length,
+        term("tracking_error_lin_m_s"),
+        term("tracking_error_yaw_rad_s"),
+        term("fall_fraction"),
+        row.mean_std,
+        row.update.learning_rate,
+        row.collect_s,
+        row.learn_s,
+        format_duration(eta_s)
+    )
+}
+
+fn format_duration(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    format!("{}:{:02}:{:02}", s / 3600, (s / 60) % 60, s % 60)
+}
+
+fn write_outputs<R: Rollout>(
+    trainer: &Trainer<R>,
+    config: &TrainConfig,
+    text: &str,
+    options: &RunOptions,
+    skill: &str,
+) -> Result<(), RunError> {
+    let out = &options.out;
+    trainer.save_checkpoint(out).map_err(io_at(out))?;
+    let csv_path = out.join("curves.csv");
+    std::fs::write(&csv_path, curves::csv(&trainer.curves)).map_err(io_at(&csv_path))?;
+    // A figure failure (no font, odd data) must not stop the run; the CSV holds the numbers.
+    let _ = curves::draw(&out.join("curves.png"), &trainer.curves);
+    if config.env.kind == EnvKind::Locomotion {
+        let provenance = export::provenance(
+            config,
+            skill,
+            trainer.curves.last(),
+            trainer.wall_s(),
+            trainer.env_steps,
+            &options.config.display().to_string(),
+        );
+        export::write_package(
+            &out.join("package").join(skill),
+            &trainer.model.actor,
+            config,
+            text,
+            &provenance,
+        )?;
+    }
+    Ok(())
+}
+
+fn run_loop<R: Rollout>(
+    env: R,
+    config: &TrainConfig,
+    text: &str,
+    options: &RunOptions,
+    skill: &str,
+) -> Result<String, RunError> {
+    let mut trainer = Trainer::new(env, config)?;
+    if options.resume {
+        trainer.resume(&options.out).map_err(io_at(&options.out))?;
+        println!(
+            "resumed at iteration {} ({} env steps, {:.0} s)",
+            trainer.iteration, trainer.env_steps, trainer.wall_offset_s
+        );
+    }
+    let terminal = std::io::stdout().is_terminal();
+    let total = config.run.iterations;
+    let started = Instant::now();
+    let first = trainer.iteration;
+    let limit = config.run.wall_time_limit_s;
+    while trainer.iteration < total {
+        if limit > 0.0 && trainer.wall_s() >= limit {
+            println!("wall-time limit of {limit:.0} s reached");
+            break;
+        }
+        let row = trainer.iterate()?.clone();
+        let done = trainer.iteration - first;
+        let per_iteration = started.elapsed().as_secs_f64() / done as f64;
+        let mut eta = per_iteration * (total - trainer.iteration) as f64;
+        if limit > 0.0 {
+            eta = eta.min(limit - trainer.wall_s());
+        }
+        let line = progress_line(&row, total, eta);
+        if terminal {
+            print!("\r{line}");
+            let _ = std::io::stdout().flush();
+        } else if trainer.iteration % config.run.log_every == 0 || trainer.iteration == 1 {
+            println!("{line}");
+        }
+        if trainer.iteration % config.run.checkpoint_every == 0 {
+            write_outputs(&trainer, config, text, options, skill)?;
+        }
+    }
+    if terminal {
+        println!();
+    }
+    write_outputs(&trainer, config, text, options, skill)?;
+    let last = trainer.curves.last().cloned().unwrap_or_default();
+    Ok(format!(
+        "done: {} iterations, {} env steps, {} wall; last return {:.3}; outputs in {}",
+        trainer.iteration,
+        trainer.env_steps,
+        format_duration(trainer.wall_s()),
+        last.mean_return,
+        options.out.display()
+    ))
+}

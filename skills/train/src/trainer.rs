@@ -1,0 +1,322 @@
+//! The training loop: collect a rollout from any [`Rollout`], update with PPO, log a curve row,
+//! checkpoint. Seeded: the network, the action noise and the minibatch order come from the run
+//! seed, and each world's streams from the seed and the world's index, so the same seed and
+//! thread count give the same run.
+
+use crate::config::TrainConfig;
+use crate::model::{ActorCritic, Result};
+use crate::ppo::{Ppo, Storage, UpdateStats};
+use crate::rollout::{Rollout, StepBatch};
+use candle_core::{Device, Tensor};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+use std::time::Instant;
+
+/// One row of the training curves.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CurveRow {
+    /// Iteration (1-based).
+    pub iteration: usize,
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// Wall time so far, s.
+    pub wall_s: f64,
+    /// Environment steps per second in this iteration's collection.
+    pub steps_per_s: f64,
+    /// Mean reward per step in the rollout.
+    pub mean_step_reward: f64,
+    /// Mean return of the episodes finished in this iteration (NaN when none).
+    pub mean_return: f64,
+    /// Mean length of those episodes, steps.
+    pub mean_episode_length: f64,
+    /// Episodes finished.
+    pub episodes: usize,
+    /// Losses and the learning rate.
+    pub update: UpdateRow,
+    /// Mean policy σ.
+    pub mean_std: f64,
+    /// Per-term episode sums per second, then the extras (tracking errors, falls, level).
+    pub terms: Vec<(String, f64)>,
+    /// Seconds collecting and learning.
+    pub collect_s: f64,
+    /// Seconds in the PPO update.
+    pub learn_s: f64,
+}
+
+/// Serializable copy of [`UpdateStats`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateRow {
+    /// Surrogate loss.
+    pub surrogate: f64,
+    /// Value loss.
+    pub value: f64,
+    /// Entropy.
+    pub entropy: f64,
+    /// KL.
+    pub kl: f64,
+    /// Learning rate.
+    pub learning_rate: f64,
+    /// Gradient norm.
+    pub grad_norm: f64,
+}
+
+impl From<UpdateStats> for UpdateRow {
+    fn from(s: UpdateStats) -> Self {
+        Self {
+            surrogate: s.surrogate,
+            value: s.value,
+            entropy: s.entropy,
+            kl: s.kl,
+            learning_rate: s.learning_rate,
+            grad_norm: s.grad_norm,
+        }
+    }
+}
+
+/// State saved beside the weights.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    /// Iterations done.
+    pub iteration: usize,
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// Wall time so far, s.
+    pub wall_s: f64,
+    /// Learning rate.
+    pub learning_rate: f64,
+    /// Adam steps.
+    pub adam_steps: u64,
+    /// Curves so far.
+    pub curves: Vec<CurveRow>,
+}
+
+/// A training run over a rollout.
+pub struct Trainer<R: Rollout> {
+    /// The worlds.
+    pub env: R,
+    /// The network.
+    pub model: ActorCritic,
+    /// The optimiser.
+    pub ppo: Ppo,
+    config: TrainConfig,
+    storage: Storage,
+    noise: ChaCha8Rng,
+    batch: StepBatch,
+    actor_obs: Vec<f32>,
+    critic_obs: Vec<f32>,
+    /// Iterations done.
+    pub iteration: usize,
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// Wall time of earlier sessions of this run (resume), s.
+    pub wall_offset_s: f64,
+    /// The curves.
+    pub curves: Vec<CurveRow>,
+    started: Instant,
+}
+
+fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
+    // Box–Muller; u1 in (0, 1] so the log is finite.
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random();
+    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+}
+
+impl<R: Rollout> Trainer<R> {
+    /// A fresh run over `env`.
+    pub fn new(env: R, config: &TrainConfig) -> Result<Self> {
+        let seed = config.run.seed;
+        let n = &config.network;
+        let model = ActorCritic::new(
+            env.actor_obs_len(),
+            env.critic_obs_len(),
+            env.action_len(),
+            &n.actor_hidden,
+            &n.critic_hidden,
+            n.init_std,
+            seed.wrapping_add(1),
+        )?;
+        let ppo = Ppo::new(&model, &config.ppo, seed.wrapping_add(2))?;
+        let storage = Storage::new(
+            config.run.steps_per_iteration,
+            env.worlds(),
+            env.actor_obs_len(),
+            env.critic_obs_len(),
+            env.action_len(),
+        );
+        Ok(Self {
+            batch: StepBatch::new(env.worlds()),
+            actor_obs: vec![0.0; env.worlds() * env.actor_obs_len()],
+            critic_obs: vec![0.0; env.worlds() * env.critic_obs_len()],
+            env,
+            model,
+            ppo,
+            config: config.clone(),
+            storage,
+            noise: ChaCha8Rng::seed_from_u64(seed.wrapping_add(3)),
+            iteration: 0,
+            env_steps: 0,
+            wall_offset_s: 0.0,
+            curves: Vec::new(),
+            started: Instant::now(),
+        })
+    }
+
+    /// Wall time of the run so far (earlier sessions included), s.
+    pub fn wall_s(&self) -> f64 {
+        self.wall_offset_s + self.started.elapsed().as_secs_f64()
+    }
+
+    /// Mean actions of the actor for `obs` (rows of actor observations).
+    pub fn act_mean(&self, obs: &[f32]) -> Result<Vec<f32>> {
+        let rows = obs.len() / self.env.actor_obs_len();
+        let x = Tensor::from_vec(obs.to_vec(), (rows, self.env.actor_obs_len()), &Device::Cpu)?;
+        self.model.actor.forward_detached(&x)?.flatten_all()?.to_vec1()
+    }
+
+    /// Collect one rollout into the storage; returns the mean step reward.
+    fn collect(&mut self) -> Result<f64> {
+        let (w, a, c, m) = (
+            self.env.worlds(),
+            self.env.actor_obs_len(),
+            self.env.critic_obs_len(),
+            self.env.action_len(),
+        );
+        let std = self.model.std()?;
+        let log_std_sum: f32 = std.iter().map(|s| s.ln()).sum();
+        let half_log_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
+        self.storage.std.copy_from_slice(&std);
+        let mut reward_sum = 0.0f64;
+        let gamma = self.config.ppo.gamma as f32;
+        for t in 0..self.storage.steps {
+            self.env.observe(&mut self.actor_obs, &mut self.critic_obs);
+            let mean = self.act_mean(&self.actor_obs)?;
+            let cx = Tensor::from_vec(self.critic_obs.clone(), (w, c), &Device::Cpu)?;
+            let values: Vec<f32> = self.model.critic.forward_detached(&cx)?.flatten_all()?.to_vec1()?;
+            let base = t * w;
+            let mut actions = vec![0.0f32; w * m];
+            for i in 0..w {
+                let mut log_prob = -log_std_sum - m as f32 * half_log_2pi;
+                for j in 0..m {
+                    let z = gaussian(&mut self.noise);
+                    actions[i * m + j] = mean[i * m + j] + std[j] * z;
+                    log_prob -= 0.5 * z * z;
+                }
+                self.storage.log_probs[base + i] = log_prob;
+            }
+            let s = &mut self.storage;
+            s.actor_obs[base * a..(base + w) * a].copy_from_slice(&self.actor_obs);
+            s.critic_obs[base * c..(base + w) * c].copy_from_slice(&self.critic_obs);
+            s.actions[base * m..(base + w) * m].copy_from_slice(&actions);
+            s.means[base * m..(base + w) * m].copy_from_slice(&mean);
+            s.values[base..base + w].copy_from_slice(&values);
+            self.env.step(&actions, &mut self.batch);
+            for i in 0..w {
+                let timeout_bonus = if self.batch.timeouts[i] { gamma * values[i] } else { 0.0 };
+                self.storage.rewards[base + i] = self.batch.rewards[i] + timeout_bonus;
+                self.storage.dones[base + i] = f32::from(u8::from(self.batch.dones[i]));
+                reward_sum += f64::from(self.batch.rewards[i]);
+            }
+        }
+        self.env.observe(&mut self.actor_obs, &mut self.critic_obs);
+        let cx = Tensor::from_vec(self.critic_obs.clone(), (w, c), &Device::Cpu)?;
+        let last: Vec<f32> = self.model.critic.forward_detached(&cx)?.flatten_all()?.to_vec1()?;
+        self.storage
+            .compute_returns(&last, gamma, self.config.ppo.lam as f32);
+        self.env_steps += (w * self.storage.steps) as u64;
+        Ok(reward_sum / (w * self.storage.steps) as f64)
+    }
+
+    /// One PPO iteration: collect, update, record a curve row.
+    pub fn iterate(&mut self) -> Result<&CurveRow> {
+        let t0 = Instant::now();
+        let mean_step_reward = self.collect()?;
+        let collect_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let stats = self.ppo.update(&self.model, &self.storage)?;
+        let learn_s = t1.elapsed().as_secs_f64();
+        self.iteration += 1;
+        let episodes = self.env.take_episode_stats();
+        let std = self.model.std()?;
+        let mut terms = episodes.terms.clone();
+        terms.extend(episodes.extras.iter().cloned());
+        self.curves.push(CurveRow {
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            wall_s: self.wall_s(),
+            steps_per_s: (self.env.worlds() * self.storage.steps) as f64 / collect_s.max(1e-9),
+            mean_step_reward,
+            mean_return: if episodes.count > 0 { episodes.mean_return } else { f64::NAN },
+            mean_episode_length: if episodes.count > 0 { episodes.mean_length } else { f64::NAN },
+            episodes: episodes.count,
+            update: stats.into(),
+            mean_std: std.iter().map(|&s| f64::from(s)).sum::<f64>() / std.len() as f64,
+            terms,
+            collect_s,
+            learn_s,
+        });
+        Ok(self.curves.last().expect("just pushed"))
+    }
+
+    /// Write the weights, optimiser state and curves to `dir/checkpoint.*`.
+    pub fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()> {
+        std::fs::create_dir_all(dir)?;
+        let mut tensors: HashMap<String, Tensor> = self
+            .model
+            .named_vars()
+            .into_iter()
+            .map(|(n, v)| (n, v.as_tensor().clone()))
+            .collect();
+        tensors.extend(self.ppo.adam.state());
+        let weights = dir.join("checkpoint.safetensors");
+        let tmp = dir.join("checkpoint.safetensors.tmp");
+        candle_core::safetensors::save(&tensors, &tmp).map_err(std::io::Error::other)?;
+        std::fs::rename(&tmp, &weights)?;
+        let meta = CheckpointMeta {
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            wall_s: self.wall_s(),
+            learning_rate: self.ppo.adam.learning_rate,
+            adam_steps: self.ppo.adam.steps(),
+            curves: self.curves.clone(),
+        };
+        let text = serde_json::to_string(&meta).map_err(std::io::Error::other)?;
+        std::fs::write(dir.join("checkpoint.json.tmp"), text)?;
+        std::fs::rename(dir.join("checkpoint.json.tmp"), dir.join("checkpoint.json"))
+    }
+
+    /// Continue from `dir`'s checkpoint: weights, optimiser, counters and curves. The worlds
+    /// start new episodes and the minibatch shuffle is reseeded from the iteration, so a
+    /// resumed run is itself reproducible (not bit-identical to an uninterrupted one).
+    pub fn resume(&mut self, dir: &Path) -> std::io::Result<()> {
+        let meta_text = std::fs::read_to_string(dir.join("checkpoint.json"))?;
+        let meta: CheckpointMeta = serde_json::from_str(&meta_text).map_err(|e| {
+            std::io::Error::other(format!("{}: {e}", dir.join("checkpoint.json").display()))
+        })?;
+        let path = dir.join("checkpoint.safetensors");
+        let tensors = candle_core::safetensors::load(&path, &Device::Cpu)
+            .map_err(|e| std::io::Error::other(format!("{}: {e}", path.display())))?;
+        for (name, var) in self.model.named_vars() {
+            let t = tensors.get(&name).ok_or_else(|| {
+                std::io::Error::other(format!("{}: no tensor '{name}'", path.display()))
+            })?;
+            var.set(t).map_err(|e| {
+                std::io::Error::other(format!("{}: tensor '{name}': {e}", path.display()))
+            })?;
+        }
+        self.ppo.adam.restore(&tensors, meta.adam_steps);
+        self.ppo.adam.learning_rate = meta.learning_rate;
+        let seed = self.config.run.seed;
+        self.ppo.reseed(seed.wrapping_add(2).wrapping_add(meta.iteration as u64 * 7919));
+        self.noise = ChaCha8Rng::seed_from_u64(seed.wrapping_add(3).wrapping_add(meta.iteration as u64 * 7919));
+        self.iteration = meta.iteration;
+        self.env_steps = meta.env_steps;
+        self.wall_offset_s = meta.wall_s;
+        self.started = Instant::now();
+        self.curves = meta.curves;
+        Ok(())
+    }
+}
