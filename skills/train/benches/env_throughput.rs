@@ -3,10 +3,14 @@
 //! PD torques written straight into `qfrc_applied`), on the same threads; then the whole
 //! collection (policy inference, sampling and storage included).
 //!
+//! Rates are per CPU-second of the process (`CLOCK_PROCESS_CPUTIME_ID`), i.e. per core: on a
+//! machine shared with other work the wall-clock rate says more about the neighbours than
+//! about this code. The wall-clock rates are printed beside them.
+//!
 //! `cargo bench -p dribble-train --bench env_throughput [-- WORLDS THREADS STEPS]`
 
-use dribble_hal::sim::mjcf;
 use dribble_hal::sim::ball::BallParams;
+use dribble_hal::sim::mjcf;
 use dribble_hal::sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_hal::{JOINT_COUNT, RobotKind};
 use dribble_train::config::TrainConfig;
@@ -18,45 +22,89 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-fn bare(worlds: usize, threads: usize, steps: usize) -> f64 {
+/// CPU time of the whole process so far, s.
+fn cpu_s() -> f64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid out-pointer for clock_gettime.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut t) };
+    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+}
+
+/// (steps per CPU-second, steps per wall second) of `f`, which takes `steps` policy steps.
+fn rates(steps: usize, f: impl FnOnce()) -> (f64, f64) {
+    let (c0, w0) = (cpu_s(), Instant::now());
+    f();
+    (
+        steps as f64 / (cpu_s() - c0),
+        steps as f64 / w0.elapsed().as_secs_f64(),
+    )
+}
+
+/// The generated scene lists the ball's free joint, then the base's, then the legs (SDK order).
+const JOINT_QPOS: usize = 14;
+const JOINT_QVEL: usize = 12;
+
+fn bare(worlds: usize, threads: usize, steps: usize) -> (f64, f64) {
     let spec = RobotKind::Go2.spec();
-    let terrain = Terrain::build(TerrainKind::Flat, TerrainParams { tile_size_m: 40.0, apron_m: 30.0, ..TerrainParams::default() });
-    let xml = mjcf::scene(spec, &terrain, &BallParams::default(), 0.002, [1.0, 0.0, 0.34], [-25.0, 20.0, 0.1]);
+    let terrain = Terrain::build(
+        TerrainKind::Flat,
+        TerrainParams {
+            tile_size_m: 40.0,
+            apron_m: 30.0,
+            ..TerrainParams::default()
+        },
+    );
+    let xml = mjcf::scene(
+        spec,
+        &terrain,
+        &BallParams::default(),
+        0.002,
+        [1.0, 0.0, 0.34],
+        [-25.0, 20.0, 0.1],
+    );
     let model = Arc::new(MjModel::from_xml_string(&xml).expect("scene"));
     let mut datas: Vec<MjData<Arc<MjModel>>> = (0..worlds)
         .map(|_| {
             let mut d = MjData::new(model.clone());
             for i in 0..JOINT_COUNT {
-                d.qpos_mut()[7 + i] = spec.default_position_rad[i];
+                d.qpos_mut()[JOINT_QPOS + i] = spec.default_position_rad[i];
             }
             d.forward();
             d
         })
         .collect();
     let per = worlds.div_ceil(threads);
-    let started = Instant::now();
-    std::thread::scope(|s| {
-        for chunk in datas.chunks_mut(per) {
-            s.spawn(move || {
-                for _ in 0..steps {
-                    for d in chunk.iter_mut() {
-                        for _ in 0..10 {
-                            let torque: [f64; JOINT_COUNT] = core::array::from_fn(|i| {
-                                20.0 * (spec.default_position_rad[i] - d.qpos()[7 + i]) - 0.5 * d.qvel()[6 + i]
-                            });
-                            d.qfrc_applied_mut()[6..18].copy_from_slice(&torque);
-                            d.step();
+    rates(worlds * steps, || {
+        std::thread::scope(|s| {
+            for chunk in datas.chunks_mut(per) {
+                s.spawn(move || {
+                    for _ in 0..steps {
+                        for d in chunk.iter_mut() {
+                            for _ in 0..10 {
+                                let torque: [f64; JOINT_COUNT] = core::array::from_fn(|i| {
+                                    20.0 * (spec.default_position_rad[i] - d.qpos()[JOINT_QPOS + i])
+                                        - 0.5 * d.qvel()[JOINT_QVEL + i]
+                                });
+                                d.qfrc_applied_mut()[JOINT_QVEL..JOINT_QVEL + JOINT_COUNT]
+                                    .copy_from_slice(&torque);
+                                d.step();
+                            }
                         }
                     }
-                }
-            });
-        }
-    });
-    (worlds * steps) as f64 / started.elapsed().as_secs_f64()
+                });
+            }
+        })
+    })
 }
 
 fn main() {
-    let args: Vec<usize> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .filter_map(|a| a.parse().ok())
+        .collect();
     let worlds = args.first().copied().unwrap_or(128);
     let threads = args.get(1).copied().unwrap_or(2);
     let steps = args.get(2).copied().unwrap_or(50);
@@ -66,21 +114,35 @@ fn main() {
     config.run.threads = threads;
     config.run.steps_per_iteration = steps;
 
-    let bare_rate = bare(worlds, threads, steps);
+    let (bare_cpu, bare_wall) = bare(worlds, threads, steps);
     let mut env = build_locomotion(&config).expect("env");
     let mut batch = StepBatch::new(worlds);
     let zeros = vec![0.0f32; worlds * JOINT_COUNT];
-    let started = Instant::now();
-    for _ in 0..steps {
-        env.step(&zeros, &mut batch);
-    }
-    let env_rate = (worlds * steps) as f64 / started.elapsed().as_secs_f64();
-    let mut trainer = Trainer::new(build_locomotion(&config).expect("env"), &config).expect("trainer");
+    let (env_cpu, env_wall) = rates(worlds * steps, || {
+        for _ in 0..steps {
+            env.step(&zeros, &mut batch);
+        }
+    });
+    let mut trainer =
+        Trainer::new(build_locomotion(&config).expect("env"), &config).expect("trainer");
+    let c0 = cpu_s();
     let row = trainer.iterate().expect("iteration").clone();
-    let collect_rate = row.steps_per_s;
-    println!("worlds {worlds}, threads {threads}, {steps} policy steps each (10 physics steps of 2 ms per policy step)");
-    println!("bare MuJoCo stepping      {:>8.0} policy steps/s  {:>7.0} per thread", bare_rate, bare_rate / threads as f64);
-    println!("training environment      {:>8.0} policy steps/s  {:>7.0} per thread  ratio {:.2}", env_rate, env_rate / threads as f64, env_rate / bare_rate);
-    println!("collection with policy    {:>8.0} policy steps/s  {:>7.0} per thread  ratio {:.2}", collect_rate, collect_rate / threads as f64, collect_rate / bare_rate);
-    println!("PPO update of {} samples: {:.2} s", worlds * steps, row.learn_s);
+    let iteration_cpu_s = cpu_s() - c0;
+    println!(
+        "worlds {worlds}, threads {threads}, {steps} policy steps each (10 physics steps of 2 ms per policy step)"
+    );
+    println!("                          per CPU-second (per core)   wall clock");
+    println!(
+        "bare MuJoCo stepping      {bare_cpu:>10.0} steps/s            {bare_wall:>8.0} steps/s"
+    );
+    println!(
+        "training environment      {env_cpu:>10.0} steps/s  ratio {:.2}  {env_wall:>8.0} steps/s",
+        env_cpu / bare_cpu
+    );
+    println!(
+        "one PPO iteration (collect {:.2} s + update {:.2} s wall): {iteration_cpu_s:.2} CPU-s for {} steps",
+        row.collect_s,
+        row.learn_s,
+        worlds * steps
+    );
 }

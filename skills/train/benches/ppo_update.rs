@@ -40,7 +40,15 @@ fn config() -> PpoConfig {
 fn random_storage(samples: usize) -> Storage {
     let mut s = Storage::new(samples, 1, ACTOR_IN, CRITIC_IN, ACTIONS);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    for v in [&mut s.actor_obs, &mut s.critic_obs, &mut s.actions, &mut s.means, &mut s.advantages, &mut s.returns, &mut s.values] {
+    for v in [
+        &mut s.actor_obs,
+        &mut s.critic_obs,
+        &mut s.actions,
+        &mut s.means,
+        &mut s.advantages,
+        &mut s.returns,
+        &mut s.values,
+    ] {
         v.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
     }
     s.log_probs.iter_mut().for_each(|x| *x = -12.0);
@@ -67,8 +75,11 @@ struct BurnNet {
 
 fn leaf(rows: usize, cols: usize, rng: &mut ChaCha8Rng) -> Tensor<Ad, 2> {
     let bound = 1.0 / (rows as f32).sqrt();
-    let data: Vec<f32> = (0..rows * cols).map(|_| rng.random_range(-bound..bound)).collect();
-    Tensor::<Ad, 2>::from_data(TensorData::new(data, [rows, cols]), &Default::default()).require_grad()
+    let data: Vec<f32> = (0..rows * cols)
+        .map(|_| rng.random_range(-bound..bound))
+        .collect();
+    Tensor::<Ad, 2>::from_data(TensorData::new(data, [rows, cols]), &Default::default())
+        .require_grad()
 }
 
 impl BurnNet {
@@ -85,8 +96,16 @@ impl BurnNet {
             }
         }
         params.push(Tensor::<Ad, 2>::zeros([1, ACTIONS], &Default::default()).require_grad());
-        let m = params.iter().map(|p| p.clone().inner().zeros_like()).collect::<Vec<_>>();
-        Self { v: m.clone(), m, params, step: 0 }
+        let m = params
+            .iter()
+            .map(|p| p.clone().inner().zeros_like())
+            .collect::<Vec<_>>();
+        Self {
+            v: m.clone(),
+            m,
+            params,
+            step: 0,
+        }
     }
 
     fn mlp(&self, x: Tensor<Ad, 2>, first: usize) -> Tensor<Ad, 2> {
@@ -108,7 +127,8 @@ impl BurnNet {
         let log_std = self.params[16].clone();
         let mean = self.mlp(obs, 0);
         let z = (actions - mean) / log_std.clone().exp();
-        let logp = (z.powf_scalar(2.0) * -0.5 - log_std.clone()).sum_dim(1) - 0.919 * ACTIONS as f32;
+        let logp =
+            (z.powf_scalar(2.0) * -0.5 - log_std.clone()).sum_dim(1) - 0.919 * ACTIONS as f32;
         let ratio = (logp - old_logp).exp();
         let surrogate = (ratio.clone() * adv.clone()).neg();
         let clipped = (ratio.clamp(0.8, 1.2) * adv).neg();
@@ -118,8 +138,16 @@ impl BurnNet {
         let entropy = (log_std + 1.419).sum();
         let loss = surrogate_loss + value_loss - entropy * 0.01;
         let grads = loss.backward();
-        let g: Vec<Tensor<Inner, 2>> = self.params.iter().map(|p| p.grad(&grads).expect("grad")).collect();
-        let norm: f32 = g.iter().map(|t| t.clone().powf_scalar(2.0).sum().into_scalar()).sum::<f32>().sqrt();
+        let g: Vec<Tensor<Inner, 2>> = self
+            .params
+            .iter()
+            .map(|p| p.grad(&grads).expect("grad"))
+            .collect();
+        let norm: f32 = g
+            .iter()
+            .map(|t| t.clone().powf_scalar(2.0).sum().into_scalar())
+            .sum::<f32>()
+            .sqrt();
         let clip = if norm > 1.0 { 1.0 / norm } else { 1.0 };
         self.step += 1;
         let (c1, c2) = (1.0 - 0.9f32.powi(self.step), 1.0 - 0.999f32.powi(self.step));
@@ -136,8 +164,14 @@ impl BurnNet {
 
 fn burn_minibatch(s: &Storage, idx: &[usize]) -> [Tensor<Ad, 2>; 6] {
     let gather = |src: &[f32], width: usize| {
-        let data: Vec<f32> = idx.iter().flat_map(|&k| src[k * width..(k + 1) * width].to_vec()).collect();
-        Tensor::<Ad, 2>::from_data(TensorData::new(data, [idx.len(), width]), &Default::default())
+        let data: Vec<f32> = idx
+            .iter()
+            .flat_map(|&k| src[k * width..(k + 1) * width].to_vec())
+            .collect();
+        Tensor::<Ad, 2>::from_data(
+            TensorData::new(data, [idx.len(), width]),
+            &Default::default(),
+        )
     };
     [
         gather(&s.actor_obs, ACTOR_IN),
@@ -168,11 +202,20 @@ fn burn_update(storage: &Storage) -> f64 {
 }
 
 fn main() {
-    let samples = std::env::args().skip(1).find_map(|a| a.parse().ok()).unwrap_or(12_288);
+    let samples = std::env::args()
+        .skip(1)
+        .find_map(|a| a.parse().ok())
+        .unwrap_or(12_288);
     let storage = random_storage(samples);
     let candle_s = candle_update(&storage);
     let burn_s = burn_update(&storage);
-    println!("one PPO update, {samples} samples, 5 epochs x 4 minibatches, actor {ACTOR_IN}-256-128-64-{ACTIONS}, critic {CRITIC_IN}-256-128-64-1");
+    println!(
+        "one PPO update, {samples} samples, 5 epochs x 4 minibatches, actor {ACTOR_IN}-256-128-64-{ACTIONS}, critic {CRITIC_IN}-256-128-64-1"
+    );
     println!("candle 0.10 (CPU)          {:>7.3} s", candle_s);
-    println!("burn 0.19 (ndarray+autodiff) {:>5.3} s   ratio burn/candle {:.2}", burn_s, burn_s / candle_s);
+    println!(
+        "burn 0.19 (ndarray+autodiff) {:>5.3} s   ratio burn/candle {:.2}",
+        burn_s,
+        burn_s / candle_s
+    );
 }

@@ -11,9 +11,9 @@ pub fn csv(rows: &[CurveRow]) -> String {
     let mut s = String::from(
         "iteration,env_steps,wall_s,steps_per_s,mean_step_reward,mean_return,mean_episode_length,episodes,surrogate,value,entropy,kl,learning_rate,grad_norm,mean_std,collect_s,learn_s",
     );
-    let names: Vec<String> = rows
-        .first()
-        .map_or(Vec::new(), |r| r.terms.iter().map(|t| t.0.clone()).collect());
+    let names: Vec<String> = rows.first().map_or(Vec::new(), |r| {
+        r.terms.iter().map(|t| t.0.clone()).collect()
+    });
     for n in &names {
         let _ = write!(s, ",{n}");
     }
@@ -80,7 +80,10 @@ fn series(rows: &[CurveRow], f: impl Fn(&CurveRow) -> f64) -> Vec<(f64, f64)> {
 }
 
 fn term(r: &CurveRow, name: &str) -> f64 {
-    r.terms.iter().find(|t| t.0 == name).map_or(f64::NAN, |t| t.1)
+    r.terms
+        .iter()
+        .find(|t| t.0 == name)
+        .map_or(f64::NAN, |t| t.1)
 }
 
 /// Draw the curves to `path` (PNG, 1200 × 800). Text needs DejaVu Sans where the bench's
@@ -92,7 +95,10 @@ pub fn draw(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
     let font = register_font();
     let specs: [(&str, Vec<(f64, f64)>); 4] = [
         ("mean return", series(rows, |r| r.mean_return)),
-        ("episode length (steps)", series(rows, |r| r.mean_episode_length)),
+        (
+            "episode length (steps)",
+            series(rows, |r| r.mean_episode_length),
+        ),
         (
             "tracking error lin (m/s)",
             series(rows, |r| term(r, "tracking_error_lin_m_s")),
@@ -103,10 +109,19 @@ pub fn draw(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
         let x_max = data.iter().map(|p| p.0).fold(1e-3, f64::max);
         let (lo, hi) = data
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
-        let (lo, hi) = if lo.is_finite() && hi > lo { (lo, hi) } else { (0.0, 1.0) };
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                (a.min(p.1), b.max(p.1))
+            });
+        let (lo, hi) = if lo.is_finite() && hi > lo {
+            (lo, hi)
+        } else {
+            (0.0, 1.0)
+        };
         let mut builder = ChartBuilder::on(area);
-        builder.margin(15).x_label_area_size(35).y_label_area_size(55);
+        builder
+            .margin(15)
+            .x_label_area_size(35)
+            .y_label_area_size(55);
         if font {
             builder.caption(title, ("sans-serif", 20));
         }

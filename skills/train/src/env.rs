@@ -75,7 +75,10 @@ impl Contract {
                 .unwrap_or(0.0)
         });
         let decoder = ActionDecoder::new(action, map, &joints.policy_order, &default_policy);
-        let command_dims = manifest.command.as_ref().map_or(Vec::new(), |c| c.dims.clone());
+        let command_dims = manifest
+            .command
+            .as_ref()
+            .map_or(Vec::new(), |c| c.dims.clone());
         if command_dims.len() != 3 {
             return Err(bad("[command] dims must name vx, vy and yaw rate (3 dims)"));
         }
@@ -186,7 +189,9 @@ impl LocomotionEnv {
             .collect();
         let mut built = Vec::with_capacity(worlds);
         for index in 0..worlds {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
             let level = rng.random_range(0..=config.terrain.start_level);
             let robot = SimRobot::new(SimConfig::default())?;
             let mut world = World {
@@ -238,7 +243,10 @@ impl LocomotionEnv {
 
     /// Physics steps taken by every world so far.
     pub fn physics_steps(&self) -> u64 {
-        self.worlds.iter().map(|w| w.robot.stats().physics_steps).sum()
+        self.worlds
+            .iter()
+            .map(|w| w.robot.stats().physics_steps)
+            .sum()
     }
 }
 
@@ -253,8 +261,8 @@ impl World {
             motor_strength: uniform(rng, r.motor_strength),
             kp_factor: uniform(rng, r.kp_factor),
             kd_factor: uniform(rng, r.kd_factor),
-            delay_ns: ((uniform(rng, r.action_delay_s) / PHYSICS_DT_S).round() * PHYSICS_DT_S
-                * 1e9) as u64,
+            delay_ns: ((uniform(rng, r.action_delay_s) / PHYSICS_DT_S).round() * PHYSICS_DT_S * 1e9)
+                as u64,
         };
         let fraction = (self.level + 1) as f64 / config.terrain.levels as f64;
         let paper = TerrainParams::default();
@@ -398,9 +406,8 @@ impl World {
         }
         let raw = self.action.raw_sdk;
         self.signals.push_action(&raw);
-        let policy_action: [f32; JOINT_COUNT] = core::array::from_fn(|i| {
-            policy.get(i).copied().unwrap_or(0.0).clamp(-100.0, 100.0)
-        });
+        let policy_action: [f32; JOINT_COUNT] =
+            core::array::from_fn(|i| policy.get(i).copied().unwrap_or(0.0).clamp(-100.0, 100.0));
         self.previous_policy_action = policy_action;
         let truth = self.truth(contract, config, &previous_action, &policy_action);
         let mut contributions = [0.0; TERMS.len()];
@@ -412,7 +419,11 @@ impl World {
             let v = truth.linear_velocity_m_s;
             let lin = (self.command[0] - v[0]).hypot(self.command[1] - v[1]);
             let yaw = (self.command[2] - truth.angular_velocity_rad_s[2]).abs();
-            self.tracking = (self.tracking.0 + lin, self.tracking.1 + yaw, self.tracking.2 + 1);
+            self.tracking = (
+                self.tracking.0 + lin,
+                self.tracking.1 + yaw,
+                self.tracking.2 + 1,
+            );
         }
         self.ret += reward;
         for (sum, c) in self.terms.iter_mut().zip(contributions) {
@@ -440,7 +451,8 @@ impl World {
 
     fn finish(&mut self, config: &EnvConfig, period_s: f64, fell: bool) {
         let base = self.robot.base_state();
-        let walked = (base.position_m[0] - self.start_xy[0]).hypot(base.position_m[1] - self.start_xy[1]);
+        let walked =
+            (base.position_m[0] - self.start_xy[0]).hypot(base.position_m[1] - self.start_xy[1]);
         let c = &config.terrain;
         let up = walked > c.promote_distance_m;
         let down = !up && walked < 0.5 * self.commanded_distance_m;
@@ -617,19 +629,36 @@ impl Rollout for LocomotionEnv {
 
     fn take_episode_stats(&mut self) -> EpisodeStats {
         let n = self.finished.len();
-        let mean = |f: &dyn Fn(&Episode) -> f64| {
-            self.finished.iter().map(f).sum::<f64>() / n.max(1) as f64
-        };
+        // No episode finished: NaN, not zero, so curves show a gap.
+        let mean =
+            |f: &dyn Fn(&Episode) -> f64| self.finished.iter().map(f).sum::<f64>() / n as f64;
         let terms = TERMS
             .iter()
             .enumerate()
-            .map(|(k, t)| (t.to_string(), mean(&|e: &Episode| e.terms[k] / e.seconds.max(1e-9))))
+            .map(|(k, t)| {
+                (
+                    t.to_string(),
+                    mean(&|e: &Episode| e.terms[k] / e.seconds.max(1e-9)),
+                )
+            })
             .collect();
         let extras = vec![
-            ("tracking_error_lin_m_s".to_string(), mean(&|e: &Episode| e.lin_error_m_s)),
-            ("tracking_error_yaw_rad_s".to_string(), mean(&|e: &Episode| e.yaw_error_rad_s)),
-            ("fall_fraction".to_string(), mean(&|e: &Episode| f64::from(u8::from(e.fell)))),
-            ("terrain_level".to_string(), mean(&|e: &Episode| e.level as f64)),
+            (
+                "tracking_error_lin_m_s".to_string(),
+                mean(&|e: &Episode| e.lin_error_m_s),
+            ),
+            (
+                "tracking_error_yaw_rad_s".to_string(),
+                mean(&|e: &Episode| e.yaw_error_rad_s),
+            ),
+            (
+                "fall_fraction".to_string(),
+                mean(&|e: &Episode| f64::from(u8::from(e.fell))),
+            ),
+            (
+                "terrain_level".to_string(),
+                mean(&|e: &Episode| e.level as f64),
+            ),
         ];
         let stats = EpisodeStats {
             count: n,

@@ -95,7 +95,8 @@ pub struct Summary {
 fn trial(package: &Path, p: &Protocol, index: usize) -> Result<Trial, String> {
     let mut skill = Skill::load(package).map_err(|e| e.to_string())?;
     let contract = Contract::compile(skill.manifest()).map_err(|e| e.to_string())?;
-    let mut rng = ChaCha8Rng::seed_from_u64(p.seed.wrapping_mul(1_000_003).wrapping_add(index as u64));
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(p.seed.wrapping_mul(1_000_003).wrapping_add(index as u64));
     let mut pushes = Vec::new();
     let mut t = p.push_period_s;
     while p.push_force_n > 0.0 && t < p.duration_s {
@@ -103,18 +104,30 @@ fn trial(package: &Path, p: &Protocol, index: usize) -> Result<Trial, String> {
         pushes.push(Push {
             at_s: t,
             duration_s: p.push_duration_s,
-            force_n: [p.push_force_n * heading.cos(), p.push_force_n * heading.sin(), 0.0],
+            force_n: [
+                p.push_force_n * heading.cos(),
+                p.push_force_n * heading.sin(),
+                0.0,
+            ],
         });
         t += p.push_period_s;
     }
-    let terrain = TerrainKind::from_name(&p.terrain).ok_or(format!("unknown terrain {}", p.terrain))?;
+    let terrain =
+        TerrainKind::from_name(&p.terrain).ok_or(format!("unknown terrain {}", p.terrain))?;
     let mut robot = SimRobot::new(SimConfig {
         robot: contract.robot,
         terrain,
-        terrain_params: TerrainParams { tile_size_m: 40.0, apron_m: 30.0, ..TerrainParams::default() },
+        terrain_params: TerrainParams {
+            tile_size_m: 40.0,
+            apron_m: 30.0,
+            ..TerrainParams::default()
+        },
         ball_placement: BallPlacement::At([-25.0, 20.0]),
         seed: rng.random(),
-        faults: FaultPlan { pushes, ..FaultPlan::default() },
+        faults: FaultPlan {
+            pushes,
+            ..FaultPlan::default()
+        },
         start_x_m: 1.0,
         ..SimConfig::default()
     })
@@ -160,8 +173,12 @@ fn trial(package: &Path, p: &Protocol, index: usize) -> Result<Trial, String> {
             yaw += (command[2] - base.angular_velocity_rad_s[2]).abs();
             n += 1;
         }
-        let g = dribble_hal::ImuSample { quaternion_wxyz: base.quaternion_wxyz, gyro_rad_s: [0.0; 3], accel_m_s2: [0.0; 3] }
-            .projected_gravity();
+        let g = dribble_hal::ImuSample {
+            quaternion_wxyz: base.quaternion_wxyz,
+            gyro_rad_s: [0.0; 3],
+            accel_m_s2: [0.0; 3],
+        }
+        .projected_gravity();
         if robot.base_height_m() < 0.12 || g[2] > -(1.0f64).cos() {
             fell = true;
             break;

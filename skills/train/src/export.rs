@@ -18,7 +18,8 @@ pub const PROVENANCE_FILE: &str = "provenance.toml";
 /// The training configuration copied into an exported package.
 pub const CONFIG_FILE: &str = "train.toml";
 /// The placeholder hash a manifest template carries for the policy.
-pub const TEMPLATE_SHA256: &str = "0000000000000000000000000000000000000000000000000000000000000000";
+pub const TEMPLATE_SHA256: &str =
+    "0000000000000000000000000000000000000000000000000000000000000000";
 
 /// Why an export failed.
 #[derive(Debug, thiserror::Error)]
@@ -111,7 +112,9 @@ pub fn git_commit() -> String {
 /// Fill a manifest template: the policy's hash, `placeholder = false`, the version.
 pub fn fill_template(template: &str, sha256: &str, version: &str) -> Result<String, String> {
     if !template.contains(TEMPLATE_SHA256) {
-        return Err(format!("no model with sha256 = \"{TEMPLATE_SHA256}\" to fill"));
+        return Err(format!(
+            "no model with sha256 = \"{TEMPLATE_SHA256}\" to fill"
+        ));
     }
     let mut out = String::with_capacity(template.len());
     let mut version_done = false;
@@ -147,11 +150,12 @@ pub fn write_package(
         .write(&model_path, WeightStorage::Embedded)
         .map_err(io(&model_path))?;
     let bytes = std::fs::read(&model_path).map_err(io(&model_path))?;
-    let manifest = fill_template(&template, &sha256_hex(&bytes), &config.package.version)
-        .map_err(|message| ExportError::Template {
+    let manifest = fill_template(&template, &sha256_hex(&bytes), &config.package.version).map_err(
+        |message| ExportError::Template {
             path: template_path.clone(),
             message,
-        })?;
+        },
+    )?;
     let manifest = format!(
         "# Trained by dribble-train (skills/train); provenance in {PROVENANCE_FILE}, the run's\n# configuration in {CONFIG_FILE}.\n{}",
         manifest
@@ -173,7 +177,14 @@ pub fn write_package(
 }
 
 /// The provenance of a run at its last curve row.
-pub fn provenance(config: &TrainConfig, skill: &str, last: Option<&CurveRow>, wall_s: f64, env_steps: u64, config_file: &str) -> Provenance {
+pub fn provenance(
+    config: &TrainConfig,
+    skill: &str,
+    last: Option<&CurveRow>,
+    wall_s: f64,
+    env_steps: u64,
+    config_file: &str,
+) -> Provenance {
     Provenance {
         skill: skill.to_string(),
         version: config.package.version.clone(),

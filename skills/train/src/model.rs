@@ -34,7 +34,11 @@ impl Mlp {
         let mut layers = Vec::new();
         for (k, pair) in widths.windows(2).enumerate() {
             let (fan_in, fan_out) = (pair[0], pair[1]);
-            let gain = if k + 2 == widths.len() { output_gain } else { 1.0 };
+            let gain = if k + 2 == widths.len() {
+                output_gain
+            } else {
+                1.0
+            };
             let bound = 1.0 / (fan_in as f32).sqrt();
             let w: Vec<f32> = (0..fan_in * fan_out)
                 .map(|_| gain * rng.random_range(-bound..=bound))
@@ -117,11 +121,7 @@ impl ActorCritic {
         Ok(Self {
             actor: Mlp::new(actor_obs, actor_hidden, actions, 0.1, &mut rng)?,
             critic: Mlp::new(critic_obs, critic_hidden, 1, 1.0, &mut rng)?,
-            log_std: Var::from_tensor(&Tensor::full(
-                init_std.ln() as f32,
-                actions,
-                &Device::Cpu,
-            )?)?,
+            log_std: Var::from_tensor(&Tensor::full(init_std.ln() as f32, actions, &Device::Cpu)?)?,
         })
     }
 

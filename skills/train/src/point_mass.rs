@@ -78,8 +78,8 @@ impl Rollout for PointMassEnv {
             let force = actions[w].clamp(-1.0, 1.0);
             self.velocity_m_s[w] += force * DT_S;
             self.position_m[w] += self.velocity_m_s[w] * DT_S;
-            let reward = (-4.0 * self.position_m[w] * self.position_m[w]).exp()
-                - 0.1 * force * force;
+            let reward =
+                (-4.0 * self.position_m[w] * self.position_m[w]).exp() - 0.1 * force * force;
             out.rewards[w] = reward;
             self.returns[w] += f64::from(reward);
             self.steps[w] += 1;

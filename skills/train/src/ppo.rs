@@ -48,7 +48,13 @@ pub struct Storage {
 
 impl Storage {
     /// Buffers for `steps × worlds` transitions.
-    pub fn new(steps: usize, worlds: usize, actor_len: usize, critic_len: usize, action_len: usize) -> Self {
+    pub fn new(
+        steps: usize,
+        worlds: usize,
+        actor_len: usize,
+        critic_len: usize,
+        action_len: usize,
+    ) -> Self {
         let n = steps * worlds;
         Self {
             steps,
@@ -195,7 +201,10 @@ pub fn ppo_loss(model: &ActorCritic, mb: &Minibatch, cfg: &PpoConfig) -> Result<
     let ratio = (log_prob - &mb.old_log_prob)?.exp()?;
     let clip = cfg.clip_param;
     let surrogate = ratio.mul(&mb.advantages)?.neg()?;
-    let clipped = ratio.clamp(1.0 - clip, 1.0 + clip)?.mul(&mb.advantages)?.neg()?;
+    let clipped = ratio
+        .clamp(1.0 - clip, 1.0 + clip)?
+        .mul(&mb.advantages)?
+        .neg()?;
     let surrogate_loss = surrogate.maximum(&clipped)?.mean_all()?;
     let value = model.critic.forward(&mb.critic_obs)?.squeeze(D::Minus1)?;
     let value_loss = if cfg.use_clipped_value_loss {
@@ -226,7 +235,12 @@ fn scalar(t: &Tensor) -> Result<f64> {
 }
 
 /// KL(old ‖ new) of diagonal Gaussians, summed over actions, mean over the batch.
-fn kl_divergence(old_mean: &Tensor, old_std: &Tensor, mean: &Tensor, log_std: &Tensor) -> Result<f64> {
+fn kl_divergence(
+    old_mean: &Tensor,
+    old_std: &Tensor,
+    mean: &Tensor,
+    log_std: &Tensor,
+) -> Result<f64> {
     let std = log_std.exp()?;
     let log_ratio = log_std.sub(&old_std.log()?)?;
     let num = mean.sub(old_mean)?.sqr()?.broadcast_add(&old_std.sqr()?)?;

@@ -174,7 +174,11 @@ impl<R: Rollout> Trainer<R> {
     pub fn act_mean(&self, obs: &[f32]) -> Result<Vec<f32>> {
         let rows = obs.len() / self.env.actor_obs_len();
         let x = Tensor::from_vec(obs.to_vec(), (rows, self.env.actor_obs_len()), &Device::Cpu)?;
-        self.model.actor.forward_detached(&x)?.flatten_all()?.to_vec1()
+        self.model
+            .actor
+            .forward_detached(&x)?
+            .flatten_all()?
+            .to_vec1()
     }
 
     /// Collect one rollout into the storage; returns the mean step reward.
@@ -195,7 +199,12 @@ impl<R: Rollout> Trainer<R> {
             self.env.observe(&mut self.actor_obs, &mut self.critic_obs);
             let mean = self.act_mean(&self.actor_obs)?;
             let cx = Tensor::from_vec(self.critic_obs.clone(), (w, c), &Device::Cpu)?;
-            let values: Vec<f32> = self.model.critic.forward_detached(&cx)?.flatten_all()?.to_vec1()?;
+            let values: Vec<f32> = self
+                .model
+                .critic
+                .forward_detached(&cx)?
+                .flatten_all()?
+                .to_vec1()?;
             let base = t * w;
             let mut actions = vec![0.0f32; w * m];
             for i in 0..w {
@@ -215,7 +224,11 @@ impl<R: Rollout> Trainer<R> {
             s.values[base..base + w].copy_from_slice(&values);
             self.env.step(&actions, &mut self.batch);
             for i in 0..w {
-                let timeout_bonus = if self.batch.timeouts[i] { gamma * values[i] } else { 0.0 };
+                let timeout_bonus = if self.batch.timeouts[i] {
+                    gamma * values[i]
+                } else {
+                    0.0
+                };
                 self.storage.rewards[base + i] = self.batch.rewards[i] + timeout_bonus;
                 self.storage.dones[base + i] = f32::from(u8::from(self.batch.dones[i]));
                 reward_sum += f64::from(self.batch.rewards[i]);
@@ -223,7 +236,12 @@ impl<R: Rollout> Trainer<R> {
         }
         self.env.observe(&mut self.actor_obs, &mut self.critic_obs);
         let cx = Tensor::from_vec(self.critic_obs.clone(), (w, c), &Device::Cpu)?;
-        let last: Vec<f32> = self.model.critic.forward_detached(&cx)?.flatten_all()?.to_vec1()?;
+        let last: Vec<f32> = self
+            .model
+            .critic
+            .forward_detached(&cx)?
+            .flatten_all()?
+            .to_vec1()?;
         self.storage
             .compute_returns(&last, gamma, self.config.ppo.lam as f32);
         self.env_steps += (w * self.storage.steps) as u64;
@@ -249,8 +267,16 @@ impl<R: Rollout> Trainer<R> {
             wall_s: self.wall_s(),
             steps_per_s: (self.env.worlds() * self.storage.steps) as f64 / collect_s.max(1e-9),
             mean_step_reward,
-            mean_return: if episodes.count > 0 { episodes.mean_return } else { f64::NAN },
-            mean_episode_length: if episodes.count > 0 { episodes.mean_length } else { f64::NAN },
+            mean_return: if episodes.count > 0 {
+                episodes.mean_return
+            } else {
+                f64::NAN
+            },
+            mean_episode_length: if episodes.count > 0 {
+                episodes.mean_length
+            } else {
+                f64::NAN
+            },
             episodes: episodes.count,
             update: stats.into(),
             mean_std: std.iter().map(|&s| f64::from(s)).sum::<f64>() / std.len() as f64,
@@ -310,8 +336,14 @@ impl<R: Rollout> Trainer<R> {
         self.ppo.adam.restore(&tensors, meta.adam_steps);
         self.ppo.adam.learning_rate = meta.learning_rate;
         let seed = self.config.run.seed;
-        self.ppo.reseed(seed.wrapping_add(2).wrapping_add(meta.iteration as u64 * 7919));
-        self.noise = ChaCha8Rng::seed_from_u64(seed.wrapping_add(3).wrapping_add(meta.iteration as u64 * 7919));
+        self.ppo.reseed(
+            seed.wrapping_add(2)
+                .wrapping_add(meta.iteration as u64 * 7919),
+        );
+        self.noise = ChaCha8Rng::seed_from_u64(
+            seed.wrapping_add(3)
+                .wrapping_add(meta.iteration as u64 * 7919),
+        );
         self.iteration = meta.iteration;
         self.env_steps = meta.env_steps;
         self.wall_offset_s = meta.wall_s;

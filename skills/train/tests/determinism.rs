@@ -4,15 +4,21 @@
 mod common;
 
 use dribble_train::point_mass::PointMassEnv;
-use dribble_train::run::build_locomotion;
 use dribble_train::rollout::Rollout;
+use dribble_train::run::build_locomotion;
 use dribble_train::trainer::Trainer;
 
 fn weights<R: Rollout>(t: &Trainer<R>) -> Vec<f32> {
     t.model
         .named_vars()
         .iter()
-        .flat_map(|(_, v)| v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap())
+        .flat_map(|(_, v)| {
+            v.as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        })
         .collect()
 }
 

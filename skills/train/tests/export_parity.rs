@@ -4,11 +4,11 @@
 
 mod common;
 
+use dribble_hal::JOINT_COUNT;
 use dribble_skills::{ObservationPlan, Signals, Skill, SkillOutput};
 use dribble_train::export::{self, POLICY_FILE, PROVENANCE_FILE};
 use dribble_train::run::build_locomotion;
 use dribble_train::trainer::Trainer;
-use dribble_hal::JOINT_COUNT;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -21,13 +21,34 @@ fn exported_package_reproduces_training_actions() {
     trainer.iterate().unwrap();
     let dir = std::env::temp_dir().join(format!("dribble-train-export-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let provenance = export::provenance(&config, "loco_fast", trainer.curves.last(), 1.0, trainer.env_steps, "test");
-    let package = export::write_package(&dir.join("loco_fast"), &trainer.model.actor, &config, "# test\n", &provenance).unwrap();
+    let provenance = export::provenance(
+        &config,
+        "loco_fast",
+        trainer.curves.last(),
+        1.0,
+        trainer.env_steps,
+        "test",
+    );
+    let package = export::write_package(
+        &dir.join("loco_fast"),
+        &trainer.model.actor,
+        &config,
+        "# test\n",
+        &provenance,
+    )
+    .unwrap();
     let mut skill = Skill::load(&package).unwrap();
     assert!(!skill.manifest().skill.placeholder);
     assert!(package.join(POLICY_FILE).is_file());
     let prov = std::fs::read_to_string(package.join(PROVENANCE_FILE)).unwrap();
-    for key in ["seed", "commit", "iterations", "env_steps", "wall_time_s", "final_terms"] {
+    for key in [
+        "seed",
+        "commit",
+        "iterations",
+        "env_steps",
+        "wall_time_s",
+        "final_terms",
+    ] {
         assert!(prov.contains(key), "provenance lacks {key}:\n{prov}");
     }
     let mut plan: ObservationPlan = contract.plan.clone();
@@ -35,7 +56,11 @@ fn exported_package_reproduces_training_actions() {
     let mut signals = Signals::ZERO;
     let mut worst = 0.0f32;
     for _ in 0..20 {
-        for v in signals.joint_position_rad.iter_mut().chain(&mut signals.joint_velocity_rad_s) {
+        for v in signals
+            .joint_position_rad
+            .iter_mut()
+            .chain(&mut signals.joint_velocity_rad_s)
+        {
             *v = rng.random_range(-2.0..2.0);
         }
         signals.base_angular_velocity_rad_s = [rng.random_range(-1.0..1.0); 3];

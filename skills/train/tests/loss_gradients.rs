@@ -78,14 +78,24 @@ fn loss_gradients_match_finite_differences() {
             let at = |delta: f64| {
                 let mut p = base.clone();
                 p[k] += delta;
-                var.set(&candle_core::Tensor::from_vec(p, shape.clone(), &candle_core::Device::Cpu).unwrap())
-                    .unwrap();
+                var.set(
+                    &candle_core::Tensor::from_vec(p, shape.clone(), &candle_core::Device::Cpu)
+                        .unwrap(),
+                )
+                .unwrap();
                 let l = ppo_loss(&model, &mb, &cfg).unwrap().total;
                 l.to_scalar::<f64>().unwrap()
             };
             let numeric = (at(eps) - at(-eps)) / (2.0 * eps);
-            var.set(&candle_core::Tensor::from_vec(base.clone(), shape.clone(), &candle_core::Device::Cpu).unwrap())
-                .unwrap();
+            var.set(
+                &candle_core::Tensor::from_vec(
+                    base.clone(),
+                    shape.clone(),
+                    &candle_core::Device::Cpu,
+                )
+                .unwrap(),
+            )
+            .unwrap();
             let err = (numeric - analytic[k]).abs();
             assert!(
                 err <= 1e-6 + 1e-4 * numeric.abs(),

@@ -1,4 +1,5 @@
-//! Configurations shared by the training tests.
+//! Configurations shared by the training tests (each test binary uses some of them).
+#![allow(dead_code)]
 
 use dribble_train::config::TrainConfig;
 use std::path::{Path, PathBuf};
