@@ -30,7 +30,21 @@ struct Args {
     worlds: Option<usize>,
 }
 
+/// Keep glibc's mmap threshold fixed at its 128 KiB default. Every episode builds a fresh world
+/// whose MuJoCo data arena (20 MiB) is freed at the next reset; with the dynamic threshold, glibc
+/// raises the threshold after the first such free and serves later arenas from the heaps of the
+/// worker threads, which fragment and grow by hundreds of MiB a minute. Fixed, each arena is its
+/// own mapping and goes back to the OS whole.
+fn fix_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes an allocator tunable; any value is valid.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024);
+    }
+}
+
 fn main() -> ExitCode {
+    fix_mmap_threshold();
     let args = Args::parse();
     let options = RunOptions {
         config: args.config,

@@ -190,8 +190,9 @@ impl Adam {
         let c1 = 1.0 - B1.powi(self.step as i32);
         let c2 = 1.0 - B2.powi(self.step as i32);
         for (k, g) in grads.iter().enumerate() {
-            self.m[k] = ((&self.m[k] * B1)? + (g * (1.0 - B1))?)?;
-            self.v[k] = ((&self.v[k] * B2)? + (g.sqr()? * (1.0 - B2))?)?;
+            let g = g.detach();
+            self.m[k] = ((&self.m[k] * B1)? + (&g * (1.0 - B1))?)?.detach();
+            self.v[k] = ((&self.v[k] * B2)? + (g.sqr()? * (1.0 - B2))?)?.detach();
             let denom = ((&self.v[k] / c2)?.sqrt()? + EPS)?;
             let update = ((&self.m[k] / c1)? / denom)?;
             let var = &self.vars[k].1;

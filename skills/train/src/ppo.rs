@@ -313,8 +313,11 @@ impl Ppo {
                 let mut list = Vec::with_capacity(vars.len());
                 let mut square = 0.0f64;
                 for v in &vars {
+                    // A variable's gradient still records the ops that built it (candle detaches
+                    // only intermediate gradients); detached, the optimiser state does not chain
+                    // every earlier minibatch's graph.
                     let g = match grads.get(v.as_tensor()) {
-                        Some(g) => g.clone(),
+                        Some(g) => g.detach(),
                         None => v.as_tensor().zeros_like()?,
                     };
                     square += scalar(&g.sqr()?.sum_all()?)?;

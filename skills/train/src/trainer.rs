@@ -10,10 +10,25 @@ use crate::rollout::{Rollout, StepBatch};
 use candle_core::{Device, Tensor};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
+
+/// JSON writes NaN (no episode finished) as null; read it back as NaN.
+fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+fn terms_or_nan<'de, D: Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<Vec<(String, f64)>, D::Error> {
+    let terms: Vec<(String, Option<f64>)> = Deserialize::deserialize(d)?;
+    Ok(terms
+        .into_iter()
+        .map(|(k, v)| (k, v.unwrap_or(f64::NAN)))
+        .collect())
+}
 
 /// One row of the training curves.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -27,18 +42,23 @@ pub struct CurveRow {
     /// Environment steps per second in this iteration's collection.
     pub steps_per_s: f64,
     /// Mean reward per step in the rollout.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub mean_step_reward: f64,
     /// Mean return of the episodes finished in this iteration (NaN when none).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub mean_return: f64,
     /// Mean length of those episodes, steps.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub mean_episode_length: f64,
     /// Episodes finished.
     pub episodes: usize,
     /// Losses and the learning rate.
     pub update: UpdateRow,
     /// Mean policy σ.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub mean_std: f64,
     /// Per-term episode sums per second, then the extras (tracking errors, falls, level).
+    #[serde(deserialize_with = "terms_or_nan")]
     pub terms: Vec<(String, f64)>,
     /// Seconds collecting and learning.
     pub collect_s: f64,
