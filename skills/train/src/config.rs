@@ -271,7 +271,7 @@ impl TrainConfig {
                 return Err(invalid(field, "must be at least 1".into()));
             }
         }
-        if (r.worlds * r.steps_per_iteration) % self.ppo.mini_batches != 0 {
+        if !(r.worlds * r.steps_per_iteration).is_multiple_of(self.ppo.mini_batches) {
             return Err(invalid(
                 "ppo.mini_batches",
                 format!(

@@ -73,6 +73,8 @@ impl Rollout for PointMassEnv {
         }
     }
 
+    // One index walks the actions, the state arrays and the outputs together.
+    #[allow(clippy::needless_range_loop)]
     fn step(&mut self, actions: &[f32], out: &mut StepBatch) {
         for w in 0..self.worlds() {
             let force = actions[w].clamp(-1.0, 1.0);

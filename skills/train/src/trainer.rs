@@ -202,6 +202,8 @@ impl<R: Rollout> Trainer<R> {
     }
 
     /// Collect one rollout into the storage; returns the mean step reward.
+    // One index walks the batch's outputs, the values and the storage together.
+    #[allow(clippy::needless_range_loop)]
     fn collect(&mut self) -> Result<f64> {
         let (w, a, c, m) = (
             self.env.worlds(),
