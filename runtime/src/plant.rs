@@ -19,6 +19,7 @@
 //! `state_estimator_lcmt` has velocity fields, but `lcm_position` leaves them unfilled.
 
 use crate::config::{BridgeKind, CanImuSource, CanTransportKind, DaemonConfig, HalKind};
+use crate::control::LinkCounts;
 use crate::schedule::{Clock, MonotonicClock, VirtualClock};
 use crate::supervisor::Mode;
 use dribble_estimators::BallEstimate;
@@ -98,6 +99,8 @@ pub struct GroundTruth {
     pub final_base_position_m: [f64; 3],
     /// Final ball position (world), m.
     pub final_ball_position_m: Option<[f64; 3]>,
+    /// Planar distance between the ball's start and end positions, m.
+    pub ball_distance_travelled_m: Option<f64>,
 }
 
 /// A backend as the daemon drives it: the HAL, plus what it knows beyond it.
@@ -107,9 +110,20 @@ pub trait Plant: Hal {
         BodyMotion::default()
     }
 
+    /// The simulator's ground truth for telemetry (`known` false on hardware).
+    fn truth(&self) -> crate::telemetry::TruthRecord {
+        crate::telemetry::TruthRecord::default()
+    }
+
     /// Called after every IO period; `Break` ends the run.
     fn after_period(&mut self, _view: &LoopView<'_>) -> ControlFlow<()> {
         ControlFlow::Continue(())
+    }
+
+    /// The backend's datagram counters since start (`None` without a network link). Called
+    /// every IO period: atomic loads only.
+    fn link_counts(&self) -> Option<LinkCounts> {
+        None
     }
 
     /// The run is over: leave the hardware safe (motor mode off, bridge stopped) and report the
@@ -286,6 +300,10 @@ fn ground_truth(
         path_length_m,
         final_base_position_m: end,
         final_ball_position_m: robot.ball_state().map(|b| b.position_m),
+        ball_distance_travelled_m: robot
+            .ball_start_m()
+            .zip(robot.ball_state())
+            .map(|(from, to)| (to.position_m[0] - from[0]).hypot(to.position_m[1] - from[1])),
     }
 }
 
@@ -315,6 +333,22 @@ impl Hal for SimPlant<'_> {
 impl Plant for SimPlant<'_> {
     fn body_motion(&mut self) -> BodyMotion {
         sim_body_motion(&self.robot.borrow())
+    }
+
+    fn truth(&self) -> crate::telemetry::TruthRecord {
+        let robot = self.robot.borrow();
+        let base = robot.base_state();
+        let ball = robot.ball_state();
+        crate::telemetry::TruthRecord {
+            known: true,
+            has_ball: ball.is_some(),
+            base_position_m: base.position_m,
+            base_quaternion_wxyz: base.quaternion_wxyz,
+            base_linear_velocity_m_s: base.linear_velocity_m_s,
+            base_angular_velocity_rad_s: base.angular_velocity_rad_s,
+            ball_position_m: ball.map_or([0.0; 3], |b| b.position_m),
+            ball_velocity_m_s: ball.map_or([0.0; 3], |b| b.linear_velocity_m_s),
+        }
     }
 
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
@@ -442,6 +476,16 @@ fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
 delegate_hal!(LcmPlant);
 
 impl Plant for LcmPlant {
+    fn link_counts(&self) -> Option<LinkCounts> {
+        let s = self.hal.stats();
+        Some(LinkCounts {
+            received: s.datagrams,
+            dropped: s.dropped,
+            malformed: s.malformed,
+            foreign: s.foreign,
+        })
+    }
+
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
         if let (Some(bridge), Some(at_ns)) = (&self.bridge, self.bridge_stops_at_ns)
             && view.now_ns >= at_ns

@@ -7,18 +7,22 @@
 //! [`Supervisor::step`] is already the damping command. Faults are checked in `StandUp` and
 //! `Running` (in `Passive` the motors are limp and a robot lying on its side is normal):
 //! - the state is older than [`SupervisorConfig::max_state_age_ns`] (or missing);
+//! - a NaN or infinite value in any field of the state (named: `joint_velocity_rad_s[3]`);
 //! - |roll| or |pitch| beyond [`SupervisorConfig::tilt_limit_rad`];
 //! - a skill output that is NaN or infinite (`Running`; the last finite target is held);
 //! - [`SupervisorConfig::miss_limit`] consecutive deadline misses;
 //! - a measured joint position outside the limits widened by
 //!   [`SupervisorConfig::position_margin_rad`];
-//! - an estimated joint torque beyond [`SupervisorConfig::torque_fault_ratio`] × the bound.
+//! - an estimated joint torque beyond [`SupervisorConfig::torque_fault_ratio`] × the
+//!   actuator's peak torque (not the command bound: an impact legitimately drives a Go2 calf
+//!   to its 45.43 N·m peak, above 1.25 × its 35.55 N·m bound).
 //!
 //! Every transition goes into a fixed-size [`TransitionLog`] with its cause; nothing in
-//! [`Supervisor::step`] allocates.
+//! [`Supervisor::step`] allocates, and every command it returns is finite in every field
+//! (checked last, whatever the mode: a non-finite command is replaced by the limp one).
 
 use crate::pd::{GainRamp, Gains, StandUp, bounded_command, damping_command};
-use dribble_hal::{JointArray, LowCommand, LowState, RobotSpec};
+use dribble_hal::{JointArray, LowCommand, LowState, RobotSpec, StateField};
 use serde::{Deserialize, Serialize};
 
 /// The supervisor's modes.
@@ -47,6 +51,8 @@ pub enum OperatorSource {
     Signal = 2,
     /// The runtime itself (start-up, tests, benches).
     Runtime = 3,
+    /// The configured run duration elapsed (the stop sequence: damping, then passive).
+    Duration = 4,
 }
 
 /// A fault that forces damping.
@@ -57,6 +63,12 @@ pub enum Fault {
     StaleState {
         /// Age of the newest state, ns (`u64::MAX` when none ever arrived).
         age_ns: u64,
+    },
+    /// A NaN or infinite value in the robot state.
+    #[error("robot state field {field} is not finite")]
+    NonFiniteState {
+        /// The first such field.
+        field: StateField,
     },
     /// The body tilted beyond the limit.
     #[error("body tilt roll {roll_rad:.3} rad, pitch {pitch_rad:.3} rad beyond limit")]
@@ -73,8 +85,10 @@ pub enum Fault {
         joint: u8,
     },
     /// Too many deadline misses in a row.
-    #[error("{consecutive} consecutive deadline misses")]
+    #[error("{consecutive} consecutive deadline misses of the {task} task")]
     DeadlineMisses {
+        /// The task that missed.
+        task: &'static str,
         /// Misses in a row.
         consecutive: u32,
     },
@@ -106,6 +120,7 @@ impl Fault {
             Fault::DeadlineMisses { .. } => 4,
             Fault::JointPosition { .. } => 5,
             Fault::JointTorque { .. } => 6,
+            Fault::NonFiniteState { .. } => 7,
         }
     }
 }
@@ -192,8 +207,8 @@ pub struct SupervisorConfig {
     /// Tolerance on measured joint positions beyond the limits, rad (0.1: encoder offsets and
     /// hard-stop compliance, not a target margin — targets are clamped exactly).
     pub position_margin_rad: f64,
-    /// Estimated torque beyond this multiple of the torque bound is a fault (1.25: the drivers'
-    /// estimate overshoots the command on impacts).
+    /// Estimated torque beyond this multiple of the actuator's peak torque is a fault (1.25:
+    /// the drivers' estimate overshoots on impacts; beyond it the estimate is a sensor fault).
     pub torque_fault_ratio: f64,
     /// Stand-up duration, ns (2 s).
     pub stand_up_duration_ns: u64,
@@ -237,8 +252,30 @@ pub struct CycleInput<'a> {
     pub state: Option<&'a LowState>,
     /// The skill output visible now.
     pub skill: &'a SkillOutput,
-    /// The largest consecutive-miss count among the tasks the command depends on.
-    pub consecutive_misses: u32,
+    /// The longest current run of deadline misses among the tasks the command depends on.
+    pub misses: MissStreak,
+}
+
+/// A task's current run of consecutive deadline misses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MissStreak {
+    /// The task (`io`, `estimator`, `skill`).
+    pub task: &'static str,
+    /// Misses in a row.
+    pub consecutive: u32,
+}
+
+impl MissStreak {
+    /// No misses.
+    pub const NONE: Self = Self {
+        task: "",
+        consecutive: 0,
+    };
+
+    /// `consecutive` misses in a row of `task`.
+    pub const fn of(task: &'static str, consecutive: u32) -> Self {
+        Self { task, consecutive }
+    }
 }
 
 /// An operator request the current mode does not allow.
@@ -318,6 +355,13 @@ impl Supervisor {
             (Mode::Passive, Mode::StandUp) if self.last_state.is_none() => {
                 return refuse(": no robot state yet");
             }
+            (Mode::Passive, Mode::StandUp)
+                if self
+                    .last_state
+                    .is_some_and(|s| s.first_non_finite().is_some()) =>
+            {
+                return refuse(": the robot state is not finite");
+            }
             (Mode::StandUp, Mode::Running) if !self.stand_up_complete(now_ns) => {
                 return refuse(": stand-up not complete");
             }
@@ -367,6 +411,9 @@ impl Supervisor {
         if age_ns > self.config.max_state_age_ns {
             return Some(Fault::StaleState { age_ns });
         }
+        if let Some(field) = state.first_non_finite() {
+            return Some(Fault::NonFiniteState { field });
+        }
         let [roll_rad, pitch_rad, _] = state.imu.roll_pitch_yaw();
         let limit = self.config.tilt_limit_rad;
         if roll_rad.is_nan()
@@ -384,9 +431,10 @@ impl Supervisor {
         {
             return Some(Fault::NonFiniteOutput { joint: joint as u8 });
         }
-        if input.consecutive_misses >= self.config.miss_limit {
+        if input.misses.consecutive >= self.config.miss_limit {
             return Some(Fault::DeadlineMisses {
-                consecutive: input.consecutive_misses,
+                task: input.misses.task,
+                consecutive: input.misses.consecutive,
             });
         }
         let margin = self.config.position_margin_rad;
@@ -403,7 +451,7 @@ impl Supervisor {
         }
         for (j, &tau) in state.joint_torque_estimate_nm.iter().enumerate() {
             if tau.is_nan()
-                || tau.abs() > self.config.torque_fault_ratio * self.spec.torque_limit_nm[j]
+                || tau.abs() > self.config.torque_fault_ratio * self.spec.actuator_peak_torque_nm[j]
             {
                 return Some(Fault::JointTorque {
                     joint: j as u8,
@@ -415,8 +463,19 @@ impl Supervisor {
     }
 
     /// Run one IO period: check faults (a fault switches to `Damping` now), then build the
-    /// bounded command for the mode. Allocation-free.
+    /// bounded command for the mode. Allocation-free; the command is finite in every field.
     pub fn step(&mut self, input: &CycleInput) -> LowCommand {
+        let command = self.command(input);
+        if command.is_finite() {
+            command
+        } else {
+            // Unreachable through the PD stage (it never emits a non-finite field); kept so
+            // the guarantee does not rest on every path below.
+            LowCommand::hold(self.spec.default_position_rad, 0.0, 0.0)
+        }
+    }
+
+    fn command(&mut self, input: &CycleInput) -> LowCommand {
         if matches!(self.mode, Mode::StandUp | Mode::Running)
             && let Some(fault) = self.detect(input)
         {
@@ -496,7 +555,7 @@ mod tests {
                 now_ns: now,
                 state: Some(&state),
                 skill: &SKILL,
-                consecutive_misses: 0,
+                misses: MissStreak::NONE,
             })
         };
         step(&mut sup, now);
@@ -527,7 +586,7 @@ mod tests {
             now_ns: now,
             state,
             skill,
-            consecutive_misses: misses,
+            misses: MissStreak::of("skill", misses),
         });
         assert_eq!(sup.mode(), Mode::Damping);
         assert_eq!(
@@ -644,14 +703,17 @@ mod tests {
             now_ns: now + IO_NS,
             state: Some(&s),
             skill: &SKILL,
-            consecutive_misses: 4,
+            misses: MissStreak::of("skill", 4),
         });
         assert_eq!(sup.mode(), Mode::Running);
         assert_fault(
             Some(&s),
             &SKILL,
             5,
-            Fault::DeadlineMisses { consecutive: 5 },
+            Fault::DeadlineMisses {
+                task: "skill",
+                consecutive: 5,
+            },
         );
     }
 
@@ -675,14 +737,36 @@ mod tests {
     fn torque_estimate_beyond_bound_forces_damping() {
         let (_, now) = running();
         let mut s = standing(now + IO_NS);
-        s.joint_torque_estimate_nm[11] = -45.0;
+        s.joint_torque_estimate_nm[10] = -45.0;
+        assert_fault(
+            Some(&s),
+            &SKILL,
+            0,
+            Fault::JointTorque {
+                joint: 10,
+                torque_nm: -45.0,
+            },
+        );
+        // The calf at its actuator peak (an impact) is no fault; beyond 1.25 × the peak is.
+        let (mut sup, now) = running();
+        let mut s = standing(now + IO_NS);
+        s.joint_torque_estimate_nm[11] = -GO2.actuator_peak_torque_nm[11];
+        sup.step(&CycleInput {
+            now_ns: now + IO_NS,
+            state: Some(&s),
+            skill: &SKILL,
+            misses: MissStreak::NONE,
+        });
+        assert_eq!(sup.mode(), Mode::Running, "{:?}", sup.last_fault());
+        let mut s = standing(now + IO_NS);
+        s.joint_torque_estimate_nm[11] = -57.0;
         assert_fault(
             Some(&s),
             &SKILL,
             0,
             Fault::JointTorque {
                 joint: 11,
-                torque_nm: -45.0,
+                torque_nm: -57.0,
             },
         );
     }
@@ -705,11 +789,98 @@ mod tests {
                 now_ns: now,
                 state: Some(&s),
                 skill: &wild,
-                consecutive_misses: 0,
+                misses: MissStreak::NONE,
             });
             assert_within_bounds(&GO2, &s, &cmd);
         }
         assert_eq!(sup.mode(), Mode::Running);
+    }
+
+    /// A state field by flat index (46 numbers: q, dq, tau, quaternion, gyro, accel).
+    fn field_mut(state: &mut LowState, k: usize) -> (&mut f64, StateField) {
+        let i = (k % JOINT_COUNT) as u8;
+        match k {
+            0..12 => (
+                &mut state.joint_position_rad[k],
+                StateField::JointPosition(i),
+            ),
+            12..24 => (
+                &mut state.joint_velocity_rad_s[k - 12],
+                StateField::JointVelocity(i),
+            ),
+            24..36 => (
+                &mut state.joint_torque_estimate_nm[k - 24],
+                StateField::JointTorque(i),
+            ),
+            36..40 => {
+                let i = k - 36;
+                (
+                    &mut state.imu.quaternion_wxyz[i],
+                    StateField::ImuQuaternion(i as u8),
+                )
+            }
+            40..43 => (
+                &mut state.imu.gyro_rad_s[k - 40],
+                StateField::ImuGyro((k - 40) as u8),
+            ),
+            _ => (
+                &mut state.imu.accel_m_s2[k - 43],
+                StateField::ImuAccel((k - 43) as u8),
+            ),
+        }
+    }
+
+    #[test]
+    fn a_non_finite_state_faults_by_name_and_no_command_carries_one() {
+        let (running, start) = running();
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let mut unit = move || (next() >> 11) as f64 / (1u64 << 53) as f64;
+        let bad = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
+        for trial in 0..100_000u64 {
+            let now = start + IO_NS;
+            let mut state = standing(now);
+            for j in 0..JOINT_COUNT {
+                state.joint_position_rad[j] += 0.2 * (unit() - 0.5);
+                state.joint_velocity_rad_s[j] = 10.0 * (unit() - 0.5);
+                state.joint_torque_estimate_nm[j] = 20.0 * (unit() - 0.5);
+            }
+            state.imu.gyro_rad_s = [unit() - 0.5, unit() - 0.5, unit() - 0.5];
+            let k = (unit() * 46.0) as usize;
+            let (value, field) = field_mut(&mut state, k);
+            *value = bad[(trial % 3) as usize];
+            let mut sup = running.clone();
+            for period in 0..3u64 {
+                let cmd = sup.step(&CycleInput {
+                    now_ns: now + period * IO_NS,
+                    state: Some(&state),
+                    skill: &SKILL,
+                    misses: MissStreak::NONE,
+                });
+                assert!(cmd.is_finite(), "trial {trial}, {field}: {cmd:?}");
+            }
+            assert_eq!(sup.mode(), Mode::Damping, "trial {trial}, {field}");
+            assert_eq!(sup.last_fault(), Some(Fault::NonFiniteState { field }));
+            // Passive: the limp command stays finite, and no stand-up on such a state.
+            let mut passive = Supervisor::new(&GO2, SupervisorConfig::default());
+            let cmd = passive.step(&CycleInput {
+                now_ns: now,
+                state: Some(&state),
+                skill: &SKILL,
+                misses: MissStreak::NONE,
+            });
+            assert!(cmd.is_finite(), "passive, {field}: {cmd:?}");
+            assert!(
+                passive
+                    .request(now, Mode::StandUp, OperatorSource::ControlSocket)
+                    .is_err()
+            );
+        }
     }
 
     #[test]
@@ -730,7 +901,7 @@ mod tests {
                     now_ns: now,
                     state: Some(&s),
                     skill,
-                    consecutive_misses: misses,
+                    misses: MissStreak::of("skill", misses),
                 }));
             }
         });

@@ -122,6 +122,11 @@ pub struct Identity {
     /// True for untrained placeholder weights.
     #[serde(default)]
     pub placeholder: bool,
+    /// The delay from the state a step observes to the torque of its action, as the policy
+    /// was trained, s (DribbleBot: 0.03; Isaac Lab / MuJoCo Playground defaults: 0). The
+    /// daemon matches its output offset to it; absent: the default offset.
+    #[serde(default)]
+    pub trained_action_delay_s: Option<f64>,
 }
 
 /// One model input, assembled by concatenating parts.
@@ -358,6 +363,20 @@ pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
+/// `text` with every control character written as its escape (`\n`, `\u{7f}`): names and
+/// values quoted from a file keep an error message on one readable line.
+pub fn escape_control(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
 impl Manifest {
     /// Read and validate `path`.
     pub fn load(path: &Path) -> Result<Self, ManifestError> {
@@ -378,7 +397,7 @@ impl Manifest {
                 path: path.to_path_buf(),
                 line,
                 column,
-                message: e.message().to_string(),
+                message: escape_control(e.message()),
             }
         })?;
         manifest.validate(path)?;
@@ -387,10 +406,12 @@ impl Manifest {
 
     /// Check everything that does not need the model files.
     fn validate(&self, path: &Path) -> Result<(), ManifestError> {
+        // Names from the file are quoted in messages: control characters in them are escaped
+        // so an error is always one readable line.
         let invalid = |field: String, message: String| ManifestError::Invalid {
             path: path.to_path_buf(),
-            field,
-            message,
+            field: escape_control(&field),
+            message: escape_control(&message),
         };
         if self.schema != SCHEMA_VERSION {
             return Err(invalid(
@@ -403,6 +424,14 @@ impl Manifest {
         }
         if self.skill.name.is_empty() {
             return Err(invalid("skill.name".into(), "must not be empty".into()));
+        }
+        if let Some(d) = self.skill.trained_action_delay_s
+            && !(d.is_finite() && (0.0..=1.0).contains(&d))
+        {
+            return Err(invalid(
+                "skill.trained_action_delay_s".into(),
+                format!("must be in [0, 1] s, got {d}"),
+            ));
         }
         if !(self.skill.rate_hz.is_finite() && self.skill.rate_hz > 0.0) {
             return Err(invalid(
@@ -492,7 +521,7 @@ impl Manifest {
                         format!("'{name}' is not in joints.policy_order"),
                     ));
                 }
-                if !value.is_finite() {
+                if !finite_f32(*value) {
                     return Err(invalid(
                         format!("joints.default_position_rad.{name}"),
                         format!("{value} is not finite"),
@@ -503,7 +532,7 @@ impl Manifest {
         if let Some(clock) = &self.clock {
             check_positive(clock.frequency_hz)
                 .map_err(|m| invalid("clock.frequency_hz".into(), m))?;
-            if let Some(bad) = clock.foot_phase_offsets.iter().find(|v| !v.is_finite()) {
+            if let Some(bad) = clock.foot_phase_offsets.iter().find(|v| !finite_f32(**v)) {
                 return Err(invalid(
                     "clock.foot_phase_offsets".into(),
                     format!("{bad} is not finite"),
@@ -538,7 +567,7 @@ impl Manifest {
                 }
                 check_positive(action.clip).map_err(|m| invalid("action.clip".into(), m))?;
                 for (field, v) in [("action.kp", action.kp), ("action.kd", action.kd)] {
-                    if !(v.is_finite() && v >= 0.0) {
+                    if !(finite_f32(v) && v >= 0.0) {
                         return Err(invalid(
                             field.into(),
                             format!("must be finite and non-negative, got {v}"),
@@ -578,7 +607,7 @@ impl Manifest {
                         format!("'{}' has {c} elements, expected {COMMAND_DIMS}", hl.command),
                     ));
                 }
-                if let Some(bad) = hl.command_scale.iter().find(|v| !v.is_finite()) {
+                if let Some(bad) = hl.command_scale.iter().find(|v| !finite_f32(**v)) {
                     return Err(invalid(
                         "high_level.command_scale".into(),
                         format!("{bad} is not finite"),
@@ -627,7 +656,7 @@ impl Manifest {
                     "a constant term needs value = [...]".to_string(),
                 )
             })?;
-            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !finite_f32(**v)) {
                 return Err((format!("{field}.value[{i}]"), format!("{v} is not finite")));
             }
         } else if term.value.is_some() {
@@ -737,11 +766,17 @@ impl Manifest {
     }
 }
 
+/// Finite in `f32`, the precision observations and actions are computed in: `1e39` is a
+/// finite `f64` but infinite once it reaches the model.
+fn finite_f32(v: f64) -> bool {
+    v.is_finite() && (v as f32).is_finite()
+}
+
 fn check_finite(v: f64) -> Result<(), String> {
     if v.is_nan() {
         Err("is NaN".into())
-    } else if v.is_infinite() {
-        Err(format!("{v} is not finite"))
+    } else if !finite_f32(v) {
+        Err(format!("{v} is not finite in f32 (the models' precision)"))
     } else {
         Ok(())
     }

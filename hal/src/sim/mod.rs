@@ -10,6 +10,7 @@
 //! Sensor noise, detection noise, dropouts and fault draws come from independent seeded streams
 //! ([`noise::Stream`]).
 
+pub mod actuation;
 pub mod ball;
 pub mod cameras;
 pub mod faults;
@@ -23,6 +24,7 @@ use crate::types::{
     BallDetection, HalError, ImuSample, JOINT_COUNT, JointArray, LowCommand, LowState, RemoteInput,
 };
 use crate::{Hal, SimulatedRobot};
+use actuation::{Actuation, Actuator};
 use ball::BallParams;
 use cameras::{CameraSimParams, CameraStats, SimCameras};
 use faults::{FaultPlan, SensorNoise};
@@ -60,6 +62,10 @@ pub struct SimConfig {
     /// is not `ball`); a body named `ball` is used as the ball if present. The user's scene
     /// brings its own ground: `terrain` is then only used for height queries.
     pub mjcf: Option<PathBuf>,
+    /// The user MJCF's foot geoms in leg order (FR, FL, RR, RL), for foot contact; `None`:
+    /// found by name ([`FOOT_GEOM_PATTERNS`]: the generated `FR_foot`, MuJoCo Menagerie's
+    /// `FR`, ...). Named geoms that do not exist are an error.
+    pub foot_geoms: Option<[String; 4]>,
     /// Which terrain.
     pub terrain: TerrainKind,
     /// Terrain parameters.
@@ -83,8 +89,13 @@ pub struct SimConfig {
     pub detections: CameraSimParams,
     /// Scheduled faults.
     pub faults: FaultPlan,
-    /// Robot start position on the apron, x in m (the terrain starts at x = 0).
-    pub start_x_m: f64,
+    /// Robot start offset from the terrain's start point (the tile centre; on the course, the
+    /// apron 1 m before the first tile), (x, y) in m.
+    pub start_offset_m: [f64; 2],
+    /// Robot heading at the start, rad from +x (counter-clockwise).
+    pub start_yaw_rad: f64,
+    /// The motor model and the action delay.
+    pub actuation: Actuation,
 }
 
 impl Default for SimConfig {
@@ -92,6 +103,7 @@ impl Default for SimConfig {
         Self {
             robot: RobotKind::Go2,
             mjcf: None,
+            foot_geoms: None,
             terrain: TerrainKind::Flat,
             terrain_params: TerrainParams::default(),
             ball: BallParams::default(),
@@ -102,7 +114,9 @@ impl Default for SimConfig {
             cameras: CameraModel::head_cameras(),
             detections: CameraSimParams::default(),
             faults: FaultPlan::default(),
-            start_x_m: -1.0,
+            start_offset_m: [0.0, 0.0],
+            start_yaw_rad: 0.0,
+            actuation: Actuation::default(),
         }
     }
 }
@@ -155,11 +169,12 @@ pub struct SimRobot {
     joint_qvel: [usize; JOINT_COUNT],
     base: FreeBody,
     ball: Option<FreeBody>,
+    ball_start_m: Option<[f64; 3]>,
     ball_geom: Option<usize>,
     foot_geoms: [Option<usize>; 4],
     dt_ns: u64,
     time_ns: u64,
-    command: LowCommand,
+    actuator: Actuator,
     applied_torque_nm: JointArray,
     previous_base_velocity_m_s: [f64; 3],
     history: heapless::Deque<LowState, HISTORY>,
@@ -189,8 +204,12 @@ impl SimRobot {
             )));
         }
         let terrain = Terrain::build(config.terrain, config.terrain_params);
-        let start_z = terrain.height_at(config.start_x_m, 0.0) + standing_height_m(spec) + 0.01;
-        let base_start = [config.start_x_m, 0.0, start_z];
+        let [x0, y0] = start_xy_m(&config, &terrain);
+        let start_z = terrain.max_height_around_m(x0, y0, FOOTPRINT_RADIUS_M)
+            + standing_height_m(spec)
+            + 0.01;
+        let base_start = [x0, y0, start_z];
+        let base_yaw = yaw_quaternion(config.start_yaw_rad);
         let ball_start = ball_start_m(&config, &terrain);
         let (model, origin) = match &config.mjcf {
             None => {
@@ -266,19 +285,22 @@ impl SimRobot {
         let ball_geom = ball.and_then(|b| {
             (0..model.ffi().ngeom as usize).find(|&g| model.geom_bodyid()[g] as usize == b.body)
         });
-        let foot_geoms = core::array::from_fn(|leg| {
-            model.name_to_id(
-                MjtObjBase::mjOBJ_GEOM,
-                &format!("{}_foot", crate::robot::LEG_NAMES[leg]),
-            )
-        });
+        let foot_geoms = find_foot_geoms(&model, config.foot_geoms.as_ref())
+            .map_err(|message| file_error(&origin, message))?;
+        if config.mjcf.is_some() && foot_geoms.iter().all(Option::is_none) {
+            eprintln!(
+                "dribble-rt: warning: {origin}: no foot geoms found (tried {}; name them with \
+                 sim.foot_geoms): foot contact will not be reported",
+                FOOT_GEOM_PATTERNS.join(", ")
+            );
+        }
         let mut data = MjData::new(model.clone());
         // Start in the default pose, at rest.
         {
             let qpos = data.qpos_mut();
+            qpos[base.qpos..base.qpos + 3].copy_from_slice(&base_start);
+            qpos[base.qpos + 3..base.qpos + 7].copy_from_slice(&base_yaw);
             if config.mjcf.is_some() {
-                qpos[base.qpos..base.qpos + 3].copy_from_slice(&base_start);
-                qpos[base.qpos + 3..base.qpos + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
                 if let Some(b) = ball {
                     qpos[b.qpos..b.qpos + 3].copy_from_slice(&ball_start);
                 }
@@ -307,11 +329,12 @@ impl SimRobot {
             joint_qvel,
             base,
             ball,
+            ball_start_m: None,
             ball_geom,
             foot_geoms,
             dt_ns,
             time_ns: 0,
-            command: LowCommand::PASSIVE,
+            actuator: Actuator::new(&config.actuation, dt_ns)?,
             applied_torque_nm: [0.0; JOINT_COUNT],
             previous_base_velocity_m_s: [0.0; 3],
             history: heapless::Deque::new(),
@@ -324,6 +347,7 @@ impl SimRobot {
             config,
         };
         robot.record_state();
+        robot.ball_start_m = robot.ball_state().map(|b| b.position_m);
         Ok(robot)
     }
 
@@ -361,7 +385,7 @@ impl SimRobot {
         let t_s = self.time_ns as f64 * 1e-9;
         let q: JointArray = core::array::from_fn(|i| self.data.qpos()[self.joint_qpos[i]]);
         let dq: JointArray = core::array::from_fn(|i| self.data.qvel()[self.joint_qvel[i]]);
-        let raw = self.command.torque_at(&q, &dq);
+        let raw = self.actuator.torque(self.time_ns, &q, &dq);
         let peak = &self.spec.actuator_peak_torque_nm;
         self.applied_torque_nm = core::array::from_fn(|i| raw[i].clamp(-peak[i], peak[i]));
         let ball_force = self.ball.map(|b| {
@@ -461,6 +485,11 @@ impl SimRobot {
     /// Ground truth of the robot's base.
     pub fn base_state(&self) -> BodyState {
         self.body_state(self.base)
+    }
+
+    /// Where the ball was placed at the start (world), m.
+    pub fn ball_start_m(&self) -> Option<[f64; 3]> {
+        self.ball_start_m
     }
 
     /// Ground truth of the ball, if the scene has one.
@@ -564,6 +593,37 @@ impl SimRobot {
     }
 }
 
+/// How foot geoms are named, `{leg}` standing for FR, FL, RR, RL: the generated models'
+/// `FR_foot`, MuJoCo Menagerie's Go2/Go1 `FR`, and lower-case variants.
+pub const FOOT_GEOM_PATTERNS: [&str; 4] =
+    ["{leg}_foot", "{leg}", "{leg_lower}_foot", "{leg_lower}"];
+
+/// The foot geom of each leg: the configured names (each must exist), or the first name of
+/// [`FOOT_GEOM_PATTERNS`] the model has.
+fn find_foot_geoms(
+    model: &MjModel,
+    configured: Option<&[String; 4]>,
+) -> Result<[Option<usize>; 4], String> {
+    let id = |name: &str| model.name_to_id(MjtObjBase::mjOBJ_GEOM, name);
+    if let Some(names) = configured {
+        let mut found = [None; 4];
+        for (leg, name) in names.iter().enumerate() {
+            found[leg] =
+                Some(id(name).ok_or_else(|| format!("sim.foot_geoms: no geom named '{name}'"))?);
+        }
+        return Ok(found);
+    }
+    Ok(core::array::from_fn(|leg| {
+        let upper = crate::robot::LEG_NAMES[leg];
+        let lower = upper.to_lowercase();
+        FOOT_GEOM_PATTERNS.iter().find_map(|pattern| {
+            id(&pattern
+                .replace("{leg_lower}", &lower)
+                .replace("{leg}", upper))
+        })
+    }))
+}
+
 /// Base height at which the default pose's lowest foot touches flat ground.
 fn standing_height_m(spec: &RobotSpec) -> f64 {
     (0..4)
@@ -576,6 +636,21 @@ fn standing_height_m(spec: &RobotSpec) -> f64 {
         + spec.foot_radius_m
 }
 
+/// Half the size of a standing robot's footprint: it is placed above the highest ground there.
+const FOOTPRINT_RADIUS_M: f64 = 0.35;
+
+/// The robot's start (x, y): the terrain's start point plus the configured offset, m.
+fn start_xy_m(config: &SimConfig, terrain: &Terrain) -> [f64; 2] {
+    let [x, y] = terrain.start_xy_m();
+    [x + config.start_offset_m[0], y + config.start_offset_m[1]]
+}
+
+/// The unit quaternion (w, x, y, z) of a rotation by `yaw_rad` about +z.
+pub fn yaw_quaternion(yaw_rad: f64) -> [f64; 4] {
+    let (s, c) = (0.5 * yaw_rad).sin_cos();
+    [c, 0.0, 0.0, s]
+}
+
 fn ball_start_m(config: &SimConfig, terrain: &Terrain) -> [f64; 3] {
     let [x, y] = match config.ball_placement {
         BallPlacement::At(xy) => xy,
@@ -585,15 +660,14 @@ fn ball_start_m(config: &SimConfig, terrain: &Terrain) -> [f64; 3] {
             let distance = placement.uniform_in(near, far);
             let bearing =
                 placement.uniform_in(-BALL_PLACEMENT_BEARING_RAD, BALL_PLACEMENT_BEARING_RAD);
-            [
-                config.start_x_m + distance * bearing.cos(),
-                distance * bearing.sin(),
-            ]
+            let [x0, y0] = start_xy_m(config, terrain);
+            let heading = config.start_yaw_rad + bearing;
+            [x0 + distance * heading.cos(), y0 + distance * heading.sin()]
         }
     };
     // Dropped from just above the highest the ground can be there, so it never starts inside it.
     let clearance = if terrain
-        .tile_at(x)
+        .tile_at(x, y)
         .is_some_and(|t| t.kind == TerrainKind::Rough)
     {
         terrain.params.rough_elevation_range_m
@@ -692,7 +766,7 @@ impl Hal for SimRobot {
         if dropped {
             self.stats.commands_dropped += 1;
         } else {
-            self.command = *command;
+            self.actuator.receive(self.time_ns, command);
             self.stats.commands_applied += 1;
         }
         Ok(())

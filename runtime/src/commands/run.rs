@@ -4,7 +4,9 @@
 
 use dribble_hal::RobotKind;
 use dribble_hal::sim::terrain::TerrainKind;
-use dribble_runtime::daemon::{DaemonConfig, RunControl, RunSummary, run};
+use dribble_runtime::config::{RunLength, StandUpTrigger};
+use dribble_runtime::daemon::{DaemonConfig, DaemonError, RunControl, RunSummary, run};
+use dribble_runtime::fixed_skill::FixedSkill;
 use dribble_runtime::shutdown::ShutdownSignals;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -27,9 +29,15 @@ pub struct RunArgs {
     /// Telemetry log to write.
     #[arg(long)]
     pub telemetry: Option<PathBuf>,
-    /// Duration, s of the daemon's clock.
-    #[arg(long)]
-    pub duration: Option<f64>,
+    /// Duration, s of the daemon's clock, or `until_stopped` [default: 30 s on the simulator,
+    /// until stopped on hardware].
+    #[arg(long, value_parser = parse_run_length, allow_hyphen_values = true)]
+    pub duration: Option<RunLength>,
+    /// Seconds in Passive before the daemon stands the robot up, or `operator` to wait for
+    /// the remote controller or the control socket [default: 0.5 s on the simulator, the
+    /// operator on hardware].
+    #[arg(long, value_parser = parse_stand_up, allow_hyphen_values = true)]
+    pub stand_up_after: Option<StandUpTrigger>,
     /// Seed of every random stream.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -45,6 +53,36 @@ pub struct RunArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// On the wall clock, do not lock memory (the baseline of `make bench-memory`).
+    #[arg(long)]
+    pub no_lock_memory: bool,
+    /// Run this one low-level skill with `--command` instead of the high-level actor.
+    #[arg(long, requires = "command")]
+    pub skill: Option<String>,
+    /// The fixed skill's command, one value per dim of its `[command] dims` (a dribbling
+    /// skill: ball vx,vy in m/s).
+    #[arg(long, requires = "skill", value_parser = parse_command, allow_hyphen_values = true)]
+    pub command: Option<CommandValues>,
+}
+
+/// `--command` values.
+#[derive(Clone, Debug)]
+pub struct CommandValues(pub Vec<f32>);
+
+/// Parse `--command 1.0,0.0` for clap.
+pub fn parse_command(text: &str) -> Result<CommandValues, String> {
+    FixedSkill::parse_command(text).map(CommandValues)
+}
+
+/// The fixed skill `--skill` and `--command` name, if given.
+pub fn fixed_skill(skill: &Option<String>, command: &Option<CommandValues>) -> Option<FixedSkill> {
+    skill
+        .as_ref()
+        .zip(command.as_ref())
+        .map(|(skill, command)| FixedSkill {
+            skill: skill.clone(),
+            command: command.0.clone(),
+        })
 }
 
 /// The configuration `args` describe: the file (or the built-in demo configuration) with the
@@ -76,15 +114,43 @@ pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error
     if let Some(duration) = args.duration {
         config.duration_s = Some(duration);
     }
+    if let Some(trigger) = args.stand_up_after {
+        config.passive_s = Some(trigger);
+    }
     if let Some(seed) = args.seed {
         config.sim.seed = seed;
     }
     if let Some(socket) = &args.control_socket {
         config.control_socket = Some(socket.clone());
     }
+    if let Some(fixed) = fixed_skill(&args.skill, &args.command) {
+        config.fixed_skill = Some(fixed);
+    }
     config.realtime |= args.realtime;
     config.force |= args.force;
     Ok(config)
+}
+
+/// `--duration`: seconds or `until_stopped` (ranges are checked with the configuration's).
+fn parse_run_length(text: &str) -> Result<RunLength, String> {
+    match text {
+        "until_stopped" => Ok(RunLength::UntilStopped),
+        _ => text
+            .parse()
+            .map(RunLength::Seconds)
+            .map_err(|_| format!("'{text}' is neither a number of seconds nor until_stopped")),
+    }
+}
+
+/// `--stand-up-after`: seconds or `operator`.
+fn parse_stand_up(text: &str) -> Result<StandUpTrigger, String> {
+    match text {
+        "operator" => Ok(StandUpTrigger::Operator),
+        _ => text
+            .parse()
+            .map(StandUpTrigger::AfterSeconds)
+            .map_err(|_| format!("'{text}' is neither a number of seconds nor operator")),
+    }
 }
 
 /// Create the parent folder of a file the daemon writes.
@@ -106,7 +172,7 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     if let Some(path) = &config.control_socket {
         create_parent(path)?;
     }
-    if !config.virtual_time() {
+    if !config.virtual_time() && !args.no_lock_memory {
         let locked = dribble_runtime::realtime::lock_memory();
         if !locked.applied() {
             eprintln!("dribble-rt: warning: {locked}");
@@ -115,7 +181,7 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     let signals = ShutdownSignals::install()?;
     let stop = || signals.stop_requested();
     let rescan = || signals.take_rescan();
-    let summary = run(
+    let summary = match run(
         &config,
         None,
         RunControl {
@@ -123,7 +189,13 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
             rescan_requested: Some(&rescan),
             ..RunControl::default()
         },
-    )?;
+    ) {
+        Err(DaemonError::StoppedDuringStartUp) => {
+            eprintln!("dribble-rt: stopped during start-up; no command was sent");
+            return Ok(ExitCode::SUCCESS);
+        }
+        result => result?,
+    };
     for warning in &summary.hygiene_warnings {
         eprintln!("dribble-rt: warning: {warning}");
     }
@@ -203,11 +275,13 @@ pub fn print_report(s: &RunSummary) {
     }
     let robot = s.ground_truth.as_ref().map_or(String::new(), |g| {
         format!(
-            "; base height {:.3} m at the end (min while running {}), {:.2} m travelled",
+            "; base height {:.3} m at the end (min while running {}), {:.2} m travelled, the ball {}",
             g.final_base_height_m,
             g.min_base_height_running_m
                 .map_or("-".to_string(), |h| format!("{h:.3} m")),
-            g.distance_travelled_m
+            g.distance_travelled_m,
+            g.ball_distance_travelled_m
+                .map_or("-".to_string(), |d| format!("{d:.2} m"))
         )
     });
     println!(
@@ -226,4 +300,10 @@ pub fn print_report(s: &RunSummary) {
         },
         s.telemetry_records_dropped
     );
+    if let Some(l) = &s.link {
+        println!(
+            "link: {} datagrams received, {} dropped, {} malformed, {} from foreign senders",
+            l.received, l.dropped, l.malformed, l.foreign
+        );
+    }
 }
