@@ -295,7 +295,7 @@ impl World {
             robot: contract.robot,
             terrain: self.kind,
             terrain_params,
-            ball_placement: BallPlacement::At([-25.0, 20.0]),
+            ball_placement: BallPlacement::At([-25.0, 15.0]),
             seed: rng.random(),
             sensor_noise: if config.sensor_noise {
                 SensorNoise::default()
@@ -306,7 +306,8 @@ impl World {
                 pushes,
                 ..FaultPlan::default()
             },
-            start_x_m: 1.0,
+            start_offset_m: [0.0, 0.0],
+            start_yaw_rad: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
             ..SimConfig::default()
         };
         self.robot = SimRobot::new(sim)?;
@@ -433,7 +434,9 @@ impl World {
         let elapsed_s = self.steps as f64 * contract.period_s;
         let base = self.robot.base_state();
         let half = 0.5 * 40.0 - 1.0;
-        let out_of_bounds = base.position_m[1].abs() > half || base.position_m[0] < -28.0;
+        let out_of_bounds = base.position_m[1].abs() > half
+            || base.position_m[0] < -28.0
+            || base.position_m[0] > 68.0;
         self.timeout = !truth.terminated && (elapsed_s >= config.episode_s || out_of_bounds);
         self.done = truth.terminated || self.timeout;
         if self.done {

@@ -122,13 +122,13 @@ fn trial(package: &Path, p: &Protocol, index: usize) -> Result<Trial, String> {
             apron_m: 30.0,
             ..TerrainParams::default()
         },
-        ball_placement: BallPlacement::At([-25.0, 20.0]),
+        ball_placement: BallPlacement::At([-25.0, 15.0]),
         seed: rng.random(),
         faults: FaultPlan {
             pushes,
             ..FaultPlan::default()
         },
-        start_x_m: 1.0,
+        start_offset_m: [0.0, 0.0],
         ..SimConfig::default()
     })
     .map_err(|e| e.to_string())?;
