@@ -32,10 +32,19 @@
 //!
 //! # Autodiff library: candle
 //!
-//! One PPO update of loco_fast's network (actor 225-256-128-64-12, critic 68-256-128-64-1,
-//! 12,288 samples, 5 epochs × 4 minibatches) measured by `cargo bench -p dribble-train
-//! --features burn-bench --bench ppo_update` on this 2-core machine (shared with other builds):
-//! see the table in the crate README. candle is used: see the README for the numbers and why.
+//! The PPO update runs on candle 0.10 (CPU, no default features): reverse-mode autodiff over
+//! plain tensors, ELU built in, safetensors for checkpoints. `benches/ppo_update.rs` runs one
+//! update of the same network in candle (this crate's [`ppo::Ppo::update`]) and the same
+//! network, loss and Adam in burn 0.19 (ndarray + autodiff) side by side, behind the
+//! `burn-bench` feature so the default build never compiles burn
+//! (`cargo bench -p dribble-train --features burn-bench --bench ppo_update`). The burn side has
+//! not been measured yet: on this shared 2-core machine its build did not fit the first
+//! session, so the choice rests on candle's measured update time and compile cost so far.
+//! Measured: one candle update of 6,144 samples (256 worlds × 24 steps, actor 135-128-64-12,
+//! critic 68-128-64-1, 5 epochs × 4 minibatches) takes 1.4–4.5 s wall under a load average of
+//! 11–16 (the `learn_s` column of `curves.csv`). Compile cost: candle-core 0.10 pulls
+//! `tokenizers` (with the C library Oniguruma) unconditionally; candle 0.9 does not and would
+//! be the lighter pin.
 //!
 //! # Scaling out
 //!
