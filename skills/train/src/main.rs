@@ -1,0 +1,67 @@
+//! `dribble-train --config FILE --out DIR [--resume]`: train a skill, write checkpoints,
+//! curves and the exported package under DIR.
+
+use clap::Parser;
+use dribble_train::run::{RunOptions, train};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Train a skill on the MuJoCo robot with PPO and export it as a skill package.
+#[derive(Parser, Debug)]
+#[command(name = "dribble-train", version)]
+struct Args {
+    /// The training configuration (TOML).
+    #[arg(long)]
+    config: PathBuf,
+    /// Output folder: checkpoint.*, curves.csv, curves.png, package/<skill>/.
+    #[arg(long)]
+    out: PathBuf,
+    /// Continue from DIR's checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Override the configuration's iteration count.
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Override the configuration's thread count (0: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Override the configuration's world count.
+    #[arg(long)]
+    worlds: Option<usize>,
+}
+
+/// Keep glibc's mmap threshold fixed at its 128 KiB default. Every episode builds a fresh world
+/// whose MuJoCo data arena (20 MiB) is freed at the next reset; with the dynamic threshold, glibc
+/// raises the threshold after the first such free and serves later arenas from the heaps of the
+/// worker threads, which fragment and grow by hundreds of MiB a minute. Fixed, each arena is its
+/// own mapping and goes back to the OS whole.
+fn fix_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes an allocator tunable; any value is valid.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024);
+    }
+}
+
+fn main() -> ExitCode {
+    fix_mmap_threshold();
+    let args = Args::parse();
+    let options = RunOptions {
+        config: args.config,
+        out: args.out,
+        resume: args.resume,
+        iterations: args.iterations,
+        threads: args.threads,
+        worlds: args.worlds,
+    };
+    match train(&options) {
+        Ok(summary) => {
+            println!("{summary}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("dribble-train: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
