@@ -23,7 +23,7 @@ mod fixtures;
 use dribble_hal::JOINT_COUNT;
 use dribble_hal::robot::GO2;
 use dribble_runtime::daemon::run_sim;
-use dribble_runtime::telemetry::{TelemetryRecord, read_log_file};
+use dribble_runtime::telemetry::{RECORD_SIZE, TelemetryRecord, read_log_file};
 use fixtures::{HighLevel, IO_NS, LowLevel, RUNNING, SKILL_NS, Term};
 
 /// Probe action scale (exact in f32: a power of two).
@@ -68,7 +68,7 @@ fn with_a_two_millisecond_output_offset_the_command_applies_from_the_next_io_per
     let (log, offset) = check_let_offset("let-2ms", Some(0.0), IO_NS);
     let (again, _) = check_let_offset("let-2ms-again", Some(0.0), IO_NS);
     assert_eq!(offset, IO_NS);
-    assert!(log == again, "two seeded runs wrote different logs");
+    assert!(log == again, "two seeded runs wrote different records");
 }
 
 /// Run the probe (with `trained_action_delay_s`, when given) and check every IO period's
@@ -93,9 +93,11 @@ fn check_let_offset(name: &str, trained_delay_s: Option<f64>, offset_ns: u64) ->
     assert_eq!(summary.step_errors, 0);
     let chosen = summary.skill_usage[0].output_offset_ns;
     assert_eq!(chosen, offset_ns, "the daemon's output offset");
-    let bytes = std::fs::read(&log_path).unwrap();
     let log = read_log_file(&log_path).unwrap();
     assert_eq!(log.records.len(), 1750 + fixtures::STOP_RECORDS);
+    // The records' bytes (the header names the run's own folders).
+    let file = std::fs::read(&log_path).unwrap();
+    let bytes = file[file.len() - log.records.len() * RECORD_SIZE..].to_vec();
     // The 3.5 s of the duration (the stop sequence runs no skill).
     let records: &[TelemetryRecord] = &log.records[..1750];
     for (k, r) in records.iter().enumerate() {

@@ -51,7 +51,7 @@ fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
         "--json",
     ]);
     let summary: Value = serde_json::from_str(&stdout_of(&output)).expect("JSON summary");
-    assert_eq!(summary["final_mode"], "Running", "{summary}");
+    assert_eq!(summary["mode_at_stop"], "Running", "{summary}");
     assert_eq!(summary["skill_usage"][0]["skill"], "dribblebot");
     // 7.5 s of Running: 375 skill steps at 50 Hz.
     let steps = summary["skill_usage"][0]["invocations"].as_u64().unwrap();

@@ -242,7 +242,10 @@ pub struct TrialRecord {
     pub ball_distance_m: f64,
     /// A success with the ball within the control radius at the boundary.
     pub with_ball: bool,
-    /// Direction of the ball's travel during Running relative to the robot's start heading,
+    /// The robot's heading at the start, degrees from +x.
+    pub start_yaw_deg: f64,
+    /// Direction of the ball's travel during Running relative to the commanded direction in
+    /// the world frame (the policies observe the global yaw, so a command (1, 0) means +x),
     /// degrees (positive: to the left; `None` when it moved less than 0.5 m).
     pub ball_heading_drift_deg: Option<f64>,
     /// Skill steps per low-level skill (the `skills` order).
@@ -654,8 +657,8 @@ fn geometry_of(terrain: &Terrain) -> Geometry {
 /// Below this ball displacement no heading drift is recorded, m.
 const DRIFT_MIN_DISPLACEMENT_M: f64 = 0.5;
 
-/// The ball's travel direction from `from` to `to` relative to `yaw_rad`, degrees in
-/// (−180, 180] (positive: to the left), when it moved far enough.
+/// The ball's travel direction from `from` to `to` relative to the direction `yaw_rad`,
+/// degrees in (−180, 180] (positive: to the left), when it moved far enough.
 fn heading_drift_deg(from: [f64; 3], to: [f64; 3], yaw_rad: f64) -> Option<f64> {
     let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
     if dx.hypot(dy) < DRIFT_MIN_DISPLACEMENT_M {
@@ -726,6 +729,11 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
     let terrain = Terrain::build(spec.terrain, daemon.sim.terrain_params);
     let criteria = Criteria::with_time_limit(config.time_limit_s(spec.terrain));
     let start_yaw_rad = daemon.sim.start_yaw_rad;
+    let command = config.fixed_skill.as_ref().map_or(
+        [daemon.user_command[0], daemon.user_command[1]],
+        |f| [0, 1].map(|k| f.command.get(k).copied().unwrap_or(0.0)),
+    );
+    let command_direction_rad = f64::from(command[1]).atan2(f64::from(command[0]));
     let mut classifier = Classifier::new(criteria, geometry_of(&terrain));
     let traced = spec.terrain == TerrainKind::Course && spec.trial == 0;
     let mut trace = Vec::new();
@@ -755,11 +763,13 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         (Some(from), Some(at)) => {
             let [dx, dy, _] = core::array::from_fn(|k| at.base_position_m[k] - from.base_position_m[k]);
             let progress = if centred { dx.hypot(dy) } else { dx };
-            let drift = heading_drift_deg(from.ball_position_m, at.ball_position_m, start_yaw_rad);
+            let drift =
+                heading_drift_deg(from.ball_position_m, at.ball_position_m, command_direction_rad);
             (progress, at.ball_distance_m(), drift)
         }
         (_, at) => (0.0, at.map_or(0.0, |s| s.ball_distance_m()), None),
     };
+    let with_ball = verdict.with_ball(criteria.control_radius_m);
     let record = TrialRecord {
         terrain: spec.terrain.name().to_string(),
         trial: spec.trial,
@@ -769,7 +779,8 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         time_s: round_to(verdict.time_s, 3),
         progress_m: round_to(progress_m, 3),
         ball_distance_m: round_to(ball_distance_m, 3),
-        with_ball: verdict.with_ball(criteria.control_radius_m),
+        with_ball,
+        start_yaw_deg: round_to(start_yaw_rad.to_degrees(), 1),
         ball_heading_drift_deg: drift,
         skill_steps: summary.skill_usage.iter().map(|u| u.invocations).collect(),
         final_mode: summary.mode_at_stop,
@@ -1093,6 +1104,7 @@ mod tests {
             progress_m: 0.0,
             ball_distance_m: 0.0,
             with_ball: false,
+            start_yaw_deg: 0.0,
             ball_heading_drift_deg: None,
             skill_steps: steps,
             final_mode: "Damping".into(),

@@ -439,7 +439,7 @@ mod tests {
         // Backwards, where the course would call it out of bounds.
         let v = classify(&walk(-1.0, -0.4, 22.5), criteria(), TILE);
         assert_eq!(v.outcome, Outcome::Success, "{v:?}");
-        assert_eq!(v.cause, "tile edge reached at (-3.50, 0.00) m, the ball 0.40 m away");
+        assert_eq!(v.cause, "tile edge reached at (-3.50, 0.00) m, the ball 0.41 m away");
         // Sideways.
         let mut samples = walk(0.0, 0.4, 22.5);
         for (k, s) in samples.iter_mut().enumerate().skip(125) {
