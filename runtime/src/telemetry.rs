@@ -29,8 +29,8 @@
 //! estimates from the log alone.
 
 use crate::control::LinkCounts;
-use dribble_skills::COMMAND_DIMS;
 use dribble_hal::{ImuSample, JOINT_COUNT, LowCommand, LowState};
+use dribble_skills::COMMAND_DIMS;
 use std::fmt;
 use std::io::{self, Write};
 use std::path::Path;
@@ -1144,7 +1144,10 @@ mod tests {
                         now_ns: r.release_ns,
                         state: Some(&state),
                         skill: &target,
-                        consecutive_misses: sched.stats(skill).consecutive_misses,
+                        misses: crate::supervisor::MissStreak::of(
+                            "skill",
+                            sched.stats(skill).consecutive_misses,
+                        ),
                     });
                     plant.borrow_mut().command = command;
                     if sched.complete(r, started, clock.now_ns()) == JobOutcome::Published {

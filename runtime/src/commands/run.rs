@@ -53,6 +53,9 @@ pub struct RunArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// On the wall clock, do not lock memory (the baseline of `make bench-memory`).
+    #[arg(long)]
+    pub no_lock_memory: bool,
     /// Run this one low-level skill with `--command` instead of the high-level actor.
     #[arg(long, requires = "command")]
     pub skill: Option<String>,
@@ -73,10 +76,13 @@ pub fn parse_command(text: &str) -> Result<CommandValues, String> {
 
 /// The fixed skill `--skill` and `--command` name, if given.
 pub fn fixed_skill(skill: &Option<String>, command: &Option<CommandValues>) -> Option<FixedSkill> {
-    skill.as_ref().zip(command.as_ref()).map(|(skill, command)| FixedSkill {
-        skill: skill.clone(),
-        command: command.0.clone(),
-    })
+    skill
+        .as_ref()
+        .zip(command.as_ref())
+        .map(|(skill, command)| FixedSkill {
+            skill: skill.clone(),
+            command: command.0.clone(),
+        })
 }
 
 /// The configuration `args` describe: the file (or the built-in demo configuration) with the
@@ -166,7 +172,7 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     if let Some(path) = &config.control_socket {
         create_parent(path)?;
     }
-    if !config.virtual_time() {
+    if !config.virtual_time() && !args.no_lock_memory {
         let locked = dribble_runtime::realtime::lock_memory();
         if !locked.applied() {
             eprintln!("dribble-rt: warning: {locked}");
@@ -294,4 +300,10 @@ pub fn print_report(s: &RunSummary) {
         },
         s.telemetry_records_dropped
     );
+    if let Some(l) = &s.link {
+        println!(
+            "link: {} datagrams received, {} dropped, {} malformed, {} from foreign senders",
+            l.received, l.dropped, l.malformed, l.foreign
+        );
+    }
 }
