@@ -52,9 +52,15 @@ fn ramps_have_the_papers_slope_in_every_direction_from_the_centre() {
         ([-0.6, 0.3], [-2.4, 0.3]),
     ] {
         let slope = measured_slope(&mut up, from, to);
-        assert!((slope - 0.1).abs() <= 0.005, "ramp up {from:?}->{to:?}: {slope}");
+        assert!(
+            (slope - 0.1).abs() <= 0.005,
+            "ramp up {from:?}->{to:?}: {slope}"
+        );
         let slope = measured_slope(&mut down, from, to);
-        assert!((slope + 0.1).abs() <= 0.005, "ramp down {from:?}->{to:?}: {slope}");
+        assert!(
+            (slope + 0.1).abs() <= 0.005,
+            "ramp down {from:?}->{to:?}: {slope}"
+        );
     }
     // The platform is level, and beyond the tile the ground stays at the edge height.
     for robot in [&mut up, &mut down] {
@@ -80,7 +86,11 @@ fn stairs_descend_outward_in_five_centimetre_steps_half_a_metre_deep() {
         }
         previous = h;
     }
-    assert_eq!(edges.len(), 4, "four steps down from the platform: {edges:?}");
+    assert_eq!(
+        edges.len(),
+        4,
+        "four steps down from the platform: {edges:?}"
+    );
     for (i, (_, drop)) in edges.iter().enumerate() {
         assert!((drop - 0.05).abs() < 1e-9, "step {i} height {drop}");
     }
@@ -92,7 +102,10 @@ fn stairs_descend_outward_in_five_centimetre_steps_half_a_metre_deep() {
     // The analytic height agrees with the collision surface.
     for (x, y) in [(0.1, 0.2), (0.7, -0.3), (-1.2, 1.7), (2.2, 0.0), (3.0, 3.0)] {
         let h = robot.ray_height_m(x, y).unwrap();
-        assert!((h - robot.terrain().height_at(x, y)).abs() < 1e-9, "({x}, {y})");
+        assert!(
+            (h - robot.terrain().height_at(x, y)).abs() < 1e-9,
+            "({x}, {y})"
+        );
     }
 }
 
@@ -130,7 +143,13 @@ fn rough_terrain_spans_a_tenth_of_a_metre() {
 #[test]
 fn the_flat_world_holds_a_twenty_second_run_at_two_metres_per_second() {
     let mut robot = sim(TerrainKind::Flat);
-    for (x, y) in [(40.0, 0.0), (-40.0, 0.0), (0.0, 40.0), (-28.3, -28.3), (45.0, -45.0)] {
+    for (x, y) in [
+        (40.0, 0.0),
+        (-40.0, 0.0),
+        (0.0, 40.0),
+        (-28.3, -28.3),
+        (45.0, -45.0),
+    ] {
         let h = robot.ray_height_m(x, y).expect("ground");
         assert!(h.abs() < 1e-9, "({x}, {y}): ground at {h}");
     }

@@ -73,7 +73,11 @@ fn dynamo_style_model_with_symbolic_value_info_and_external_data_loads_and_runs(
     // The fixture is what it claims: every node output is declared, batch symbolic.
     let (proto, _) = g.to_proto(WeightStorage::External, "body.onnx.data");
     let graph = proto.graph.unwrap();
-    assert_eq!(graph.value_info.len(), graph.node.len() - 1, "all but the output");
+    assert_eq!(
+        graph.value_info.len(),
+        graph.node.len() - 1,
+        "all but the output"
+    );
     for info in &graph.value_info {
         let Some(pb::type_proto::Value::TensorType(t)) =
             info.r#type.as_ref().and_then(|t| t.value.clone())
@@ -83,7 +87,9 @@ fn dynamo_style_model_with_symbolic_value_info_and_external_data_loads_and_runs(
         let batch = t.shape.unwrap().dim[0].value.clone();
         assert_eq!(
             batch,
-            Some(pb::tensor_shape_proto::dimension::Value::DimParam("batch".into())),
+            Some(pb::tensor_shape_proto::dimension::Value::DimParam(
+                "batch".into()
+            )),
             "{}",
             info.name
         );

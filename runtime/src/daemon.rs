@@ -83,8 +83,8 @@ use crate::supervisor::{
     Cause, CycleInput, MissStreak, Mode, OperatorSource, SkillOutput as Target, Supervisor,
 };
 use crate::telemetry::{
-    EstimateRecord, LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError, TelemetryRecord,
-    TelemetrySender, create_log, spawn_writer,
+    EstimateRecord, LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError,
+    TelemetryRecord, TelemetrySender, create_log, spawn_writer,
 };
 use dribble_estimators::{BallEstimate, BallEstimator, ConfigError, RobotMotion};
 use dribble_hal::sim::SimRobot;
@@ -471,7 +471,9 @@ fn load_skills(config: &DaemonConfig) -> Result<SkillSet, DaemonError> {
         let at = skills
             .iter()
             .position(|s| s.name() == fixed.skill)
-            .ok_or_else(|| set_error(format!("fixed_skill.skill '{}' is not loaded", fixed.skill)))?;
+            .ok_or_else(|| {
+                set_error(format!("fixed_skill.skill '{}' is not loaded", fixed.skill))
+            })?;
         let skill = skills.remove(at);
         let decision = fixed.decision(&skill).map_err(set_error)?;
         return Ok(SkillSet {
@@ -840,7 +842,11 @@ fn activate(
     let n = skills.low.len();
     let running = match slot {
         s if s < n => &mut skills.low[s],
-        s if s == n && let HighLevelSource::Actor(actor) = &mut skills.high_level => actor,
+        s if s == n
+            && let HighLevelSource::Actor(actor) = &mut skills.high_level =>
+        {
+            actor
+        }
         _ => {
             handle.discard(staged, "no such slot in this daemon");
             return None;

@@ -19,8 +19,8 @@ pub mod plant;
 #[cfg(test)]
 mod alloc_probe;
 pub mod control;
-pub mod let_offset;
 pub mod instance;
+pub mod let_offset;
 pub mod pd;
 pub mod realtime;
 pub mod remote;

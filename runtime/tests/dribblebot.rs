@@ -75,7 +75,11 @@ fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
         assert!((last.truth.base_position_m[k] - end[k].as_f64().unwrap()).abs() < 0.01);
     }
     let running: Vec<_> = records.iter().filter(|r| r.mode == 2).collect();
-    assert!(running.iter().all(|r| r.estimate.high_level_command[..2] == [1.0, 0.0]));
+    assert!(
+        running
+            .iter()
+            .all(|r| r.estimate.high_level_command[..2] == [1.0, 0.0])
+    );
     // The ball estimate (robot frame) against the truth rotated into the robot frame, where
     // the ball is seen: within a few decimetres on average.
     let errors: Vec<f64> = running
@@ -89,7 +93,11 @@ fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
             (f64::from(e[0]) - local[0]).hypot(f64::from(e[1]) - local[1])
         })
         .collect();
-    assert!(errors.len() > 1000, "{} periods with the ball seen", errors.len());
+    assert!(
+        errors.len() > 1000,
+        "{} periods with the ball seen",
+        errors.len()
+    );
     let mean = errors.iter().sum::<f64>() / errors.len() as f64;
     eprintln!("ball estimate error vs truth: mean {mean:.3} m");
     assert!(mean < 0.3, "mean planar ball error {mean} m");
@@ -122,8 +130,7 @@ fn a_fixed_skill_eval_runs_dribblebot_on_flat_ground() {
     ]);
     stdout_of(&output);
     let results: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
     assert_eq!(results["protocol"]["fixed_skill"]["skill"], "dribblebot");
     assert_eq!(results["skills"], serde_json::json!(["dribblebot"]));
     let flat = &results["terrains"][0];
@@ -141,14 +148,25 @@ fn fixed_skill_mistakes_are_named() {
     let skills = go1_skills();
     let skills = skills.to_str().unwrap();
     let run = |extra: &[&str]| {
-        let mut args = vec!["run", "--robot", "go1", "--skills", skills, "--duration", "1"];
+        let mut args = vec![
+            "run",
+            "--robot",
+            "go1",
+            "--skills",
+            skills,
+            "--duration",
+            "1",
+        ];
         args.extend_from_slice(extra);
         let output = dribble_rt(&args);
         assert!(!output.status.success(), "{extra:?} succeeded");
         String::from_utf8_lossy(&output.stderr).into_owned()
     };
     let missing = run(&["--skill", "dribble_9", "--command", "1,0"]);
-    assert!(missing.contains("fixed_skill.skill 'dribble_9' is not loaded"), "{missing}");
+    assert!(
+        missing.contains("fixed_skill.skill 'dribble_9' is not loaded"),
+        "{missing}"
+    );
     let short = run(&["--skill", "dribblebot", "--command", "1.0"]);
     assert!(
         short.contains("'dribblebot' takes 2 command values (dims [0, 1]), got 1"),

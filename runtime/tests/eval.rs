@@ -55,7 +55,14 @@ fn eval_with(out: &Path, args: &[&str]) -> String {
 #[test]
 fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
     let whole = scratch_dir("shard-whole");
-    let args = ["--terrain", "flat,rough,course", "--trials", "2", "--jobs", "1"];
+    let args = [
+        "--terrain",
+        "flat,rough,course",
+        "--trials",
+        "2",
+        "--jobs",
+        "1",
+    ];
     eval_with(&whole, &args);
     let shards: Vec<PathBuf> = (0..3)
         .map(|i| {
@@ -86,10 +93,17 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
         .arg(&merged)
         .output()
         .unwrap();
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let a = std::fs::read(whole.join("results.json")).unwrap();
     let b = std::fs::read(merged.join("results.json")).unwrap();
-    assert!(a == b, "merged results.json differs from the unsharded run's");
+    assert!(
+        a == b,
+        "merged results.json differs from the unsharded run's"
+    );
     // A missing shard is an error naming it.
     let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .args(["eval", "merge"])

@@ -152,9 +152,8 @@ const GAIT_SCALES: [f64; 12] = [2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.15, 0.3, 0.3, 1.
 
 /// DribbleBot's gait commands (same order and scales): its trot, with stance width and length
 /// 0, inside its training ranges ([0, 0.1]; walk-these-ways' 0.25 and 0.45 are outside them).
-const DRIBBLEBOT_GAIT_COMMANDS: [f64; 12] = [
-    0.0, 3.0, 0.5, 0.0, 0.0, 0.5, 0.09, 0.0, 0.0, 0.0, 0.0, 0.0,
-];
+const DRIBBLEBOT_GAIT_COMMANDS: [f64; 12] =
+    [0.0, 3.0, 0.5, 0.0, 0.0, 0.5, 0.09, 0.0, 0.0, 0.0, 0.0, 0.0];
 
 /// Trotting foot offsets (FL, FR, RL, RR) for phase 0.5, offset 0, bound 0.
 const TROT_OFFSETS: [f64; 4] = [0.5, 0.0, 0.0, 0.5];

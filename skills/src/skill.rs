@@ -191,7 +191,11 @@ pub fn model_sha256(path: &Path, bytes: &[u8]) -> Result<String, SkillError> {
         })?;
         hasher.update(&data);
     }
-    Ok(hasher.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    Ok(hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
 }
 
 impl Skill {

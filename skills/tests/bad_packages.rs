@@ -199,7 +199,11 @@ fn external_weights_are_covered_by_the_hash() {
     g.output("actions", &y);
     g.write(&body, WeightStorage::External).unwrap();
     let pinned = dribble_skills::model_sha256(&body, &std::fs::read(&body).unwrap()).unwrap();
-    assert_ne!(pinned, sha256_hex(&std::fs::read(&body).unwrap()), "covers more than body.onnx");
+    assert_ne!(
+        pinned,
+        sha256_hex(&std::fs::read(&body).unwrap()),
+        "covers more than body.onnx"
+    );
     edit_manifest(&dir, &old, &pinned);
     Skill::load(&dir).expect("dynamo-style body with external data loads");
 
@@ -209,9 +213,15 @@ fn external_weights_are_covered_by_the_hash() {
     std::fs::write(&data, &bytes).unwrap();
     let text = error_of(&dir);
     assert!(text.contains("body.onnx: sha256 is"), "{text}");
-    assert!(text.contains(&format!("the manifest says {pinned}")), "{text}");
+    assert!(
+        text.contains(&format!("the manifest says {pinned}")),
+        "{text}"
+    );
 
     std::fs::remove_file(&data).unwrap();
     let text = error_of(&dir);
-    assert!(text.contains("body.onnx.data: model file cannot be read"), "{text}");
+    assert!(
+        text.contains("body.onnx.data: model file cannot be read"),
+        "{text}"
+    );
 }

@@ -19,20 +19,35 @@ fn rows(v: &Value) -> Vec<Vec<f32>> {
         .expect("rows")
         .iter()
         .map(|r| match r {
-            Value::Array(xs) => xs.iter().map(|x| x.as_f64().expect("number") as f32).collect(),
+            Value::Array(xs) => xs
+                .iter()
+                .map(|x| x.as_f64().expect("number") as f32)
+                .collect(),
             x => vec![x.as_f64().expect("number") as f32],
         })
         .collect()
 }
 
 /// Run `file` on every input row as one batch and return the largest deviation.
-fn max_deviation(file: &Path, input: &str, output: &str, inputs: &[Vec<f32>], expected: &[Vec<f32>]) -> f32 {
+fn max_deviation(
+    file: &Path,
+    input: &str,
+    output: &str,
+    inputs: &[Vec<f32>],
+    expected: &[Vec<f32>],
+) -> f32 {
     let batch = inputs.len();
     let (width_in, width_out) = (inputs[0].len(), expected[0].len());
     let mut model = Model::load(
         file,
-        &[TensorSpec { name: input.into(), shape: vec![batch, width_in] }],
-        &[TensorSpec { name: output.into(), shape: vec![batch, width_out] }],
+        &[TensorSpec {
+            name: input.into(),
+            shape: vec![batch, width_in],
+        }],
+        &[TensorSpec {
+            name: output.into(),
+            shape: vec![batch, width_out],
+        }],
     )
     .expect("model loads");
     model.input_mut(0).copy_from_slice(&inputs.concat());
@@ -51,8 +66,22 @@ fn dribblebot_networks_reproduce_torchscript() {
     let text = std::fs::read_to_string(dir.join("reference_outputs.json")).expect("reference");
     let reference: Value = serde_json::from_str(&text).expect("json");
     let cases = [
-        (dir.join("adaptation.onnx"), "obs_history", "latent", "adaptation", "input", "output"),
-        (dir.join("body.onnx"), "obs", "actions", "body", "input", "output"),
+        (
+            dir.join("adaptation.onnx"),
+            "obs_history",
+            "latent",
+            "adaptation",
+            "input",
+            "output",
+        ),
+        (
+            dir.join("body.onnx"),
+            "obs",
+            "actions",
+            "body",
+            "input",
+            "output",
+        ),
         (
             root().join("../hal/actuators/go1/actuator_net.onnx"),
             "history",
@@ -65,9 +94,15 @@ fn dribblebot_networks_reproduce_torchscript() {
     for (file, input, output, key, input_key, output_key) in cases {
         let inputs = rows(&reference[key][input_key]);
         let expected = rows(&reference[key][output_key]);
-        assert!(!inputs.is_empty() && inputs.len() == expected.len(), "{key}");
+        assert!(
+            !inputs.is_empty() && inputs.len() == expected.len(),
+            "{key}"
+        );
         let deviation = max_deviation(&file, input, output, &inputs, &expected);
-        println!("{key}: {} rows, max |tract - TorchScript| = {deviation:.2e}", inputs.len());
+        println!(
+            "{key}: {} rows, max |tract - TorchScript| = {deviation:.2e}",
+            inputs.len()
+        );
         assert!(deviation <= TOLERANCE, "{key}: {deviation} > {TOLERANCE}");
         // The outputs are not trivially small: the tolerance is meaningful.
         let largest = expected.concat().iter().fold(0.0f32, |m, x| m.max(x.abs()));

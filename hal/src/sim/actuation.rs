@@ -70,7 +70,10 @@ impl Actuation {
         match &self.model {
             ActuatorModel::IdealPd => preferred_s,
             ActuatorModel::Network { step_s, .. } => {
-                let (mut a, mut b) = ((preferred_s * 1e9).round() as u64, (step_s * 1e9).round() as u64);
+                let (mut a, mut b) = (
+                    (preferred_s * 1e9).round() as u64,
+                    (step_s * 1e9).round() as u64,
+                );
                 while b != 0 {
                     (a, b) = (b, a % b);
                 }
@@ -117,7 +120,9 @@ impl Actuator {
     pub fn new(config: &Actuation, physics_dt_ns: u64) -> Result<Self, HalError> {
         let delay = config.action_delay_s;
         if !(delay.is_finite() && (0.0..=0.2).contains(&delay)) {
-            return Err(invalid(format!("action_delay_s = {delay} must be in [0, 0.2]")));
+            return Err(invalid(format!(
+                "action_delay_s = {delay} must be in [0, 0.2]"
+            )));
         }
         let network = match &config.model {
             ActuatorModel::IdealPd => None,

@@ -488,7 +488,12 @@ impl Terrain {
                     "    <geom name=\"rough\" class=\"terrain\" type=\"hfield\" hfield=\"rough\" pos=\"0 0 {}\"/>",
                     self.rough_base_m(tile)
                 );
-                ground(out, [-half, half], [-half, half], self.rough_base_m(tile) - 0.01);
+                ground(
+                    out,
+                    [-half, half],
+                    [-half, half],
+                    self.rough_base_m(tile) - 0.01,
+                );
             }
         }
     }

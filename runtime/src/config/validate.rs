@@ -195,8 +195,20 @@ fn sim(s: &dribble_hal::sim::SimConfig) -> Result<(), Invalid> {
             ),
         });
     }
-    range("sim.start_offset_m[0]", s.start_offset_m[0], -100.0, 100.0, " m")?;
-    range("sim.start_offset_m[1]", s.start_offset_m[1], -100.0, 100.0, " m")?;
+    range(
+        "sim.start_offset_m[0]",
+        s.start_offset_m[0],
+        -100.0,
+        100.0,
+        " m",
+    )?;
+    range(
+        "sim.start_offset_m[1]",
+        s.start_offset_m[1],
+        -100.0,
+        100.0,
+        " m",
+    )?;
     range("sim.start_yaw_rad", s.start_yaw_rad, -7.0, 7.0, " rad")?;
     range(
         "sim.actuation.action_delay_s",

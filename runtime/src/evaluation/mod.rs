@@ -61,8 +61,8 @@ use dribble_hal::sim::{
 };
 use dribble_hal::{ImuSample, RobotKind};
 use outcome::{Classifier, Criteria, Geometry, Outcome, Sample};
-pub use shard::{Shard, merge};
 use serde::{Deserialize, Serialize};
+pub use shard::{Shard, merge};
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -729,10 +729,12 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
     let terrain = Terrain::build(spec.terrain, daemon.sim.terrain_params);
     let criteria = Criteria::with_time_limit(config.time_limit_s(spec.terrain));
     let start_yaw_rad = daemon.sim.start_yaw_rad;
-    let command = config.fixed_skill.as_ref().map_or(
-        [daemon.user_command[0], daemon.user_command[1]],
-        |f| [0, 1].map(|k| f.command.get(k).copied().unwrap_or(0.0)),
-    );
+    let command = config
+        .fixed_skill
+        .as_ref()
+        .map_or([daemon.user_command[0], daemon.user_command[1]], |f| {
+            [0, 1].map(|k| f.command.get(k).copied().unwrap_or(0.0))
+        });
     let command_direction_rad = f64::from(command[1]).atan2(f64::from(command[0]));
     let mut classifier = Classifier::new(criteria, geometry_of(&terrain));
     let traced = spec.terrain == TerrainKind::Course && spec.trial == 0;
@@ -761,10 +763,14 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
     let centred = terrain.is_centred();
     let (progress_m, ball_distance_m, drift) = match (first_running, verdict.at) {
         (Some(from), Some(at)) => {
-            let [dx, dy, _] = core::array::from_fn(|k| at.base_position_m[k] - from.base_position_m[k]);
+            let [dx, dy, _] =
+                core::array::from_fn(|k| at.base_position_m[k] - from.base_position_m[k]);
             let progress = if centred { dx.hypot(dy) } else { dx };
-            let drift =
-                heading_drift_deg(from.ball_position_m, at.ball_position_m, command_direction_rad);
+            let drift = heading_drift_deg(
+                from.ball_position_m,
+                at.ball_position_m,
+                command_direction_rad,
+            );
             (progress, at.ball_distance_m(), drift)
         }
         (_, at) => (0.0, at.map_or(0.0, |s| s.ball_distance_m()), None),
@@ -859,7 +865,10 @@ fn summarise(
         .filter(|t| t.outcome == Outcome::Success && t.time_s > 0.0)
         .map(|t| t.progress_m / t.time_s)
         .collect();
-    let drifts: Vec<f64> = trials.iter().filter_map(|t| t.ball_heading_drift_deg).collect();
+    let drifts: Vec<f64> = trials
+        .iter()
+        .filter_map(|t| t.ball_heading_drift_deg)
+        .collect();
     let average = |xs: &[f64], decimals| {
         (!xs.is_empty()).then(|| round_to(xs.iter().sum::<f64>() / xs.len() as f64, decimals))
     };
@@ -987,7 +996,11 @@ pub fn run_eval(
             .map(|points| course_trace(&protocol, &r.record, points))
     });
     let trials: Vec<TrialRecord> = runs.into_iter().map(|r| r.record).collect();
-    let terrains: Vec<String> = config.terrains.iter().map(|t| t.name().to_string()).collect();
+    let terrains: Vec<String> = config
+        .terrains
+        .iter()
+        .map(|t| t.name().to_string())
+        .collect();
     Ok(EvalRun {
         results: assemble(
             protocol,
@@ -1003,7 +1016,11 @@ pub fn run_eval(
 }
 
 /// The course trace of `record`'s trial.
-fn course_trace(protocol: &Protocol, record: &TrialRecord, points: Vec<CoursePoint>) -> CourseTrace {
+fn course_trace(
+    protocol: &Protocol,
+    record: &TrialRecord,
+    points: Vec<CoursePoint>,
+) -> CourseTrace {
     let built = Terrain::build(TerrainKind::Course, protocol.terrain_params);
     CourseTrace {
         trial: record.trial,

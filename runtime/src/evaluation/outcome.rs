@@ -235,7 +235,8 @@ impl Classifier {
         if g.every_edge_is_boundary
             && (x >= g.boundary_x_m || x <= g.back_x_m || y.abs() >= g.half_width_m)
         {
-            let cause = format!("tile edge reached at ({x:.2}, {y:.2}) m, the ball {ball:.2} m away");
+            let cause =
+                format!("tile edge reached at ({x:.2}, {y:.2}) m, the ball {ball:.2} m away");
             return Some((Outcome::Success, cause, t));
         }
         if y.abs() > g.half_width_m {
@@ -439,7 +440,10 @@ mod tests {
         // Backwards, where the course would call it out of bounds.
         let v = classify(&walk(-1.0, -0.4, 22.5), criteria(), TILE);
         assert_eq!(v.outcome, Outcome::Success, "{v:?}");
-        assert_eq!(v.cause, "tile edge reached at (-3.50, 0.00) m, the ball 0.41 m away");
+        assert_eq!(
+            v.cause,
+            "tile edge reached at (-3.50, 0.00) m, the ball 0.41 m away"
+        );
         // Sideways.
         let mut samples = walk(0.0, 0.4, 22.5);
         for (k, s) in samples.iter_mut().enumerate().skip(125) {

@@ -84,7 +84,10 @@ pub fn markdown(results: &EvalResults, files: &FigureFiles) -> String {
         p.ball_distance_min_m, p.ball_distance_max_m, p.ball_bearing_max_deg
     );
     let command = match &p.fixed_skill {
-        Some(f) => format!("the fixed skill `{}` with the command {:?}", f.skill, f.command),
+        Some(f) => format!(
+            "the fixed skill `{}` with the command {:?}",
+            f.skill, f.command
+        ),
         None => format!(
             "the user command ({}, {}) m/s",
             p.user_command[0], p.user_command[1]
@@ -137,7 +140,9 @@ pub fn markdown(results: &EvalResults, files: &FigureFiles) -> String {
     }
     md.push_str("\n| paper: DribbleBot % |");
     for t in &results.terrains {
-        let paper = t.paper_dribblebot_pct.map_or("—".to_string(), |p| p.to_string());
+        let paper = t
+            .paper_dribblebot_pct
+            .map_or("—".to_string(), |p| p.to_string());
         let _ = write!(md, " {paper} |");
     }
     md.push_str("\n| trials |");

@@ -59,7 +59,10 @@ fn read(dir: &Path) -> Result<(PathBuf, EvalResults), EvalError> {
 
 /// The position of a terrain in the results' order, for sorting trials.
 fn terrain_rank(order: &[String], terrain: &str) -> usize {
-    order.iter().position(|t| t == terrain).unwrap_or(usize::MAX)
+    order
+        .iter()
+        .position(|t| t == terrain)
+        .unwrap_or(usize::MAX)
 }
 
 /// Merge the shards in `dirs` (each an `eval --shard` output directory): every shard of one
@@ -91,7 +94,10 @@ pub fn merge(dirs: &[PathBuf]) -> Result<EvalResults, EvalError> {
         if shard.count != count {
             return Err(error(
                 path,
-                format!("shard {}/{} of a {count}-shard run", shard.index, shard.count),
+                format!(
+                    "shard {}/{} of a {count}-shard run",
+                    shard.index, shard.count
+                ),
             ));
         }
         if unsharded(&r.protocol) != protocol
