@@ -224,3 +224,55 @@ fn empty_or_missing_directory_fails() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot list skill packages"));
 }
+
+/// One package folder checks alone; `--robot` names the robot a directory must serve; a
+/// directory mixing robots is an error; a package failing its hash is reported as that, and
+/// the high level that names it says its package did not load (not that it is missing).
+#[test]
+fn single_folders_robots_and_hash_failures_are_reported_for_what_they_are() {
+    let go1 = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/go1");
+    let run = |args: &[&Path], extra: &[&str]| {
+        let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+            .arg("check")
+            .args(args)
+            .args(extra)
+            .output()
+            .unwrap();
+        (output.status.success(), String::from_utf8_lossy(&output.stdout).into_owned())
+    };
+    let (ok, text) = run(&[&go1.join("dribblebot")], &[]);
+    assert!(ok, "{text}");
+    assert!(text.contains("dribblebot") && text.contains("ok: 1 skills"), "{text}");
+    let (ok, text) = run(&[&go1], &["--robot", "go1"]);
+    assert!(ok, "{text}");
+    let (ok, text) = run(&[&go1], &["--robot", "go2"]);
+    assert!(!ok && text.contains("trained for go1, the robot is go2"), "{text}");
+
+    let mixed = broken_copy("mixed", |root| {
+        let to = root.join("dribblebot");
+        std::fs::create_dir_all(&to).unwrap();
+        for file in std::fs::read_dir(go1.join("dribblebot")).unwrap() {
+            let file = file.unwrap().path();
+            std::fs::copy(&file, to.join(file.file_name().unwrap())).unwrap();
+        }
+    });
+    let (ok, text) = run(&[&mixed], &[]);
+    assert!(!ok && text.contains("the directory mixes robots"), "{text}");
+    assert!(text.contains("dribblebot (go1)") && text.contains("dribble_1 (go2)"), "{text}");
+
+    let tampered = broken_copy("hash", |root| {
+        let body = root.join("dribble_1/body.onnx");
+        let mut bytes = std::fs::read(&body).unwrap();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 1;
+        std::fs::write(&body, bytes).unwrap();
+    });
+    let (ok, text) = run(&[&tampered], &[]);
+    assert!(!ok);
+    assert!(text.contains("dribble_1/body.onnx: sha256 is"), "{text}");
+    assert!(
+        text.contains("high_level.skills names 'dribble_1', whose package did not load"),
+        "{text}"
+    );
+    assert!(!text.contains("which is not in the directory"), "{text}");
+}

@@ -193,7 +193,7 @@ fn sampled_skill_choices_switch_at_skill_boundaries_and_reproduce() {
 }
 
 #[test]
-fn an_unschedulable_task_set_refuses_to_start_unless_forced() {
+fn an_unschedulable_task_set_refuses_the_wall_clock_and_is_reported_in_virtual_time() {
     let log = std::env::temp_dir().join(format!("dribble-unsched-{}.tlm", std::process::id()));
     let mut cfg = config(TerrainKind::Flat, 0, 0.1, log.clone());
     cfg.measure_calls = 5;
@@ -201,12 +201,16 @@ fn an_unschedulable_task_set_refuses_to_start_unless_forced() {
     // becomes ≥ 100 ms, beyond its 100 ms deadline with the rest of the set.
     cfg.wcet_margin = 1000.0;
     cfg.force = false;
+    // On the wall clock deadlines are real: refused (before the loop starts).
+    cfg.realtime = true;
     let err = run_sim(cfg.clone()).unwrap_err().to_string();
     assert!(err.contains("not schedulable"), "{err}");
     assert!(err.contains("NO"), "{err}");
-    cfg.force = true;
+    // In virtual time no job can miss: the run goes ahead and the summary says so.
+    cfg.realtime = false;
     let summary = run_sim(cfg).unwrap();
     assert!(!summary.schedulable);
+    assert!(summary.rta_table.contains("NO"), "{}", summary.rta_table);
     // 0.1 s, then the stop sequence: 0.5 s of damping and one passive period.
     assert_eq!(summary.telemetry_records_written, 50 + 251);
     std::fs::remove_file(&log).unwrap();

@@ -55,14 +55,7 @@ fn eval_with(out: &Path, args: &[&str]) -> String {
 #[test]
 fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
     let whole = scratch_dir("shard-whole");
-    let args = [
-        "--terrain",
-        "flat,rough,course",
-        "--trials",
-        "2",
-        "--jobs",
-        "1",
-    ];
+    let args = ["--terrain", "flat,rough,stairs,course", "--jobs", "1"];
     eval_with(&whole, &args);
     let shards: Vec<PathBuf> = (0..3)
         .map(|i| {
@@ -74,7 +67,7 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
             dir
         })
         .collect();
-    // Each shard holds its share of the 5 trials (k mod 3 = i).
+    // Each shard holds its share of the 4 trials (k mod 3 = i).
     let counts: Vec<usize> = shards
         .iter()
         .map(|d| {
@@ -84,7 +77,7 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
             r.trials.len()
         })
         .collect();
-    assert_eq!(counts, [2, 2, 1]);
+    assert_eq!(counts, [2, 1, 1]);
     let merged = scratch_dir("shard-merged");
     let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .args(["eval", "merge"])

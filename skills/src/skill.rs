@@ -176,14 +176,11 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 /// byte of weights (`cat body.onnx body.onnx.data | sha256sum`; just `sha256sum body.onnx`
 /// for a model with embedded weights).
 pub fn model_sha256(path: &Path, bytes: &[u8]) -> Result<String, SkillError> {
-    let model_error = |source: ModelError| SkillError::ModelFile {
-        path: path.to_path_buf(),
-        source: std::io::Error::other(source.to_string()),
-    };
     let folder = path.parent().unwrap_or(Path::new("."));
     let mut hasher = Sha256::new();
     hasher.update(bytes);
-    for file in external_data_files(path, bytes).map_err(model_error)? {
+    // A file that does not decode references nothing; loading it reports why, with context.
+    for file in external_data_files(path, bytes).unwrap_or_default() {
         let data_path = folder.join(&file);
         let data = std::fs::read(&data_path).map_err(|source| SkillError::ModelFile {
             path: data_path,
