@@ -71,11 +71,13 @@ fn plan_for(name: &str) -> (Manifest, ObservationPlan) {
 
 fn dribblebot_frame(s: &Signals, steps: usize) -> Vec<f32> {
     let mut f = Vec::new();
-    f.extend_from_slice(&s.ball_position_m);
+    // The ball in the body frame with z forced to 0, as DribbleBot observes it.
+    f.extend_from_slice(&[s.ball_position_m[0], s.ball_position_m[1], 0.0]);
     f.extend_from_slice(&s.projected_gravity);
     // 15 commands × commands_scale: ball vx, vy (×2), yaw rate 0 (×0.25), body height 0 (×2),
     // frequency 3, phase 0.5, offset 0, bound 0, duration 0.5, footswing 0.09 (×0.15),
-    // pitch 0 (×0.3), roll 0 (×0.3), stance width 0.25, stance length 0.45, aux 0.
+    // pitch 0 (×0.3), roll 0 (×0.3), stance width 0, stance length 0, aux 0 (DribbleBot's
+    // training ranges for stance are [0, 0.1]).
     f.extend_from_slice(&[s.high_level_command[0] * 2.0, s.high_level_command[1] * 2.0]);
     f.extend_from_slice(&[
         0.0,
@@ -88,8 +90,8 @@ fn dribblebot_frame(s: &Signals, steps: usize) -> Vec<f32> {
         0.09 * 0.15,
         0.0,
         0.0,
-        0.25,
-        0.45,
+        0.0,
+        0.0,
         0.0,
     ]);
     proprio(s, &mut f, true);
