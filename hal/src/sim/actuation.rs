@@ -106,7 +106,8 @@ struct Network {
 pub struct Actuator {
     network: Option<Network>,
     delay_ns: u64,
-    pending: heapless::Deque<(u64, LowCommand), DELAY_SLOTS>,
+    /// Boxed: 60 KiB, allocated once at start, kept off the stacks the simulator lives on.
+    pending: Box<heapless::Deque<(u64, LowCommand), DELAY_SLOTS>>,
     active: LowCommand,
     network_errors: u64,
 }
@@ -158,7 +159,7 @@ impl Actuator {
         Ok(Self {
             network,
             delay_ns: (delay * 1e9).round() as u64,
-            pending: heapless::Deque::new(),
+            pending: Box::new(heapless::Deque::new()),
             active: LowCommand::PASSIVE,
             network_errors: 0,
         })
