@@ -445,8 +445,8 @@ fn arbitrate(
 
 /// Where the skill choice and the command come from.
 enum HighLevelSource {
-    /// The high-level actor.
-    Actor(Skill),
+    /// The high-level actor (boxed: a skill is far larger than a decision).
+    Actor(Box<Skill>),
     /// One skill with a fixed command ([`crate::fixed_skill`]).
     Fixed(HighLevelDecision),
 }
@@ -505,7 +505,7 @@ fn load_skills(config: &DaemonConfig) -> Result<SkillSet, DaemonError> {
     }
     let output_offset_ns = vec![crate::schedule::SKILL_PERIOD_NS; low.len()];
     Ok(SkillSet {
-        high_level: HighLevelSource::Actor(high_level),
+        high_level: HighLevelSource::Actor(Box::new(high_level)),
         low,
         output_offset_ns,
     })
@@ -758,7 +758,7 @@ impl SwapPort {
     /// high-level actor), watching `config.skills_dir` when configured.
     fn start(config: &DaemonConfig, skills: &SkillSet) -> Result<Self, DaemonError> {
         let actor = match &skills.high_level {
-            HighLevelSource::Actor(actor) => Some(actor),
+            HighLevelSource::Actor(actor) => Some(actor.as_ref()),
             HighLevelSource::Fixed(_) => None,
         };
         let slots = skills
@@ -845,7 +845,7 @@ fn activate(
         s if s == n
             && let HighLevelSource::Actor(actor) = &mut skills.high_level =>
         {
-            actor
+            actor.as_mut()
         }
         _ => {
             handle.discard(staged, "no such slot in this daemon");

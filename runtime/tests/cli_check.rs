@@ -238,15 +238,24 @@ fn single_folders_robots_and_hash_failures_are_reported_for_what_they_are() {
             .args(extra)
             .output()
             .unwrap();
-        (output.status.success(), String::from_utf8_lossy(&output.stdout).into_owned())
+        (
+            output.status.success(),
+            String::from_utf8_lossy(&output.stdout).into_owned(),
+        )
     };
     let (ok, text) = run(&[&go1.join("dribblebot")], &[]);
     assert!(ok, "{text}");
-    assert!(text.contains("dribblebot") && text.contains("ok: 1 skills"), "{text}");
+    assert!(
+        text.contains("dribblebot") && text.contains("ok: 1 skills"),
+        "{text}"
+    );
     let (ok, text) = run(&[&go1], &["--robot", "go1"]);
     assert!(ok, "{text}");
     let (ok, text) = run(&[&go1], &["--robot", "go2"]);
-    assert!(!ok && text.contains("trained for go1, the robot is go2"), "{text}");
+    assert!(
+        !ok && text.contains("trained for go1, the robot is go2"),
+        "{text}"
+    );
 
     let mixed = broken_copy("mixed", |root| {
         let to = root.join("dribblebot");
@@ -258,7 +267,10 @@ fn single_folders_robots_and_hash_failures_are_reported_for_what_they_are() {
     });
     let (ok, text) = run(&[&mixed], &[]);
     assert!(!ok && text.contains("the directory mixes robots"), "{text}");
-    assert!(text.contains("dribblebot (go1)") && text.contains("dribble_1 (go2)"), "{text}");
+    assert!(
+        text.contains("dribblebot (go1)") && text.contains("dribble_1 (go2)"),
+        "{text}"
+    );
 
     let tampered = broken_copy("hash", |root| {
         let body = root.join("dribble_1/body.onnx");

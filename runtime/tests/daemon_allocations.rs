@@ -110,7 +110,7 @@ fn after_start_up_the_daemon_allocates_only_inside_tract() {
         // StandUp (0.6 s, tick 300).
         // No skill or high-level job runs in the stop sequence (from tick TICKS on).
         let skill_ran = k.is_multiple_of(10) && mode == 2 && k >= 1260;
-        let high_ran = k.is_multiple_of(50) && k >= 300 && k < TICKS;
+        let high_ran = k.is_multiple_of(50) && (300..TICKS).contains(&k);
         skill_jobs += usize::from(skill_ran);
         high_level_jobs += usize::from(high_ran);
         let expected_tract =

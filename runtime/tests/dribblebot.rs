@@ -70,9 +70,9 @@ fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
     let last = records.last().unwrap();
     assert!(last.truth.known && last.truth.has_ball);
     let end = truth["final_base_position_m"].as_array().unwrap();
-    for k in 0..3 {
-        // The summary's final position is taken after the last period's physics.
-        assert!((last.truth.base_position_m[k] - end[k].as_f64().unwrap()).abs() < 0.01);
+    // The summary's final position is taken after the last period's physics.
+    for (logged, summary) in last.truth.base_position_m.iter().zip(end) {
+        assert!((logged - summary.as_f64().unwrap()).abs() < 0.01);
     }
     let running: Vec<_> = records.iter().filter(|r| r.mode == 2).collect();
     assert!(

@@ -129,7 +129,7 @@ impl Actuator {
             ActuatorModel::IdealPd => None,
             ActuatorModel::Network { path, step_s } => {
                 let step_ns = (step_s * 1e9).round() as u64;
-                if step_ns == 0 || step_ns % physics_dt_ns != 0 {
+                if step_ns == 0 || !step_ns.is_multiple_of(physics_dt_ns) {
                     return Err(invalid(format!(
                         "the network's step_s = {step_s} must be a multiple of the physics step ({} s; 0.001 s suits a 5 ms network)",
                         physics_dt_ns as f64 * 1e-9
@@ -197,7 +197,7 @@ impl Actuator {
         let Some(net) = &mut self.network else {
             return pd;
         };
-        if now_ns % net.step_ns == 0 {
+        if now_ns.is_multiple_of(net.step_ns) {
             net.error_rad.rotate_right(1);
             net.velocity_rad_s.rotate_right(1);
             net.error_rad[0] = core::array::from_fn(|i| q[i] - self.active.position_rad[i]);

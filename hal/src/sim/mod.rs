@@ -300,10 +300,10 @@ impl SimRobot {
             let qpos = data.qpos_mut();
             qpos[base.qpos..base.qpos + 3].copy_from_slice(&base_start);
             qpos[base.qpos + 3..base.qpos + 7].copy_from_slice(&base_yaw);
-            if config.mjcf.is_some() {
-                if let Some(b) = ball {
-                    qpos[b.qpos..b.qpos + 3].copy_from_slice(&ball_start);
-                }
+            if config.mjcf.is_some()
+                && let Some(b) = ball
+            {
+                qpos[b.qpos..b.qpos + 3].copy_from_slice(&ball_start);
             }
             for i in 0..JOINT_COUNT {
                 qpos[joint_qpos[i]] = spec.default_position_rad[i];
