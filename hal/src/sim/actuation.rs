@@ -70,7 +70,10 @@ impl Actuation {
         match &self.model {
             ActuatorModel::IdealPd => preferred_s,
             ActuatorModel::Network { step_s, .. } => {
-                let (mut a, mut b) = ((preferred_s * 1e9).round() as u64, (step_s * 1e9).round() as u64);
+                let (mut a, mut b) = (
+                    (preferred_s * 1e9).round() as u64,
+                    (step_s * 1e9).round() as u64,
+                );
                 while b != 0 {
                     (a, b) = (b, a % b);
                 }
@@ -103,7 +106,8 @@ struct Network {
 pub struct Actuator {
     network: Option<Network>,
     delay_ns: u64,
-    pending: heapless::Deque<(u64, LowCommand), DELAY_SLOTS>,
+    /// Boxed: 60 KiB, allocated once at start, kept off the stacks the simulator lives on.
+    pending: Box<heapless::Deque<(u64, LowCommand), DELAY_SLOTS>>,
     active: LowCommand,
     network_errors: u64,
 }
@@ -117,7 +121,9 @@ impl Actuator {
     pub fn new(config: &Actuation, physics_dt_ns: u64) -> Result<Self, HalError> {
         let delay = config.action_delay_s;
         if !(delay.is_finite() && (0.0..=0.2).contains(&delay)) {
-            return Err(invalid(format!("action_delay_s = {delay} must be in [0, 0.2]")));
+            return Err(invalid(format!(
+                "action_delay_s = {delay} must be in [0, 0.2]"
+            )));
         }
         let network = match &config.model {
             ActuatorModel::IdealPd => None,
@@ -153,7 +159,7 @@ impl Actuator {
         Ok(Self {
             network,
             delay_ns: (delay * 1e9).round() as u64,
-            pending: heapless::Deque::new(),
+            pending: Box::new(heapless::Deque::new()),
             active: LowCommand::PASSIVE,
             network_errors: 0,
         })
