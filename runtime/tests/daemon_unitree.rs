@@ -81,23 +81,24 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
         read_log_file(&dir.join("sim.tlm")).unwrap(),
         read_log_file(&dir.join("unitree.tlm")).unwrap(),
     );
-    // f32 on the wire, the emulator's ticks not aligned with the daemon's, the stand-up's start
-    // set by the first state's arrival: the posture after the stand-up and the running gait
-    // agree to a tolerance.
+    // The emulator's model starts with the daemon's first command (whatever discovery took);
+    // f32 on the wire and the emulator's ticks not aligned with the daemon's leave the posture
+    // after the stand-up and the running gait a few milliradians apart (4.7 mrad measured).
     let (stand, j, t) = max_joint_difference(&a, &b, 2.4, 2.5);
     eprintln!(
         "unitree end of stand-up: max joint difference {stand:.4} rad (joint {j} at {t:.3} s)"
     );
-    assert!(stand < 0.03, "{stand} rad, joint {j} at {t} s");
+    assert!(stand < 0.02, "{stand} rad, joint {j} at {t} s");
     let (running, j, t) = max_joint_difference(&a, &b, 2.5, 4.0);
     eprintln!(
         "unitree running 2.5-4 s: max joint difference {running:.4} rad (joint {j} at {t:.3} s)"
     );
-    assert!(running < 0.05, "{running} rad, joint {j} at {t} s");
+    assert!(running < 0.02, "{running} rad, joint {j} at {t} s");
     let (long, j, t) = max_joint_difference(&a, &b, 2.5, SILENT_AT_S);
     eprintln!(
         "unitree running 2.5-10 s: max joint difference {long:.4} rad (joint {j} at {t:.3} s)"
     );
+    assert!(long < 0.05, "{long} rad, joint {j} at {t} s");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

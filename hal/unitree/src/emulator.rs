@@ -4,8 +4,11 @@
 //!
 //! Every tick (500 Hz) it takes the newest `LowCmd_` whose CRC matches (others are counted and
 //! ignored, as the assumption is that the robot does), applies it with no timeout, advances the
-//! robot and publishes a `LowState_` with the CRC filled in. Until the first command it holds the
-//! pose it measured first with kp 20 / kd 0.5. Foot contacts are published as a raw
+//! robot and publishes a `LowState_` with the CRC filled in. Until the first command the model
+//! stands still (its first state is published unchanged) and its time starts with that command,
+//! as a robot held by its own controller until the low-level stream starts: the run then begins
+//! from the model's initial state however long DDS discovery and the daemon's start-up took, as
+//! the in-process simulator's does. Foot contacts are published as a raw
 //! `foot_force` of [`CONTACT_FOOT_FORCE`] (0 otherwise), the remote as its 40-byte block.
 
 use crate::convert::{lowcmd_to_command, remote_to_block, state_to_lowstate};
@@ -16,7 +19,7 @@ use crate::dds::{
 use crate::hal::UnitreeError;
 use crate::messages::{LowCmd, LowState as RawState, Message, REMOTE_LEN};
 use dribble_hal::SimulatedRobot;
-use dribble_hal::lcm::{HOLD_KD_NM_S_RAD, HOLD_KP_NM_RAD, monotonic_ns};
+use dribble_hal::lcm::monotonic_ns;
 use dribble_hal::{LowCommand, RemoteInput};
 use rustdds::DomainParticipant;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -48,7 +51,8 @@ pub struct Emulator<R> {
     reader: LowCmdReader,
     writer: LowStateWriter,
     command: Option<LowCommand>,
-    hold: Option<LowCommand>,
+    /// Emulator time of the first command: the model's time zero.
+    model_start_ns: Option<u64>,
     remote: [u8; REMOTE_LEN],
     last_command: Option<LowCmd>,
     stats: EmulatorStats,
@@ -84,7 +88,7 @@ impl<R: SimulatedRobot> Emulator<R> {
             reader,
             writer,
             command: None,
-            hold: None,
+            model_start_ns: None,
             remote: [0; REMOTE_LEN],
             last_command: None,
             stats: EmulatorStats::default(),
@@ -112,22 +116,15 @@ impl<R: SimulatedRobot> Emulator<R> {
         self.remote = remote_to_block(remote);
     }
 
-    /// One tick at model time `t_ns`: take the newest valid command, apply it (or hold the first
-    /// pose), advance the model, and publish the state when `publish` is set.
+    /// One tick at emulator time `t_ns`: take the newest valid command, apply it and advance the
+    /// model (which starts with the first command), and publish the state when `publish` is set.
     pub fn tick(&mut self, t_ns: u64, publish: bool) {
         self.drain_commands();
-        let command = match self.command {
-            Some(c) => c,
-            None => *self.hold.get_or_insert_with(|| {
-                LowCommand::hold(
-                    self.robot.state().joint_position_rad,
-                    HOLD_KP_NM_RAD,
-                    HOLD_KD_NM_S_RAD,
-                )
-            }),
-        };
-        self.robot.apply(&command);
-        self.robot.step_to(t_ns);
+        if let Some(command) = self.command {
+            let start_ns = *self.model_start_ns.get_or_insert(t_ns);
+            self.robot.apply(&command);
+            self.robot.step_to(t_ns - start_ns);
+        }
         if publish {
             let state = self.robot.state();
             let force = state.foot_contact.map_or([0; 4], |c| {
