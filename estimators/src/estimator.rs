@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 /// scheduling hiccup.
 pub const PENDING_CAPACITY: usize = 32;
 
-/// Radius of the DribbleBot ball, m (DESIGN §9).
+/// Radius of the DribbleBot ball, m.
 pub const DEFAULT_BALL_RADIUS_M: f64 = 0.0889;
 
 /// Everything the ball estimator is configured with (the `[ball_estimator]` table of the

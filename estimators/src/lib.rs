@@ -1,4 +1,4 @@
-//! Ball perception for dribble-rt (DESIGN §3, §8): from camera detections of the ball to the
+//! Ball perception for dribble-rt (ARCHITECTURE.md §7): from camera detections of the ball to the
 //! `ball_pos` / `ball_vel` / `ball_seen` signals the skills observe, at the skill rate.
 //!
 //! # Pipeline

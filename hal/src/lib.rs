@@ -12,6 +12,7 @@
 
 pub mod camera;
 pub mod can;
+pub mod emulation;
 pub mod lcm;
 pub mod robot;
 pub mod types;

@@ -1,8 +1,8 @@
 //! Robot specifications as data: joint names and order, limits, default pose, kinematics and
 //! mass properties of the Unitree Go2 and Go1.
 //!
-//! Every number comes from `shared/reference/go2_facts.md` (which names its sources: Unitree's
-//! URDFs, the MuJoCo menagerie models, unitree_rl_gym and walk-these-ways configs). The simulated
+//! Every number comes from the robots' public sources: Unitree's URDFs, the MuJoCo menagerie
+//! models, and the unitree_rl_gym and walk-these-ways configs. The simulated
 //! robot's MJCF is generated from this data, so the simulator and the safety limits can never
 //! disagree about the robot.
 
@@ -330,7 +330,7 @@ mod tests {
 
     #[test]
     fn total_masses_match_the_reference_models() {
-        // menagerie MJCF totals (go2_facts.md §4): 15.206 kg and 12.743 kg.
+        // The MuJoCo menagerie MJCF totals: 15.206 kg and 12.743 kg.
         assert!(
             (GO2.total_mass_kg() - 15.206).abs() < 1e-3,
             "{}",
@@ -345,7 +345,7 @@ mod tests {
 
     #[test]
     fn default_pose_in_sdk_order_matches_the_crc_test_vector() {
-        // test_vectors.json go2_lowcmd_crc.B_default_pose, motors 0..11.
+        // `B_default_pose` of hal/unitree/tests/data/lowcmd_vectors.json, motors 0..11.
         let expected = [
             -0.1, 0.8, -1.5, 0.1, 0.8, -1.5, -0.1, 1.0, -1.5, 0.1, 1.0, -1.5,
         ];

@@ -1,4 +1,4 @@
-//! MIT-mode frames against the reference vectors (test_vectors.json `mit_can_cmd`, ranges
+//! MIT-mode frames against the project's reference frames (inline in this file, ranges
 //! P ±12.5, V ±65, KP 0..500, KD 0..5, T ±18) and the codec's edge cases.
 
 use dribble_hal::can::mit::{

@@ -1,6 +1,7 @@
-//! Byte-exact checks against the reference vectors (shared/reference/test_vectors.json, lcm
-//! 1.5.3) and the fingerprint examples of protocols.md §2.2. The hex strings are the vectors'
-//! values, embedded so the tests need no file outside the repository.
+//! Byte-exact checks against the project's own test vectors, derived from the reference LCM
+//! implementation (lcm 1.5.3: lcm-gen encodings and UDP datagrams), and lcm-gen's fingerprints
+//! of a set of example types (nested and self-referencing ones included). The vectors are
+//! inline hex strings in this file; the tests read no data file.
 
 use dribble_hal::lcm::datagram::{FragmentPolicy, publish_datagrams};
 use dribble_hal::lcm::{

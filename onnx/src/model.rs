@@ -1,6 +1,6 @@
 //! Loading, validating and running one ONNX model with tract.
 //!
-//! Loading follows DESIGN §4–§5: the file's declared inputs and outputs are checked against what
+//! On loading, the file's declared inputs and outputs are checked against what
 //! the caller expects (names and shapes; a symbolic dimension such as torch.onnx.export's
 //! dynamic `batch` axis matches any size), the inputs are then fixed to the caller's concrete
 //! shapes *before* `into_optimized` (a symbolic batch costs about 20 % at run time), and one

@@ -54,7 +54,7 @@ fn tract_allocations_per_call_are_constant_over_10000_calls() {
     let stats = model.stats();
     assert_eq!(stats.runs, 10_002);
     assert_eq!(stats.min_allocations, first);
-    // Bounded: DESIGN §12 measured about 30 per run for a reused SimpleState.
+    // Bounded: tract 0.23 was measured at about 30 per run for a reused SimpleState.
     assert!(first <= 64, "{first} allocations per call");
     println!(
         "tract allocations per call: {first} (constant over 10,000 calls); mean latency {} ns",

@@ -1,4 +1,4 @@
-//! The daemon's local control socket (DESIGN.md §6): a Unix domain socket with owner-only
+//! The daemon's local control socket (ARCHITECTURE.md §5): a Unix domain socket with owner-only
 //! permissions speaking line-delimited JSON, for status, mode changes, the user command and
 //! skill swaps. No network listener is ever opened.
 //!

@@ -1,4 +1,4 @@
-//! The `dribble-rt run` daemon loop (DESIGN.md §3, §4, §6, §10), on any backend.
+//! The `dribble-rt run` daemon loop (ARCHITECTURE.md §4, §5, §8), on any backend.
 //!
 //! [`run`] loads the skill packages, measures every task's execution time on the real models,
 //! runs the response-time analysis (refusing to start when a deadline cannot be met, unless
@@ -745,7 +745,7 @@ const SWAP_STEP_BUDGET_NS: u64 = crate::schedule::SKILL_PERIOD_NS / 2;
 /// swap (wall time; loading, validating and warming up takes tens of milliseconds).
 const SCHEDULED_SWAP_TIMEOUT: Duration = Duration::from_secs(60);
 
-/// The daemon's side of hot swapping (DESIGN §5, skills::staging): the stager and watcher
+/// The daemon's side of hot swapping (ARCHITECTURE.md §6, skills::staging): the stager and watcher
 /// threads, the real-time handle, and the daemon clock the swap history is stamped with.
 pub struct SwapPort {
     stager: Stager,
@@ -1020,8 +1020,8 @@ pub fn run(
         None => None,
     };
     let mut backend = build_backend(config, observer)?;
-    // Real-time hygiene on the wall clock (DESIGN §4): the loop thread runs all tasks in rate
-    // order, so it takes the IO task's SCHED_FIFO priority when permitted (a warning
+    // Real-time hygiene on the wall clock (ARCHITECTURE.md §4): the loop thread runs all tasks
+    // in rate order, so it takes the IO task's SCHED_FIFO priority when permitted (a warning
     // otherwise), is pinned to `cpu` when configured, and goes back to time sharing afterwards
     // (the pinning stays: the thread is the caller's). Memory locking is process-wide and
     // left to the daemon binary.
@@ -1539,7 +1539,8 @@ fn run_loop(
                             }
                             None => {
                                 // A failed step publishes non-finite targets: the supervisor
-                                // holds the last finite ones and goes to Damping (DESIGN §6).
+                                // holds the last finite ones and goes to Damping
+                                // (ARCHITECTURE.md §5).
                                 step_errors += 1;
                                 Target {
                                     position_rad: [f64::NAN; JOINT_COUNT],

@@ -31,8 +31,9 @@ use dribble_hal::can::{
     CanHal, CanHalConfig, CanTransport, HalClock, ImuSource, LatestImuSource, MemoryCanPort,
     MotorConfig, latest_imu,
 };
+use dribble_hal::emulation::{EmulatorThread, RobotSideEmulator};
 use dribble_hal::lcm::handoff::LatestWriter;
-use dribble_hal::lcm::{BridgeEmulator, BridgeHandle, LcmHal, LcmHalConfig, LcmUrl};
+use dribble_hal::lcm::{BridgeEmulator, LcmHal, LcmHalConfig, LcmUrl};
 use dribble_hal::sim::{SimRobot, rotate_inverse};
 use dribble_hal::{
     BallDetection, Hal, HalError, ImuSample, JOINT_COUNT, LowCommand, LowState, RemoteInput,
@@ -431,11 +432,47 @@ macro_rules! delegate_hal {
     };
 }
 
+/// The simulated robot side behind a hardware backend on the bench: its emulator thread,
+/// silenced at a configured time (the dead-link bench), and the ground truth of its model at
+/// the end.
+struct EmulatedRobotSide<E> {
+    thread: Option<EmulatorThread<E>>,
+    silent_at_ns: Option<u64>,
+}
+
+impl<E: RobotSideEmulator<Robot = SimRobot>> EmulatedRobotSide<E> {
+    fn new(thread: Option<EmulatorThread<E>>, silent_at_s: Option<f64>) -> Self {
+        Self {
+            thread,
+            silent_at_ns: silent_at_s.map(|s| (s * 1e9) as u64),
+        }
+    }
+
+    fn after_period(&mut self, now_ns: u64) {
+        if let (Some(thread), Some(at_ns)) = (&self.thread, self.silent_at_ns)
+            && now_ns >= at_ns
+        {
+            thread.set_publishing(false);
+            self.silent_at_ns = None;
+        }
+    }
+
+    fn finish(&mut self) -> Option<GroundTruth> {
+        let emulator = self.thread.take()?.stop()?;
+        let robot = emulator.robot();
+        Some(ground_truth(
+            robot,
+            robot.base_state().position_m,
+            0.0,
+            None,
+        ))
+    }
+}
+
 /// The LCM backend, with the emulated bridge when configured.
 struct LcmPlant {
     hal: LcmHal,
-    bridge: Option<BridgeHandle<SimRobot>>,
-    bridge_stops_at_ns: Option<u64>,
+    bridge: EmulatedRobotSide<BridgeEmulator<SimRobot>>,
 }
 
 fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
@@ -471,8 +508,7 @@ fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
     Ok(Backend {
         plant: Box::new(LcmPlant {
             hal,
-            bridge,
-            bridge_stops_at_ns: config.lcm.bridge_stops_at_s.map(|s| (s * 1e9) as u64),
+            bridge: EmulatedRobotSide::new(bridge, config.lcm.bridge_stops_at_s),
         }),
         clock: Box::new(MonotonicClock),
         virtual_time: false,
@@ -493,24 +529,12 @@ impl Plant for LcmPlant {
     }
 
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
-        if let (Some(bridge), Some(at_ns)) = (&self.bridge, self.bridge_stops_at_ns)
-            && view.now_ns >= at_ns
-        {
-            bridge.set_publishing(false);
-            self.bridge_stops_at_ns = None;
-        }
+        self.bridge.after_period(view.now_ns);
         ControlFlow::Continue(())
     }
 
     fn finish(&mut self) -> Option<GroundTruth> {
-        let bridge = self.bridge.take()?.stop().ok()?;
-        let robot = bridge.robot();
-        Some(ground_truth(
-            robot,
-            robot.base_state().position_m,
-            0.0,
-            None,
-        ))
+        self.bridge.finish()
     }
 }
 

@@ -1,5 +1,5 @@
 //! Real-time hygiene for the wall-clock mode: lock memory, SCHED_FIFO priorities in rate order,
-//! CPU pinning (DESIGN.md §4).
+//! CPU pinning (ARCHITECTURE.md §4).
 //!
 //! Each helper says what it did: on a development machine without `CAP_SYS_NICE` /
 //! `CAP_IPC_LOCK` the runtime still runs, so "not permitted" is a warning for the operator,

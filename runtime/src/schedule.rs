@@ -1,6 +1,6 @@
 //! Timing: the task set, exact response-time analysis, the two clocks and the release loop.
 //!
-//! The runtime's work is split into periodic tasks (DESIGN.md §4): IO/safety every 2 ms, the
+//! The runtime's work is split into periodic tasks (ARCHITECTURE.md §4): IO/safety every 2 ms, the
 //! ball estimator and the active skill every 20 ms, the high-level policy every 100 ms and
 //! telemetry at the lowest priority. Periods are harmonic multiples of one base tick, so one
 //! loop that wakes every tick and releases the tasks whose period starts at that tick, in

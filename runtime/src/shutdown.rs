@@ -1,4 +1,4 @@
-//! Process signals for the daemon (DESIGN.md §6: a signal is one of the operator's sources).
+//! Process signals for the daemon (a signal is one of the operator's sources, ARCHITECTURE.md §5).
 //!
 //! - `SIGINT` and `SIGTERM` request a stop: the daemon asks the supervisor for `Damping`
 //!   (source `OperatorSource::Signal`), flushes its logs and exits with status 0. Further

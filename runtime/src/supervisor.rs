@@ -1,5 +1,5 @@
 //! The supervisor: modes, operator transitions, fault detection, and the command every IO
-//! period (DESIGN.md §6).
+//! period (ARCHITECTURE.md §5).
 //!
 //! Modes run `Passive → StandUp → Running → Damping → Passive`. The operator moves between
 //! them with [`Supervisor::request`] (giving where the request came from); faults force

@@ -1,6 +1,6 @@
 //! Telemetry: one fixed-size record per IO period, a bounded channel that drops (and counts)
 //! instead of blocking, a writer thread producing a versioned binary log, a reader, and a
-//! byte-level comparison for determinism tests (DESIGN.md §10).
+//! byte-level comparison for determinism tests (ARCHITECTURE.md §8).
 //!
 //! # File layout (version 4, all integers and floats little-endian)
 //!

@@ -1,4 +1,4 @@
-//! What a new user reads: every message of issue 17's list from the command line — placeholder
+//! What a new user reads first on the command line — placeholder
 //! skills announced, the cold first job left out of the longest execution, durations refused
 //! with the reason, `eval --out` naming a file in the way, `placeholders --only` listing the
 //! names, defaults in `run --help`, the Makefile and README agreeing, and the LCM daemon

@@ -256,8 +256,9 @@ fn header(name: &str, kind: &str, description: &str, rate_hz: f64, version: u64)
     )
 }
 
-/// Frame of the high-level actor (DESIGN §11): gravity 3, joint positions 12, joint velocities
-/// 12, previous low-level action 12, yaw 1, ball position 3, user command (target ball vx, vy) 2.
+/// Frame of the high-level actor, the paper's actor inputs: gravity 3, joint positions 12, joint
+/// velocities 12, previous low-level action 12, yaw 1, ball position 3, user command (target ball
+/// vx, vy) 2.
 pub const HIGH_LEVEL_FRAME: usize = 45;
 /// History frames the context estimator sees.
 pub const HIGH_LEVEL_HISTORY: usize = 5;

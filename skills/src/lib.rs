@@ -1,5 +1,5 @@
 //! Skills as files: manifests, the registry, the signal table, the observation builder and the
-//! decoders (DESIGN §5).
+//! decoders (ARCHITECTURE.md §6).
 //!
 //! A skill package is a folder holding `skill.toml` and its `.onnx` models. [`Skill::load`]
 //! validates the manifest, verifies each model's SHA-256, loads the models with tract (checking

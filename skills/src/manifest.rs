@@ -1,4 +1,4 @@
-//! The skill manifest (`skill.toml`): schema, parsing and validation (DESIGN §5).
+//! The skill manifest (`skill.toml`): schema, parsing and validation (ARCHITECTURE.md §6).
 //!
 //! A manifest says everything about a policy's interface, so a new policy needs no rebuild:
 //! identity, the models and how they chain, the observation (ordered terms over named signals,

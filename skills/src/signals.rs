@@ -9,8 +9,8 @@
 
 use dribble_hal::{JOINT_COUNT, LowState};
 
-/// Dimensions of the high-level actor's command (DESIGN §3: ball vx, vy for the dribbling
-/// skills; body vx, vy, yaw rate for the locomotion skills).
+/// Dimensions of the high-level actor's command (ball vx, vy for the dribbling skills; body
+/// vx, vy, yaw rate for the locomotion skills).
 pub const COMMAND_DIMS: usize = 5;
 
 /// Feet of a gait clock (one phase per leg).

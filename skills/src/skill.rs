@@ -68,7 +68,7 @@ pub enum SkillError {
     },
 }
 
-/// Why one step failed; the runtime holds the last output (DESIGN §6).
+/// Why one step failed; the runtime holds the last output (ARCHITECTURE.md §5).
 #[derive(Debug, thiserror::Error)]
 pub enum StepError {
     /// tract failed.

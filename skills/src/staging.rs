@@ -1,4 +1,4 @@
-//! Hot-swap staging (issue #7): swap a skill while the robot runs — validated, warmed up,
+//! Hot-swap staging: swap a skill while the robot runs — validated, warmed up,
 //! handed over atomically at a skill-period boundary, the old version dropped off the
 //! real-time threads, every swap recorded.
 //!

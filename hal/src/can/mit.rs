@@ -1,5 +1,5 @@
-//! The MIT Mini Cheetah motor protocol ("MIT mode", protocols.md §5): command and reply frames,
-//! special frames, fixed-point conversion.
+//! The MIT Mini Cheetah motor protocol ("MIT mode", as its motor-controller firmware speaks it):
+//! command and reply frames, special frames, fixed-point conversion.
 //!
 //! Conversions follow `math_ops.c` of the reference firmware exactly, in `f32`:
 //! `to_uint(x) = (int)((x − lo) · (2^bits − 1) / (hi − lo))` after clamping `x` to `[lo, hi]`
@@ -151,9 +151,9 @@ impl SpecialFrame {
     }
 }
 
-/// Pack a command into the 8 data bytes (protocols.md §5.3). Values are clamped to the ranges;
-/// a non-finite value is an error naming the field. Never returns a special frame (see the
-/// module docs).
+/// Pack a command into the 8 data bytes of the firmware's command frame. Values are clamped to
+/// the ranges; a non-finite value is an error naming the field. Never returns a special frame
+/// (see the module docs).
 pub fn pack_command(command: &MitCommand, ranges: &MitRanges) -> Result<[u8; 8], CanError> {
     let fields = [
         ("position_rad", command.position_rad),
@@ -241,7 +241,7 @@ pub struct MitReply {
 /// Bus voltage range of the DLC-7 reply byte, V.
 pub const BUS_VOLTAGE_RANGE_V: MitRange = MitRange::new(0.0, 40.0);
 
-/// Decode a reply of 6, 7 or 8 bytes (protocols.md §5.4).
+/// Decode a reply of 6, 7 or 8 bytes (the firmware's status reply).
 pub fn unpack_reply(data: &[u8], ranges: &MitRanges) -> Result<MitReply, CanError> {
     if !(6..=8).contains(&data.len()) {
         return Err(CanError::ReplyLength { len: data.len() });

@@ -1,5 +1,5 @@
 //! The CAN backend: twelve third-party actuators speaking the MIT Mini Cheetah protocol
-//! (protocols.md §5) on SocketCAN buses.
+//! ("MIT mode") on SocketCAN buses.
 //!
 //! * [`mit`]: command / reply / special frames and the fixed-point conversion, exactly as the
 //!   reference firmware; a command is never bit-identical to a special frame (see [`mit`]).

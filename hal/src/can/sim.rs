@@ -1,6 +1,6 @@
 //! Simulated MIT-mode motor controllers on in-memory buses, driving a [`SimulatedRobot`].
 //!
-//! The controllers behave like the reference firmware (protocols.md §5.1, §5.5): every frame
+//! The controllers behave like the Mini Cheetah motor-controller firmware: every frame
 //! addressed to a motor gets exactly one status reply; enter / exit motor mode and set-zero are
 //! honoured (set-zero only outside motor mode); outside motor mode the motor is limp; in motor
 //! mode, when no command has arrived for the command timeout (25 ms), the setpoints are zeroed

@@ -7,18 +7,15 @@
 
 use super::LcmError;
 use super::LcmMessage;
-use super::convert::{command_from_lcm, monotonic_ns, remote_to_lcm, state_to_lcm};
+use super::convert::{command_from_lcm, remote_to_lcm, state_to_lcm};
 use super::hal::LcmChannels;
 use super::messages::{LegControlData, PdTauTargets, RcCommand, StateEstimator};
 use super::reassembly::{Reassembler, ReassemblyConfig};
 use super::transport::{LcmSocket, LcmUrl};
 use crate::SimulatedRobot;
+use crate::emulation::{EmulatorThread, RobotSideEmulator};
 use crate::types::{LowCommand, RemoteInput};
 use std::net::UdpSocket;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
-use std::thread::JoinHandle;
-use std::time::Duration;
 
 /// Gains the bridge holds the start-up pose with (walk-these-ways `lcm_position.cpp`).
 pub const HOLD_KP_NM_RAD: f64 = 20.0;
@@ -27,9 +24,6 @@ pub const HOLD_KD_NM_S_RAD: f64 = 0.5;
 /// The foot force the emulator reports for a foot in contact (walk-these-ways counts a force
 /// above 200 as contact); 0 otherwise.
 pub const CONTACT_FOOT_FORCE: f32 = 300.0;
-/// SCHED_FIFO priority of a spawned bridge thread when permitted: above the runtime's tasks
-/// (49 and below), as the robot side is never late because of the controller.
-pub const BRIDGE_FIFO_PRIORITY: i32 = 60;
 /// The bridge's control rate.
 pub const BRIDGE_RATE_HZ: u32 = 500;
 
@@ -151,119 +145,26 @@ impl<R: SimulatedRobot> BridgeEmulator<R> {
     }
 }
 
-/// Shared between a running bridge thread and its handle.
-struct BridgeControl {
-    stop: AtomicBool,
-    publishing: AtomicBool,
-    ticks: AtomicU64,
-    publish_errors: AtomicU64,
-    remote: Mutex<Option<RemoteInput>>,
-}
-
 /// A bridge running on its own thread at [`BRIDGE_RATE_HZ`], in real time.
-pub struct BridgeHandle<R> {
-    control: Arc<BridgeControl>,
-    thread: Option<JoinHandle<BridgeEmulator<R>>>,
+pub type BridgeHandle<R> = EmulatorThread<BridgeEmulator<R>>;
+
+impl<R: SimulatedRobot + Send + 'static> RobotSideEmulator for BridgeEmulator<R> {
+    type Robot = R;
+    fn robot(&self) -> &R {
+        BridgeEmulator::robot(self)
+    }
+    type PublishError = LcmError;
+    fn tick(&mut self, t_ns: u64, publish: bool) -> Result<(), LcmError> {
+        BridgeEmulator::tick(self, t_ns, publish)
+    }
+    fn set_remote(&mut self, remote: &RemoteInput) {
+        BridgeEmulator::set_remote(self, *remote);
+    }
 }
 
 impl<R: SimulatedRobot + Send + 'static> BridgeEmulator<R> {
     /// Run the bridge on a thread, ticking every 2 ms with model time = time since start.
     pub fn spawn(self) -> Result<BridgeHandle<R>, LcmError> {
-        let control = Arc::new(BridgeControl {
-            stop: AtomicBool::new(false),
-            publishing: AtomicBool::new(true),
-            ticks: AtomicU64::new(0),
-            publish_errors: AtomicU64::new(0),
-            remote: Mutex::new(None),
-        });
-        let shared = Arc::clone(&control);
-        let mut bridge = self;
-        let thread = std::thread::Builder::new()
-            .name("lcm-bridge".into())
-            .spawn(move || {
-                // The robot's bridge is a real-time process; on a bench host the emulator takes
-                // SCHED_FIFO when permitted so host load does not stall the emulated robot
-                // (without the permission it runs as a normal thread).
-                let param = libc::sched_param {
-                    sched_priority: BRIDGE_FIFO_PRIORITY,
-                };
-                // SAFETY: `param` is a valid sched_param; pid 0 is this thread.
-                let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-                let period_ns = 1_000_000_000 / u64::from(BRIDGE_RATE_HZ);
-                let start = monotonic_ns();
-                let mut next = start;
-                while !shared.stop.load(Ordering::Relaxed) {
-                    if let Some(remote) = shared
-                        .remote
-                        .lock()
-                        .unwrap_or_else(PoisonError::into_inner)
-                        .take()
-                    {
-                        bridge.set_remote(remote);
-                    }
-                    let publish = shared.publishing.load(Ordering::Relaxed);
-                    if bridge.tick(next - start, publish).is_err() {
-                        shared.publish_errors.fetch_add(1, Ordering::Relaxed);
-                    }
-                    shared.ticks.fetch_add(1, Ordering::Relaxed);
-                    next += period_ns;
-                    let now = monotonic_ns();
-                    if next > now {
-                        std::thread::sleep(Duration::from_nanos(next - now));
-                    } else {
-                        next = now;
-                    }
-                }
-                bridge
-            })?;
-        Ok(BridgeHandle {
-            control,
-            thread: Some(thread),
-        })
-    }
-}
-
-impl<R> BridgeHandle<R> {
-    /// Stop or resume publishing state (the model keeps running): a dead-link test.
-    pub fn set_publishing(&self, on: bool) {
-        self.control.publishing.store(on, Ordering::Relaxed);
-    }
-
-    /// Publish `remote` on `rc_command` from the next tick on.
-    pub fn set_remote(&self, remote: RemoteInput) {
-        *self
-            .control
-            .remote
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner) = Some(remote);
-    }
-
-    /// Ticks run so far.
-    pub fn ticks(&self) -> u64 {
-        self.control.ticks.load(Ordering::Relaxed)
-    }
-
-    /// Ticks whose publishing failed (e.g. a full socket buffer); the bridge keeps running.
-    pub fn publish_errors(&self) -> u64 {
-        self.control.publish_errors.load(Ordering::Relaxed)
-    }
-
-    /// Stop the thread and return the bridge (to inspect the robot); an error if the thread
-    /// panicked.
-    pub fn stop(mut self) -> Result<BridgeEmulator<R>, LcmError> {
-        self.control.stop.store(true, Ordering::Relaxed);
-        match self.thread.take().map(JoinHandle::join) {
-            Some(Ok(bridge)) => Ok(bridge),
-            _ => Err(LcmError::Thread),
-        }
-    }
-}
-
-impl<R> Drop for BridgeHandle<R> {
-    fn drop(&mut self) {
-        self.control.stop.store(true, Ordering::Relaxed);
-        if let Some(thread) = self.thread.take() {
-            let _ = thread.join();
-        }
+        Ok(EmulatorThread::spawn(self, "lcm-bridge", BRIDGE_RATE_HZ)?)
     }
 }

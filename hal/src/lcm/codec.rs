@@ -1,4 +1,4 @@
-//! Big-endian lcm-gen encoding of fixed-size messages into caller buffers (protocols.md §2).
+//! Big-endian lcm-gen encoding of fixed-size messages into caller buffers.
 //!
 //! A message type is declared once with [`lcm_message!`](crate::lcm_message): the Rust struct,
 //! its lcm-gen definition (hence its fingerprint), its encoded length and its encoder and

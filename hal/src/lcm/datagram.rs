@@ -1,5 +1,5 @@
-//! The LCM UDP datagram formats (protocols.md §1.2–1.4): short messages (`LC02`) and fragments
-//! (`LC03`), built into and parsed from caller buffers without allocation.
+//! The LCM UDP datagram formats, as the LCM UDP multicast protocol defines them: short messages
+//! (`LC02`) and fragments (`LC03`), built into and parsed from caller buffers without allocation.
 
 use super::LcmError;
 

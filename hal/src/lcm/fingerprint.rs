@@ -1,4 +1,4 @@
-//! lcm-gen type fingerprints (protocols.md §2.1), computed at compile time.
+//! lcm-gen type fingerprints (as lcm-gen 1.5.3 computes them), computed at compile time.
 //!
 //! A fingerprint has two parts: the per-struct *base hash* lcm-gen computes from the member
 //! names, primitive type names and dimensions, and the *recursive* part the generated code adds
@@ -162,7 +162,7 @@ const fn recursive(
 }
 
 /// The wire fingerprint of a top-level message: `rotl1(base + Σ fingerprint(nested))`, with a
-/// struct already on the nesting path contributing 0 (protocols.md §2.1 step 2).
+/// struct already on the nesting path contributing 0 (as lcm-gen's generated code does).
 pub const fn fingerprint(def: &StructDef) -> u64 {
     recursive(def, &[""; MAX_NESTING_DEPTH], 0)
 }

@@ -1,4 +1,4 @@
-//! LCM log files (protocols.md §3): the format `lcm-logger`, `lcm-logplayer` and `lcm.EventLog`
+//! LCM log files: the format `lcm-logger`, `lcm-logplayer` and `lcm.EventLog`
 //! read and write, so dribble-rt telemetry can be exported to LCM tools.
 //!
 //! The reader resynchronises on the sync word after garbage and rejects events whose lengths

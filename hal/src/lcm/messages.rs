@@ -1,4 +1,5 @@
-//! The walk-these-ways LCM types (protocols.md §4) and the project's ball-detection type.
+//! The walk-these-ways LCM types (as its deploy code and `lcm_position` bridge use them) and
+//! the project's ball-detection type.
 //!
 //! Field names and order are those of the `.lcm` files in `hal/lcm_types/`; the fingerprints
 //! are computed from these definitions and checked against lcm-gen's in the tests. Arrays are in
@@ -117,7 +118,7 @@ lcm_message! {
 
 lcm_message! {
     /// `ball_detection_lcmt`, the project's own type: one ball detection from the external
-    /// detector process (DESIGN §8), fixed size (57 bytes).
+    /// detector process, fixed size (57 bytes).
     ///
     /// The capture time is `CLOCK_MONOTONIC` of the robot computer, in ns: the detector runs on
     /// the same computer as the runtime, so the stamp is directly in the HAL's clock and the

@@ -1,5 +1,6 @@
 //! The LCM backend: drive a robot through walk-these-ways' `lcm_position` bridge
-//! (protocols.md §1–§4), byte-compatible with lcm-gen 1.5.3 and the reference UDP provider.
+//! (LCM's UDP protocol, lcm-gen types, log files), byte-compatible with lcm-gen 1.5.3 and the
+//! reference UDP provider.
 //!
 //! # Own implementation, not the `lcm` crate
 //!
@@ -163,9 +164,6 @@ pub enum LcmError {
     /// A socket or file error.
     #[error("LCM I/O: {0}")]
     Io(#[from] std::io::Error),
-    /// A helper thread panicked.
-    #[error("LCM thread panicked")]
-    Thread,
 }
 
 impl From<core::convert::Infallible> for LcmError {

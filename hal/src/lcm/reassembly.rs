@@ -1,4 +1,4 @@
-//! Reassembly of fragmented LCM messages with bounded memory (protocols.md §1.3–1.4).
+//! Reassembly of fragmented LCM messages (the LCM UDP protocol's `LC03`) with bounded memory.
 //!
 //! Partial messages are keyed by (sender address, sequence number) and kept in a fixed number
 //! of slots, each with a buffer of the configured maximum message size, all allocated at

@@ -19,20 +19,14 @@ use crate::dds::{
 use crate::hal::UnitreeError;
 use crate::messages::{LowCmd, LowState as RawState, Message, REMOTE_LEN};
 use dribble_hal::SimulatedRobot;
-use dribble_hal::lcm::monotonic_ns;
+use dribble_hal::emulation::{EmulatorThread, RobotSideEmulator};
 use dribble_hal::{LowCommand, RemoteInput};
 use rustdds::DomainParticipant;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
-use std::thread::JoinHandle;
-use std::time::Duration;
 
 /// Raw `foot_force` of a foot in contact.
 pub const CONTACT_FOOT_FORCE: i16 = 300;
 /// The emulator's tick rate (the SDK examples' 2 ms loop).
 pub const EMULATOR_RATE_HZ: u32 = 500;
-/// SCHED_FIFO priority of the emulator thread when permitted (as the LCM bridge emulator's).
-const EMULATOR_FIFO_PRIORITY: i32 = 60;
 
 /// What the emulator received.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -156,103 +150,32 @@ impl<R: SimulatedRobot> Emulator<R> {
     }
 }
 
-/// Shared between a running emulator thread and its handle.
-struct Control {
-    stop: AtomicBool,
-    publishing: AtomicBool,
-    ticks: AtomicU64,
-    remote: Mutex<Option<RemoteInput>>,
-}
-
 /// An emulator running on its own thread at [`EMULATOR_RATE_HZ`], in real time.
-pub struct EmulatorHandle<R> {
-    control: Arc<Control>,
-    thread: Option<JoinHandle<Emulator<R>>>,
+pub type EmulatorHandle<R> = EmulatorThread<Emulator<R>>;
+
+impl<R: SimulatedRobot + Send + 'static> RobotSideEmulator for Emulator<R> {
+    type Robot = R;
+    fn robot(&self) -> &R {
+        Emulator::robot(self)
+    }
+    /// A full send queue loses a state, as UDP would; nothing to count.
+    type PublishError = std::convert::Infallible;
+    fn tick(&mut self, t_ns: u64, publish: bool) -> Result<(), Self::PublishError> {
+        Emulator::tick(self, t_ns, publish);
+        Ok(())
+    }
+    fn set_remote(&mut self, remote: &RemoteInput) {
+        Emulator::set_remote(self, remote);
+    }
 }
 
 impl<R: SimulatedRobot + Send + 'static> Emulator<R> {
-    /// Run on a thread, ticking every 2 ms with model time = time since start.
+    /// Run on a thread, ticking every 2 ms with emulator time = time since start.
     pub fn spawn(self) -> Result<EmulatorHandle<R>, UnitreeError> {
-        let control = Arc::new(Control {
-            stop: AtomicBool::new(false),
-            publishing: AtomicBool::new(true),
-            ticks: AtomicU64::new(0),
-            remote: Mutex::new(None),
-        });
-        let shared = Arc::clone(&control);
-        let mut emulator = self;
-        let thread = std::thread::Builder::new()
-            .name("unitree-emulator".into())
-            .spawn(move || {
-                let param = libc::sched_param {
-                    sched_priority: EMULATOR_FIFO_PRIORITY,
-                };
-                // SAFETY: `param` is a valid sched_param; pid 0 is this thread. Without the
-                // permission the thread runs at normal priority.
-                let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-                let period_ns = 1_000_000_000 / u64::from(EMULATOR_RATE_HZ);
-                let start = monotonic_ns();
-                let mut next = start;
-                while !shared.stop.load(Ordering::Relaxed) {
-                    let remote = shared
-                        .remote
-                        .lock()
-                        .unwrap_or_else(PoisonError::into_inner)
-                        .take();
-                    if let Some(remote) = remote {
-                        emulator.set_remote(&remote);
-                    }
-                    emulator.tick(next - start, shared.publishing.load(Ordering::Relaxed));
-                    shared.ticks.fetch_add(1, Ordering::Relaxed);
-                    next += period_ns;
-                    let now = monotonic_ns();
-                    if next > now {
-                        std::thread::sleep(Duration::from_nanos(next - now));
-                    } else {
-                        next = now;
-                    }
-                }
-                emulator
-            })?;
-        Ok(EmulatorHandle {
-            control,
-            thread: Some(thread),
-        })
-    }
-}
-
-impl<R> EmulatorHandle<R> {
-    /// Stop or resume publishing state (the model keeps running): the dead-link bench.
-    pub fn set_publishing(&self, on: bool) {
-        self.control.publishing.store(on, Ordering::Relaxed);
-    }
-
-    /// Publish `remote` from the next tick on.
-    pub fn set_remote(&self, remote: RemoteInput) {
-        *self
-            .control
-            .remote
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner) = Some(remote);
-    }
-
-    /// Ticks run so far.
-    pub fn ticks(&self) -> u64 {
-        self.control.ticks.load(Ordering::Relaxed)
-    }
-
-    /// Stop the thread and return the emulator; `None` if its thread panicked.
-    pub fn stop(mut self) -> Option<Emulator<R>> {
-        self.control.stop.store(true, Ordering::Relaxed);
-        self.thread.take().and_then(|t| t.join().ok())
-    }
-}
-
-impl<R> Drop for EmulatorHandle<R> {
-    fn drop(&mut self) {
-        self.control.stop.store(true, Ordering::Relaxed);
-        if let Some(thread) = self.thread.take() {
-            let _ = thread.join();
-        }
+        Ok(EmulatorThread::spawn(
+            self,
+            "unitree-emulator",
+            EMULATOR_RATE_HZ,
+        )?)
     }
 }

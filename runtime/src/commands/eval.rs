@@ -1,4 +1,4 @@
-//! `dribble-rt eval`: the evaluation bench (DESIGN.md §9) — trials of the daemon's control
+//! `dribble-rt eval`: the evaluation bench (ARCHITECTURE.md §9) — trials of the daemon's control
 //! stack on the simulated terrains, in parallel, with `results.json`, a Markdown report and
 //! PNG figures in `--out` (see `dribble_runtime::evaluation`).
 

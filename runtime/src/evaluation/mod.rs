@@ -1,4 +1,4 @@
-//! The evaluation bench: the paper's terrain protocol (DESIGN.md §9) run on the daemon's own
+//! The evaluation bench: the paper's terrain protocol (ARCHITECTURE.md §9) run on the daemon's own
 //! control stack in the simulator, in parallel, with results, a report and figures.
 //!
 //! # Protocol

@@ -1,13 +1,13 @@
 //! `hal = "unitree"`: the Go2's DDS topics, with the emulator on the simulator when configured,
 //! and the body state estimator giving the skills and the ball filter base velocity and height.
 
-use super::{Backend, BackendError, BodyMotion, GroundTruth, LoopView, Plant, ground_truth};
+use super::{Backend, BackendError, BodyMotion, EmulatedRobotSide, GroundTruth, LoopView, Plant};
 use crate::config::{DaemonConfig, UnitreeRobot};
 use crate::schedule::MonotonicClock;
 use dribble_estimators::BodyEstimator;
 use dribble_hal::sim::SimRobot;
 use dribble_hal::{BallDetection, Hal, HalError, LowCommand, LowState, RemoteInput, RobotSpec};
-use dribble_hal_unitree::{Emulator, EmulatorHandle, UnitreeError, UnitreeHal};
+use dribble_hal_unitree::{Emulator, UnitreeError, UnitreeHal};
 use std::ops::ControlFlow;
 
 impl From<UnitreeError> for BackendError {
@@ -23,8 +23,7 @@ impl From<UnitreeError> for BackendError {
 /// the IO task reads.
 struct UnitreePlant {
     hal: UnitreeHal,
-    emulator: Option<EmulatorHandle<SimRobot>>,
-    emulator_stops_at_ns: Option<u64>,
+    emulator: EmulatedRobotSide<Emulator<SimRobot>>,
     estimator: BodyEstimator,
     last_state: Option<LowState>,
 }
@@ -44,8 +43,7 @@ pub(super) fn build_unitree<'o>(config: &DaemonConfig) -> Result<Backend<'o>, Ba
     Ok(Backend {
         plant: Box::new(UnitreePlant {
             hal,
-            emulator,
-            emulator_stops_at_ns: section.emulator_stops_at_s.map(|s| (s * 1e9) as u64),
+            emulator: EmulatedRobotSide::new(emulator, section.emulator_stops_at_s),
             estimator: BodyEstimator::new(spec, section.body_estimator),
             last_state: None,
         }),
@@ -95,23 +93,11 @@ impl Plant for UnitreePlant {
     }
 
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
-        if let (Some(emulator), Some(at_ns)) = (&self.emulator, self.emulator_stops_at_ns)
-            && view.now_ns >= at_ns
-        {
-            emulator.set_publishing(false);
-            self.emulator_stops_at_ns = None;
-        }
+        self.emulator.after_period(view.now_ns);
         ControlFlow::Continue(())
     }
 
     fn finish(&mut self) -> Option<GroundTruth> {
-        let emulator = self.emulator.take()?.stop()?;
-        let robot = emulator.robot();
-        Some(ground_truth(
-            robot,
-            robot.base_state().position_m,
-            0.0,
-            None,
-        ))
+        self.emulator.finish()
     }
 }
