@@ -18,8 +18,9 @@
 //! time passes while a job runs, so every job meets its deadline and runs are deterministic.
 //!
 //! Jobs released at one tick run one after another in priority order on the calling thread
-//! (a non-preemptive cyclic executive); response-time analysis is the preemptive bound and the
-//! scheduler measures what each job really took.
+//! (a non-preemptive cyclic executive); [`response_time_analysis`] bounds that executive,
+//! blocking by a lower-priority job included, and the scheduler measures what each job really
+//! took.
 
 use std::fmt;
 
@@ -186,45 +187,56 @@ impl fmt::Display for RtaTable {
     }
 }
 
-/// Exact response-time analysis for fixed-priority preemptive scheduling with rate-monotonic
-/// priorities (Joseph & Pandya 1986): the least fixed point of
-/// `R_i = C_i + Σ_{j ∈ hp(i)} ⌈R_i / T_j⌉ C_j`, iterated from `Σ_{j ≤ i} C_j` and stopped as soon
-/// as an iterate exceeds the deadline. Start-up only (it allocates the table).
+/// Response-time analysis for the loop as it runs: fixed rate-monotonic priorities,
+/// **non-preemptive** (one thread runs every released job to completion, so a job that started
+/// just before a higher-priority release blocks it). The start time of a job of task `i` is the
+/// least fixed point of `w_i = B_i + Σ_{j ∈ hp(i)} (⌊w_i / T_j⌋ + 1) C_j` and its response time
+/// `R_i = w_i + C_i`, with the blocking `B_i = max(C_i, max_{k ∈ lp(i)} C_k)`: the sufficient
+/// form of Davis, Burns, Bril & Lukkien (2007), which stays safe when a task's own previous job
+/// pushes the next one. Iterated from `B_i + Σ_{j ∈ hp(i)} C_j` and stopped as soon as
+/// `R_i` exceeds the deadline. Start-up only (it allocates the table).
 pub fn response_time_analysis(tasks: &[TaskSpec]) -> RtaTable {
     let mut by_priority: Vec<TaskSpec> = tasks.to_vec();
     // A stable sort by period is exactly the rate-monotonic order with declared tie-breaks.
     by_priority.sort_by_key(|t| t.period_ns);
-    let rows = by_priority
-        .iter()
-        .enumerate()
-        .map(|(i, task)| {
-            let higher = &by_priority[..i];
-            let mut response_ns = task.wcet_ns + higher.iter().map(|t| t.wcet_ns).sum::<u64>();
-            loop {
-                let next_ns = task.wcet_ns
-                    + higher
-                        .iter()
-                        .map(|t| response_ns.div_ceil(t.period_ns.max(1)) * t.wcet_ns)
-                        .sum::<u64>();
-                if next_ns > task.deadline_ns {
-                    break RtaRow {
-                        task: *task,
-                        response_ns: next_ns,
-                        schedulable: false,
-                    };
-                }
-                if next_ns == response_ns {
-                    break RtaRow {
-                        task: *task,
-                        response_ns,
-                        schedulable: true,
-                    };
-                }
-                response_ns = next_ns;
-            }
-        })
+    let rows = (0..by_priority.len())
+        .map(|i| non_preemptive_response(&by_priority, i))
         .collect();
     RtaTable { rows }
+}
+
+/// The row of task `i` of `by_priority` (highest priority first).
+fn non_preemptive_response(by_priority: &[TaskSpec], i: usize) -> RtaRow {
+    let (higher, rest) = by_priority.split_at(i);
+    let task = rest[0];
+    let blocking_ns = rest.iter().map(|t| t.wcet_ns).max().unwrap_or(0);
+    let start_after = |w_ns: u64| -> u64 {
+        blocking_ns
+            + higher
+                .iter()
+                .map(|t| (w_ns / t.period_ns.max(1) + 1) * t.wcet_ns)
+                .sum::<u64>()
+    };
+    let mut start_ns = start_after(0);
+    loop {
+        let response_ns = start_ns + task.wcet_ns;
+        if response_ns > task.deadline_ns {
+            return RtaRow {
+                task,
+                response_ns,
+                schedulable: false,
+            };
+        }
+        let next_ns = start_after(start_ns);
+        if next_ns == start_ns {
+            return RtaRow {
+                task,
+                response_ns,
+                schedulable: true,
+            };
+        }
+        start_ns = next_ns;
+    }
 }
 
 /// Time as the scheduler sees it.
@@ -690,26 +702,36 @@ mod tests {
     }
 
     #[test]
-    fn rta_matches_the_textbook_example() {
-        // Burns & Wellings, Real-Time Systems, §11 (T, C): (7, 3), (12, 3), (20, 5).
-        // R1 = 3; R2 = 3 + ⌈6/7⌉·3 = 6; R3: 11 → 14 → 17 → 20 → 20.
-        let table = response_time_analysis(&[t("c", 20, 5), t("a", 7, 3), t("b", 12, 3)]);
-        let got: Vec<(&str, u64, bool)> = table
-            .rows
-            .iter()
-            .map(|r| (r.task.name, r.response_ns, r.schedulable))
-            .collect();
-        assert_eq!(got, [("a", 3, true), ("b", 6, true), ("c", 20, true)]);
+    fn rta_of_a_schedulable_dribble_set_by_hand() {
+        // C (µs): io 300, estimator 200, skill 500, high_level 800, telemetry 100.
+        // io: B = 800 (the high level may have just started), R = 800 + 300 = 1100.
+        // estimator: B = 800, w = 800 + 1·300 = 1100 (⌊1100/2000⌋ = 0: fixed), R = 1300.
+        // skill: B = 800, w = 800 + 300 + 200 = 1300, R = 1800.
+        // high_level: B = 800 (its own), w = 800 + 300 + 200 + 500 = 1800, R = 2600.
+        // telemetry: B = 100 (its own), w = 100 + 300 + 200 + 500 + 800 = 1900, R = 2000.
+        let us = 1_000;
+        let table = response_time_analysis(&dribble_tasks(
+            300 * us,
+            200 * us,
+            500 * us,
+            800 * us,
+            100 * us,
+        ));
+        let got: Vec<u64> = table.rows.iter().map(|r| r.response_ns / us).collect();
+        assert_eq!(got, [1100, 1300, 1800, 2600, 2000]);
         assert!(table.all_schedulable());
+        let text = table.to_string();
+        assert!(
+            text.contains("high_level      100.000    100.000      800.0     2600.0  yes"),
+            "{text}"
+        );
     }
 
     #[test]
-    fn rta_of_the_dribble_set_by_hand() {
-        // C (µs): io 300, estimator 200, skill 1500, high_level 4000, telemetry 500.
-        // io: 300. estimator: 200 + ⌈500/2000⌉·300 = 500.
-        // skill: 1500 + 300 + 200 = 2000 → 1500 + 1·300 + 200 = 2000 ✓.
-        // high_level: 6000 → 4000 + 3·300 + 200 + 1500 = 6600 → 4000 + 4·300 + 1700 = 6900 → 6900.
-        // telemetry: 7400 → 500 + 4·300 + 1700 + 4000 = 7400.
+    fn a_long_low_priority_job_blocks_the_io_task() {
+        // C (µs): io 300, estimator 200, skill 1500, high_level 4000, telemetry 500: the
+        // preemptive bound gives io 300 µs, but one thread runs a started 4 ms high-level job
+        // to completion, so the IO job released meanwhile answers after up to 4300 µs > 2 ms.
         let us = 1_000;
         let table = response_time_analysis(&dribble_tasks(
             300 * us,
@@ -718,26 +740,25 @@ mod tests {
             4000 * us,
             500 * us,
         ));
-        let got: Vec<u64> = table.rows.iter().map(|r| r.response_ns / us).collect();
-        assert_eq!(got, [300, 500, 2000, 6900, 7400]);
-        assert!(table.all_schedulable());
-        let text = table.to_string();
-        assert!(
-            text.contains("high_level      100.000    100.000     4000.0     6900.0  yes"),
-            "{text}"
-        );
+        assert_eq!(table.rows[0].task.name, "io");
+        assert_eq!(table.rows[0].response_ns, 4300 * us);
+        assert!(!table.rows[0].schedulable);
+        assert!(!table.all_schedulable());
+        assert!(table.to_string().contains("NO"));
     }
 
     #[test]
-    fn rta_detects_an_unschedulable_set() {
-        // (T, C) = (4, 2), (6, 3): U = 1 but R2 = 3 + ⌈5/4⌉·2 = 7 > 6.
-        let table = response_time_analysis(&[t("a", 4, 2), t("b", 6, 3)]);
-        assert_eq!(table.rows[0].response_ns, 2);
-        assert!(table.rows[0].schedulable);
-        assert_eq!(table.rows[1].response_ns, 7);
-        assert!(!table.rows[1].schedulable);
-        assert!(!table.all_schedulable());
-        assert!(table.to_string().contains("NO"));
+    fn iteration_counts_every_higher_release_up_to_the_start() {
+        // (T, C) = (10, 2), (50, 7), (50, 1). a: B = 7, R = 9. b: B = 7 plus a's release at 0
+        // (w = 9 < 10: its next release is later), R = 16. c: B = 1 (its own) plus a and b
+        // once, w = 10, which now includes a's release at 10: w = 1 + 4 + 7 = 12, R = 13.
+        let table = response_time_analysis(&[t("a", 10, 2), t("b", 50, 7), t("c", 50, 1)]);
+        let got: Vec<(&str, u64, bool)> = table
+            .rows
+            .iter()
+            .map(|r| (r.task.name, r.response_ns, r.schedulable))
+            .collect();
+        assert_eq!(got, [("a", 9, true), ("b", 16, true), ("c", 13, true)]);
     }
 
     #[test]

@@ -78,14 +78,20 @@ fn a_sim_run_replays_byte_for_byte_and_a_tampered_log_is_caught() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// Wait until `path` exists (the daemon created it), at most `limit`.
-fn wait_for(path: &Path, limit: Duration) {
+/// Wait until the daemon answers `status` on `socket`: the socket is bound before the start-up
+/// measurement ends, and on a loaded host that measurement can outlast one request's timeout.
+fn wait_until_served(socket: &Path, limit: Duration) {
     let started = Instant::now();
-    while !path.exists() {
+    loop {
+        if socket.exists()
+            && ask(socket, b"{\"cmd\":\"status\"}\n").is_some_and(|r| r["ok"] == true)
+        {
+            return;
+        }
         assert!(
             started.elapsed() < limit,
-            "{} never appeared",
-            path.display()
+            "{} never answered",
+            socket.display()
         );
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -123,7 +129,7 @@ fn sigterm_damps_flushes_the_log_and_exits_zero() {
         .unwrap();
     // In virtual time (so no host stall can damp the robot first): the socket appears when the
     // loop is about to start; 2 s of wall time later the robot has long been standing.
-    wait_for(&socket, Duration::from_secs(60));
+    wait_until_served(&socket, Duration::from_secs(60));
     std::thread::sleep(Duration::from_secs(2));
     let rc = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
     assert_eq!(rc, 0);
@@ -251,7 +257,7 @@ fn the_control_socket_survives_abuse_while_the_daemon_keeps_its_rate_and_estops(
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    wait_for(&socket, Duration::from_secs(60));
+    wait_until_served(&socket, Duration::from_secs(60));
     let meta = std::fs::metadata(&socket).unwrap();
     assert!(meta.file_type().is_socket());
     assert_eq!(meta.permissions().mode() & 0o777, 0o600);
@@ -320,7 +326,7 @@ fn wall_clock_swaps_and_socket_abuse_cost_no_more_misses_than_nothing_side_by_si
     };
     let with_swaps = spawn(realtime_config(&dir, "swaps", Some(&socket)));
     let without = spawn(realtime_config(&dir, "plain", None));
-    wait_for(&socket, Duration::from_secs(60));
+    wait_until_served(&socket, Duration::from_secs(60));
     std::thread::sleep(Duration::from_secs(1));
     let mut replies = 0;
     for k in 0..100 {

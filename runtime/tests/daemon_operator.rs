@@ -126,7 +126,17 @@ fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
     assert_eq!(last.mode, Mode::Passive as u8);
     assert_eq!(last.command.kp_nm_rad, [0.0; 12]);
     assert_eq!(last.command.kd_nm_s_rad, [0.0; 12]);
-    for r in &before[before.len() - 250..] {
+    // Counted in the loop's clock, not in records: on a loaded host the wall clock skips
+    // periods, which write no record.
+    let damped_at_ns = (summary.transitions[2].time_s * 1e9).round() as u64;
+    assert_eq!(path[2].0, "Damping", "{path:?}");
+    let damping: Vec<_> = before
+        .iter()
+        .filter(|r| r.stamp_ns >= damped_at_ns)
+        .collect();
+    let span_ns = last.stamp_ns - damping[0].stamp_ns;
+    assert!(span_ns >= 500_000_000, "damping for {span_ns} ns");
+    for r in damping {
         assert_eq!(r.mode, Mode::Damping as u8, "record at {} ns", r.stamp_ns);
         assert_eq!(r.command.kp_nm_rad, [0.0; 12]);
         assert_eq!(r.command.kd_nm_s_rad, [2.0; 12]);
