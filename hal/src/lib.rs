@@ -22,8 +22,8 @@ pub mod sim;
 
 pub use robot::{RobotKind, RobotSpec};
 pub use types::{
-    BallDetection, CameraId, HalError, ImuSample, JOINT_COUNT, JointArray, LowCommand, LowState,
-    RemoteInput, StateField,
+    BallDetection, CameraId, HalError, ImuSample, JOINT_COUNT, JointArray, LinkFault, LowCommand,
+    LowState, RemoteInput, StateField,
 };
 
 /// A robot as the runtime sees it: read the latest state, write a command, collect ball

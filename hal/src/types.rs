@@ -279,6 +279,38 @@ pub struct RemoteInput {
     pub buttons: u16,
 }
 
+/// Why the link to the robot failed. Fixed-size, with no heap: the IO task reports it on the
+/// real-time path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum LinkFault {
+    /// A CAN bus is off.
+    #[error("CAN bus-off (bus mask {bus_mask:#x})")]
+    CanBusOff {
+        /// One bit per bus index.
+        bus_mask: u32,
+    },
+    /// A command field cannot be sent to a joint's motor.
+    #[error("{joint}: MIT command field {field} is not finite")]
+    CommandNotFinite {
+        /// The joint (its SDK name).
+        joint: &'static str,
+        /// The field.
+        field: &'static str,
+    },
+    /// Some CAN command frames were not sent.
+    #[error("{failed} of {JOINT_COUNT} CAN command frames not sent")]
+    CanFramesNotSent {
+        /// How many.
+        failed: usize,
+    },
+    /// The command could not be published on LCM.
+    #[error("publishing the command on LCM: {kind}")]
+    LcmPublish {
+        /// The socket's error (invalid data: the message did not encode).
+        kind: std::io::ErrorKind,
+    },
+}
+
 /// What can go wrong talking to a robot.
 #[derive(Debug, thiserror::Error)]
 pub enum HalError {
@@ -287,7 +319,7 @@ pub enum HalError {
     NoState,
     /// The link to the robot failed (socket, bus).
     #[error("robot link failed: {0}")]
-    Link(String),
+    Link(LinkFault),
     /// A model, configuration or description file is unusable.
     #[error("{path}: {message}")]
     File {

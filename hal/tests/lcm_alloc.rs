@@ -4,6 +4,7 @@
 
 mod lcm_support;
 
+use dribble_hal::can::CanEvent;
 use dribble_hal::can::sim::{ManualClock, SimulatedFirmware, SimulatedMotorBench};
 use dribble_hal::can::{CanHal, CanHalConfig, Direction, MitRanges, MotorConfig, latest_imu};
 use dribble_hal::lcm::datagram::{FragmentPolicy, publish_datagrams};
@@ -12,7 +13,7 @@ use dribble_hal::lcm::{
     ReassemblyConfig, StateEstimator,
 };
 use dribble_hal::robot::GO2;
-use dribble_hal::{Hal, ImuSample, LowCommand};
+use dribble_hal::{Hal, HalError, ImuSample, LinkFault, LowCommand};
 use lcm_support::FirstOrderRobot;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -184,4 +185,33 @@ fn can_hal_real_time_calls_do_not_allocate() {
         }
     });
     assert_eq!(n, 0, "allocations in CanHal or the simulated controllers");
+
+    // A failing link is reported without allocating too: a bus off, a non-finite command.
+    bench.inject(1, CanEvent::BusOff).unwrap();
+    let mut bad = command;
+    bad.position_rad[3] = f64::NAN;
+    let (mut read, mut written) = (None, None);
+    let n = allocations(|| {
+        bench.step_to(1_002_000_000);
+        read = hal.read_state().err();
+        written = hal.write_command(&bad).err();
+    });
+    assert_eq!(n, 0, "allocations reporting a failed link");
+    assert!(
+        matches!(
+            read,
+            Some(HalError::Link(LinkFault::CanBusOff { bus_mask: 0x2 }))
+        ),
+        "{read:?}"
+    );
+    assert!(
+        matches!(
+            written,
+            Some(HalError::Link(LinkFault::CommandNotFinite {
+                joint: "FL_hip_joint",
+                field: "position_rad"
+            }))
+        ),
+        "{written:?}"
+    );
 }

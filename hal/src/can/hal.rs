@@ -6,7 +6,9 @@ use super::imu::ImuSource;
 use super::mit::{ReplyExtra, SpecialFrame, pack_command, unpack_reply};
 use super::transport::{CanEvent, CanFrame, CanTransport};
 use crate::lcm::monotonic_ns;
-use crate::types::{BallDetection, HalError, JOINT_COUNT, LowCommand, LowState, RemoteInput};
+use crate::types::{
+    BallDetection, HalError, JOINT_COUNT, LinkFault, LowCommand, LowState, RemoteInput,
+};
 use crate::{Hal, RobotSpec};
 
 /// The clock a hardware backend stamps states with.
@@ -284,10 +286,9 @@ impl<T: CanTransport, I: ImuSource, C: HalClock> Hal for CanHal<T, I, C> {
     fn read_state(&mut self) -> Result<LowState, HalError> {
         self.poll();
         if self.health.bus_off_mask != 0 {
-            return Err(HalError::Link(format!(
-                "CAN bus-off (bus mask {:#x})",
-                self.health.bus_off_mask
-            )));
+            return Err(HalError::Link(LinkFault::CanBusOff {
+                bus_mask: self.health.bus_off_mask,
+            }));
         }
         let (imu, imu_ns) = self.imu.latest().ok_or(HalError::NoState)?;
         let mut state = LowState::zeroed(imu_ns);
@@ -312,8 +313,16 @@ impl<T: CanTransport, I: ImuSource, C: HalClock> Hal for CanHal<T, I, C> {
                 command.kd_nm_s_rad[joint],
                 command.torque_ff_nm[joint],
             );
-            *frame = pack_command(&motor, &self.config.motors[joint].ranges)
-                .map_err(|e| HalError::Link(format!("{}: {e}", self.spec.joint_names[joint])))?;
+            *frame = pack_command(&motor, &self.config.motors[joint].ranges).map_err(|e| {
+                let field = match e {
+                    CanError::NonFinite { field } => field,
+                    _ => "command",
+                };
+                HalError::Link(LinkFault::CommandNotFinite {
+                    joint: self.spec.joint_names[joint],
+                    field,
+                })
+            })?;
         }
         let now = self.clock.now_ns();
         let mut failed = 0;
@@ -323,9 +332,7 @@ impl<T: CanTransport, I: ImuSource, C: HalClock> Hal for CanHal<T, I, C> {
             }
         }
         if failed > 0 {
-            return Err(HalError::Link(format!(
-                "{failed} of {JOINT_COUNT} CAN command frames not sent"
-            )));
+            return Err(HalError::Link(LinkFault::CanFramesNotSent { failed }));
         }
         Ok(())
     }

@@ -23,7 +23,9 @@ use super::messages::{
 use super::reassembly::ReassemblyConfig;
 use super::receiver::ReceiverThread;
 use super::transport::{LcmSocket, LcmUrl};
-use crate::types::{BallDetection, CameraId, HalError, LowCommand, LowState, RemoteInput};
+use crate::types::{
+    BallDetection, CameraId, HalError, LinkFault, LowCommand, LowState, RemoteInput,
+};
 use crate::{Hal, RobotSpec};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -235,7 +237,12 @@ impl Hal for LcmHal {
         });
         sent.map_err(|e| {
             self.send_errors += 1;
-            HalError::Link(format!("publishing {}: {e}", self.command_channel))
+            HalError::Link(LinkFault::LcmPublish {
+                kind: match e {
+                    LcmError::Io(io) => io.kind(),
+                    _ => std::io::ErrorKind::InvalidData,
+                },
+            })
         })
     }
 
