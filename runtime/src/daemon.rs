@@ -158,8 +158,12 @@ pub enum DaemonError {
     /// The task set is malformed.
     #[error(transparent)]
     Schedule(#[from] ScheduleError),
-    /// A skill failed while its execution time was measured.
-    #[error("measuring skill '{skill}': {source}")]
+    /// A skill failed on the start-up input (the standing robot's state), so it would fail on
+    /// the robot too: refused before any command is sent.
+    #[error(
+        "skill '{skill}' fails on the start-up input (the robot's first state): {source}; \
+         nothing was sent to the robot"
+    )]
     Measure {
         /// The skill.
         skill: String,

@@ -207,6 +207,43 @@ fn a_sideways_push_rolls_the_robot_past_the_tilt_limit_and_damps_at_once() {
     assert_eq!(detected_ns, 3_246_000_000);
 }
 
+/// A skill that is non-finite on the robot's first state is refused at start-up with the skill
+/// and the output element named, before the loop (and any command) starts.
+#[test]
+fn a_skill_non_finite_on_the_start_up_input_is_refused_by_name() {
+    let dir = fixtures::scratch("nan-start-up");
+    // A constant 2 scaled by f32::MAX (each finite, so the manifest loads; no clip) overflows
+    // to +inf in f32 whatever the state; the identity body passes it through as action 2.
+    let mut value = [0.0f64; JOINT_COUNT];
+    value[2] = 2.0;
+    let overflowing = LowLevel {
+        name: "overflowing",
+        terms: vec![Term::new(
+            "constant",
+            JOINT_COUNT,
+            &format!("value = {value:?}\nscale = {:?}", f64::from(f32::MAX)),
+        )],
+        clock: None,
+        action_scale: 0.0,
+        action_clip: 1.0,
+        kp: 40.0,
+        kd: 1.0,
+    };
+    let packages =
+        fixtures::write_packages(&dir, &HighLevel::always("overflowing"), &[overflowing]);
+    let config = fixtures::config(packages, 8, 1.0, dir.join("nan.tlm"));
+    let err = run(&config, None, RunControl::default())
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        err,
+        "skill 'overflowing' fails on the start-up input (the robot's first state): model output \
+         element 2 is not finite; nothing was sent to the robot"
+    );
+    assert!(!dir.join("nan.tlm").exists(), "a log was started");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn a_nan_action_damps_in_the_period_it_becomes_visible() {
     let dir = fixtures::scratch("nan");
