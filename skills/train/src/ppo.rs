@@ -252,7 +252,7 @@ fn kl_divergence(
 }
 
 /// Means of one update's losses.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct UpdateStats {
     /// Surrogate loss.
     pub surrogate: f64,

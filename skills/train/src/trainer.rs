@@ -53,7 +53,7 @@ pub struct CurveRow {
     /// Episodes finished.
     pub episodes: usize,
     /// Losses and the learning rate.
-    pub update: UpdateRow,
+    pub update: UpdateStats,
     /// Mean policy σ.
     #[serde(deserialize_with = "f64_or_nan")]
     pub mean_std: f64,
@@ -64,36 +64,6 @@ pub struct CurveRow {
     pub collect_s: f64,
     /// Seconds in the PPO update.
     pub learn_s: f64,
-}
-
-/// Serializable copy of [`UpdateStats`].
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct UpdateRow {
-    /// Surrogate loss.
-    pub surrogate: f64,
-    /// Value loss.
-    pub value: f64,
-    /// Entropy.
-    pub entropy: f64,
-    /// KL.
-    pub kl: f64,
-    /// Learning rate.
-    pub learning_rate: f64,
-    /// Gradient norm.
-    pub grad_norm: f64,
-}
-
-impl From<UpdateStats> for UpdateRow {
-    fn from(s: UpdateStats) -> Self {
-        Self {
-            surrogate: s.surrogate,
-            value: s.value,
-            entropy: s.entropy,
-            kl: s.kl,
-            learning_rate: s.learning_rate,
-            grad_norm: s.grad_norm,
-        }
-    }
 }
 
 /// State saved beside the weights.
@@ -300,7 +270,7 @@ impl<R: Rollout> Trainer<R> {
                 f64::NAN
             },
             episodes: episodes.count,
-            update: stats.into(),
+            update: stats,
             mean_std: std.iter().map(|&s| f64::from(s)).sum::<f64>() / std.len() as f64,
             terms,
             collect_s,
