@@ -1,6 +1,8 @@
 //! DribbleBot's public Go1 policy (skills/go1/dribblebot) from the command line, as a user
 //! runs it: one skill with a fixed command and no high level, in `run` and in `eval`.
 
+use dribble_estimators::{BodyEstimator, BodyEstimatorConfig};
+use dribble_hal::robot::GO1;
 use dribble_runtime::telemetry::read_log_file;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -101,6 +103,33 @@ fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
     let mean = errors.iter().sum::<f64>() / errors.len() as f64;
     eprintln!("ball estimate error vs truth: mean {mean:.3} m");
     assert!(mean < 0.3, "mean planar ball error {mean} m");
+
+    // The body state estimator (what the unitree backend feeds the skills) on a trained gait:
+    // the logged states, with the sim's sensor noise, replayed at 500 Hz against the truth,
+    // scored in Running after 1 s of settling on flat ground (base height = base z).
+    let mut body = BodyEstimator::new(&GO1, BodyEstimatorConfig::default());
+    let scored_from_ns = running[0].stamp_ns + 1_000_000_000;
+    let (mut velocity_sq, mut height_sq, mut speed_sum, mut n) = (0.0, 0.0, 0.0, 0.0);
+    for r in &records {
+        let e = body.update(&r.state, r.state.foot_contact.unwrap_or([true; 4]));
+        if r.mode == 2 && r.stamp_ns >= scored_from_ns {
+            let truth = r.truth.base_linear_velocity_m_s;
+            velocity_sq += (0..3)
+                .map(|k| (e.velocity_world_m_s[k] - truth[k]).powi(2))
+                .sum::<f64>();
+            height_sq += (e.base_height_m - r.truth.base_position_m[2]).powi(2);
+            speed_sum += truth[0].hypot(truth[1]);
+            n += 1.0;
+        }
+    }
+    let (velocity_rmse, height_rmse) = ((velocity_sq / n).sqrt(), (height_sq / n).sqrt());
+    eprintln!(
+        "body estimator, DribbleBot walking: velocity RMSE {velocity_rmse:.3} m/s, height RMSE {:.1} mm (mean planar speed {:.2} m/s)",
+        height_rmse * 1e3,
+        speed_sum / n
+    );
+    assert!(velocity_rmse <= 0.1, "{velocity_rmse} m/s");
+    assert!(height_rmse <= 0.02, "{height_rmse} m");
     std::fs::remove_file(&log).unwrap();
 }
 
