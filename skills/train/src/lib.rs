@@ -32,7 +32,7 @@
 //!
 //! # Autodiff library: candle
 //!
-//! The PPO update runs on candle 0.10 (CPU, no default features): reverse-mode autodiff over
+//! The PPO update runs on candle 0.9 (CPU, no default features): reverse-mode autodiff over
 //! plain tensors, ELU built in, safetensors for checkpoints. `benches/ppo_update.rs` runs one
 //! update of the same network in candle (this crate's [`ppo::Ppo::update`]) and the same
 //! network, loss and Adam in burn 0.19 (ndarray + autodiff) side by side, behind the
@@ -43,8 +43,8 @@
 //! Measured: one candle update of 6,144 samples (256 worlds × 24 steps, actor 135-128-64-12,
 //! critic 68-128-64-1, 5 epochs × 4 minibatches) takes 1.4–4.5 s wall under a load average of
 //! 11–16 (the `learn_s` column of `curves.csv`). Compile cost: candle-core 0.10 pulls
-//! `tokenizers` (with the C library Oniguruma) unconditionally; candle 0.9 does not and would
-//! be the lighter pin.
+//! `tokenizers` (with the C libraries Oniguruma and esaxx, about 30 crates) into every build
+//! unconditionally; 0.9 does not, so the crate pins 0.9 (same results in every test here).
 //!
 //! # Scaling out
 //!
