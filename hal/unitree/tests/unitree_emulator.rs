@@ -94,7 +94,13 @@ fn the_go2_stands_up_through_the_emulator_and_a_silent_link_freezes_the_stamp() 
         (stats.crc_errors, stats.invalid, stats.malformed),
         (0, 0, 0)
     );
-    assert!(emulator.stats().commands > 1000);
+    // Most commands arrive (3 s at up to 500 Hz: 1,100–1,500 sent, fewer on a loaded host).
+    let received = emulator.stats().commands;
+    assert!(
+        received > 500 && 4 * received >= 3 * stats.commands_sent,
+        "{received} of {} commands received",
+        stats.commands_sent
+    );
     assert_eq!(emulator.stats().crc_errors, 0);
     // The decoded state is the simulator's, to f32 precision.
     let truth = robot.state();
