@@ -566,15 +566,13 @@ mod tests {
         }
     }
 
-    /// A synthetic course run that moves: the figures must show it (and can be looked at in
-    /// the temp directory the test names).
-    #[test]
-    fn figures_draw_a_moving_course_run() {
-        let config = EvalConfig {
+    /// The bundled Go2 skills on `terrains`, `trials` each, one course trial, seed 0.
+    fn test_config(terrains: Vec<TerrainKind>, trials: usize) -> EvalConfig {
+        EvalConfig {
             skills_dir: "skills/packages".into(),
             robot: RobotKind::Go2,
-            terrains: vec![TerrainKind::Flat, TerrainKind::Course],
-            trials: 3,
+            terrains,
+            trials,
             course_trials: 1,
             time_limit_per_tile_s: 20.0,
             jobs: 1,
@@ -582,7 +580,14 @@ mod tests {
             fixed_skill: None,
             actuation: Default::default(),
             shard: None,
-        };
+        }
+    }
+
+    /// A synthetic course run that moves: the figures must show it (and can be looked at in
+    /// the temp directory the test names).
+    #[test]
+    fn figures_draw_a_moving_course_run() {
+        let config = test_config(vec![TerrainKind::Flat, TerrainKind::Course], 3);
         let points = (0..400)
             .map(|k| {
                 let x = (k as f64 - 10.0) / 10.0;
@@ -654,19 +659,7 @@ mod tests {
     /// time, an empty panel says so, and every figure carries the placeholder strip.
     #[test]
     fn a_still_placeholder_run_is_drawn_against_time_with_the_banner() {
-        let config = EvalConfig {
-            skills_dir: "skills/packages".into(),
-            robot: RobotKind::Go2,
-            terrains: vec![TerrainKind::Course],
-            trials: 1,
-            course_trials: 1,
-            time_limit_per_tile_s: 20.0,
-            jobs: 1,
-            seed: 0,
-            fixed_skill: None,
-            actuation: Default::default(),
-            shard: None,
-        };
+        let config = test_config(vec![TerrainKind::Course], 1);
         let points = (0..300)
             .map(|k| CoursePoint {
                 time_s: 0.5 + k as f64 * 0.1,
