@@ -18,7 +18,7 @@ STAMP        := $(VENV)/.stamp-$(MUJOCO_VER)-$(LCM_VER)-$(CYCLONE_VER)-$(MCAP_VE
 CARGO_CONFIG := .cargo/config.toml
 CARGO        ?= cargo
 
-.PHONY: all setup build test demo eval eval-dribblebot bench bench-memory train fuzz check-can lint clean
+.PHONY: all setup build onboard test demo eval eval-dribblebot bench bench-memory train fuzz check-can lint clean
 
 all: build
 
@@ -69,6 +69,16 @@ $(CARGO_CONFIG): Makefile
 
 build: setup
 	$(CARGO) build --release --bin dribble-rt
+
+# The onboard daemon: dribble-rt without the simulator (no MuJoCo linked), as the robot runs
+# it, built in its own target directory (its dependencies' features differ from the
+# workspace's, so sharing one would rebuild both), then run against the LCM bridge emulator
+# (runtime/tests/onboard.rs; ignored by `make test`, which has no onboard build).
+ONBOARD_DIR  := $(or $(CARGO_TARGET_DIR),target)/onboard
+onboard: setup
+	$(CARGO) build -p dribble-runtime --no-default-features --bin dribble-rt --target-dir $(ONBOARD_DIR)
+	DRIBBLE_ONBOARD_BIN=$(ONBOARD_DIR)/debug/dribble-rt \
+	    $(CARGO) test --workspace --test onboard -- --ignored
 
 test: setup
 	$(CARGO) test --workspace --no-fail-fast

@@ -14,11 +14,12 @@
 use crate::types::{JOINT_COUNT, JointArray};
 use serde::{Deserialize, Serialize};
 
-/// The robots this runtime knows.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// The robots this runtime knows (the default: the Go2 the product is built for).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RobotKind {
     /// Unitree Go2.
+    #[default]
     Go2,
     /// Unitree Go1.
     Go1,

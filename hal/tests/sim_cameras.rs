@@ -2,7 +2,8 @@
 //! view, and the dropout rate.
 
 use dribble_hal::camera::CameraModel;
-use dribble_hal::sim::cameras::{CameraSimParams, SimCameras, ideal_detection};
+use dribble_hal::camera::ideal_detection;
+use dribble_hal::sim::cameras::{CameraSimParams, SimCameras};
 use dribble_hal::sim::terrain::TerrainKind;
 use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot};
 use dribble_hal::{CameraId, Hal};

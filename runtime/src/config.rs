@@ -7,13 +7,13 @@
 //! in `runtime/config/` (`sim.toml`, `lcm.toml`, `can.toml`).
 //!
 //! ```toml
+//! robot = "go2"               # "go2" | "go1"
 //! hal = "sim"                 # "sim" | "lcm" | "can" | "unitree"
 //! skills_dir = "skills/packages"
 //! telemetry_path = "out/telemetry.log"
 //! duration_s = 30.0           # or "until_stopped"
 //! passive_s = 0.5             # or "operator"
 //! [sim]
-//! robot = "go2"
 //! terrain = "course"
 //! seed = 1
 //! ```
@@ -28,6 +28,14 @@
 //! `"operator"` — a robot never stands up, and never stops, on a default. Whatever ends a run
 //! (the duration, a signal) starts the same stop sequence: Damping for `stop_damping_s`, then
 //! one period of Passive (zero gains) as the last command, then the logs are flushed.
+//!
+//! # The robot, and builds without the simulator
+//!
+//! `robot` names the robot once, at the top: its spec (joint order and limits, default pose)
+//! for every backend and the robot the skill packages must be built for. The `[sim]` section
+//! only exists in builds with the simulator (the `sim` feature); an onboard build (no default
+//! features, no MuJoCo linked) refuses it, and refuses the backends that need a simulated robot
+//! behind them (`hal = "sim"`, the emulated LCM bridge and Go2, the simulated CAN bus), by name.
 //!
 //! # Values
 //!
@@ -45,8 +53,10 @@
 
 use crate::supervisor::SupervisorConfig;
 use dribble_estimators::{BallEstimatorConfig, BodyEstimatorConfig};
+use dribble_hal::RobotKind;
 use dribble_hal::can::MotorConfig;
 use dribble_hal::lcm::{DEFAULT_URL, LcmChannels};
+#[cfg(feature = "sim")]
 use dribble_hal::sim::SimConfig;
 use dribble_hal_unitree::{DdsConfig, UnitreeHalConfig};
 use serde::{Deserialize, Serialize};
@@ -390,6 +400,8 @@ pub struct ScheduledSwap {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DaemonConfig {
+    /// The robot (see the module docs).
+    pub robot: RobotKind,
     /// The robot backend.
     pub hal: HalKind,
     /// Directory of skill packages (the high-level actor and the low-level skills it names).
@@ -432,8 +444,10 @@ pub struct DaemonConfig {
     pub supervisor: SupervisorConfig,
     /// Ball estimator configuration (the defaults match the head cameras).
     pub ball_estimator: BallEstimatorConfig,
-    /// The simulated robot, terrain, ball and seed (for `hal = "sim"`, and the world behind the
-    /// emulated LCM bridge and the simulated CAN bus).
+    /// The simulated world: terrain, ball, seed (for `hal = "sim"`, and the world behind the
+    /// emulated LCM bridge, the emulated Go2 and the simulated CAN bus). Its `robot` is not
+    /// read: the run's robot is [`DaemonConfig::robot`] ([`DaemonConfig::sim_config`]).
+    #[cfg(feature = "sim")]
     pub sim: SimConfig,
     /// `hal = "lcm"`.
     pub lcm: LcmSection,
@@ -456,6 +470,7 @@ pub struct DaemonConfig {
 impl Default for DaemonConfig {
     fn default() -> Self {
         Self {
+            robot: RobotKind::Go2,
             hal: HalKind::Sim,
             skills_dir: PathBuf::from("skills/packages"),
             telemetry_path: None,
@@ -473,6 +488,7 @@ impl Default for DaemonConfig {
             stop_damping_s: 0.5,
             supervisor: SupervisorConfig::default(),
             ball_estimator: BallEstimatorConfig::default(),
+            #[cfg(feature = "sim")]
             sim: SimConfig::default(),
             lcm: LcmSection::default(),
             can: CanSection::default(),
@@ -537,9 +553,11 @@ impl DaemonConfig {
         })
     }
 
-    /// The demo configuration on the simulator: 0.5 s passive, user command (1.0, 0.0), 300
-    /// timed calls per task, an 8192-record telemetry queue (16 s of IO periods: the writer may
-    /// stall that long before anything is lost), default supervisor and estimator.
+    /// The demo configuration on the simulator (the robot `sim` names): 0.5 s passive, user
+    /// command (1.0, 0.0), 300 timed calls per task, an 8192-record telemetry queue (16 s of IO
+    /// periods: the writer may stall that long before anything is lost), default supervisor
+    /// and estimator.
+    #[cfg(feature = "sim")]
     pub fn new(
         sim: SimConfig,
         skills_dir: PathBuf,
@@ -547,12 +565,22 @@ impl DaemonConfig {
         duration_s: f64,
     ) -> Self {
         Self {
+            robot: sim.robot,
             sim,
             skills_dir,
             telemetry_path,
             duration_s: Some(RunLength::Seconds(duration_s)),
             passive_s: Some(StandUpTrigger::AfterSeconds(Self::SIM_PASSIVE_S)),
             ..Self::default()
+        }
+    }
+
+    /// The simulator's settings for this run's robot.
+    #[cfg(feature = "sim")]
+    pub fn sim_config(&self) -> SimConfig {
+        SimConfig {
+            robot: self.robot,
+            ..self.sim.clone()
         }
     }
 
@@ -577,6 +605,8 @@ impl DaemonConfig {
                 message: dribble_skills::manifest::escape_control(&message),
             }
         };
+        validate::sections_of_this_build(text)
+            .map_or(Ok(()), |(offset, message)| Err(at(offset, message)))?;
         let config: Self = toml::from_str(text).map_err(|e| {
             at(
                 e.span().map_or(0, |span| span.start),
@@ -595,6 +625,26 @@ impl DaemonConfig {
     /// Check every value against its allowed range (see [`validate`]).
     pub fn validate(&self) -> Result<(), Invalid> {
         validate::daemon(self)
+    }
+
+    /// The option that puts a simulated robot behind the backend, as (field, value): the
+    /// simulator itself, the emulated LCM bridge or Go2, or the simulated CAN bus.
+    pub fn simulated_robot_option(&self) -> Option<(&'static str, &'static str)> {
+        match self.hal {
+            HalKind::Sim => Some(("hal", "sim")),
+            HalKind::Lcm => {
+                (self.lcm.bridge == BridgeKind::Emulated).then_some(("lcm.bridge", "emulated"))
+            }
+            HalKind::Can => (self.can.transport == CanTransportKind::Simulated)
+                .then_some(("can.transport", "simulated")),
+            HalKind::Unitree => (self.unitree.robot == UnitreeRobot::Emulated)
+                .then_some(("unitree.robot", "emulated")),
+        }
+    }
+
+    /// Whether a simulated robot is behind the backend ([`Self::simulated_robot_option`]).
+    pub fn simulated_robot(&self) -> bool {
+        self.simulated_robot_option().is_some()
     }
 
     /// Whether this run is paced by the daemon's virtual clock.
@@ -649,6 +699,25 @@ mod tests {
         assert!(text.contains("duraton_s"), "{text}");
         let err = DaemonConfig::parse(path, "hal = \"ros\"\n").unwrap_err();
         assert!(err.to_string().starts_with("bad.toml:1:7: "), "{err}");
+    }
+
+    #[test]
+    fn the_robot_is_named_once_at_the_top() {
+        let path = Path::new("robot.toml");
+        let go1 = DaemonConfig::parse(path, "robot = \"go1\"\n[sim]\nseed = 3\n").unwrap();
+        assert_eq!(go1.robot, RobotKind::Go1);
+        assert_eq!(go1.sim_config().robot, RobotKind::Go1);
+        assert_eq!(go1.sim_config().seed, 3);
+        let err = DaemonConfig::parse(path, "hal = \"sim\"\n[sim]\nrobot = \"go1\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.starts_with("robot.toml:3:9: sim.robot: "), "{err}");
+        assert!(err.contains("at the top of the file"), "{err}");
+        let go1_file = DaemonConfig::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("config/go1_dribblebot.toml"),
+        )
+        .unwrap();
+        assert_eq!(go1_file.sim_config().robot, RobotKind::Go1);
     }
 
     #[test]

@@ -65,7 +65,9 @@
 //! a decision is ready when Running starts; the estimator always runs.
 
 pub use crate::config::DaemonConfig;
-pub use crate::plant::{GroundTruth, PeriodView};
+pub use crate::plant::GroundTruth;
+#[cfg(feature = "sim")]
+pub use crate::plant::{Observer, PeriodView};
 
 use crate::config::RunLength;
 use crate::control::{
@@ -73,7 +75,7 @@ use crate::control::{
     OperatorRequest, StatusSnapshot, UserCommand,
 };
 use crate::pd::Gains;
-use crate::plant::{BackendError, LoopView, Observer, Plant, build_backend};
+use crate::plant::{BackendError, LoopView, Plant, build_backend};
 use crate::remote::RemoteOperator;
 use crate::schedule::{
     BASE_TICK_NS, Clock, JitterHistogram, JitterSummary, JobOutcome, LetCell, MAX_TASKS, RtaTable,
@@ -87,9 +89,8 @@ use crate::telemetry::{
     TelemetryRecord, TelemetrySender, create_log, spawn_writer,
 };
 use dribble_estimators::{BallEstimate, BallEstimator, ConfigError, RobotMotion};
-use dribble_hal::sim::SimRobot;
-use dribble_hal::sim::cameras::ideal_detection;
-use dribble_hal::{Hal, HalError, JOINT_COUNT, LowState, RobotSpec};
+use dribble_hal::camera::ideal_detection;
+use dribble_hal::{HalError, JOINT_COUNT, LowState, RobotSpec};
 use dribble_skills::staging::{
     DirectoryWatcher, SlotContract, StagedSkill, Stager, StagerConfig, StagingError, SwapHandle,
     SwapHistory, SwapRecord, SwapRequest, SwapRequester, SwapState, WATCH_PERIOD,
@@ -99,7 +100,6 @@ use dribble_skills::{
     StepError,
 };
 use serde::Serialize;
-use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -264,10 +264,10 @@ pub struct RunSummary {
     pub robot: String,
     /// The backend (`sim`, `lcm`, `can`).
     pub hal: String,
-    /// Terrain name (of the simulator, when one is behind the backend).
-    pub terrain: String,
-    /// Seed.
-    pub seed: u64,
+    /// Terrain of the simulator behind the backend (`None` on a real robot).
+    pub terrain: Option<String>,
+    /// Seed of the simulator behind the backend (`None` on a real robot).
+    pub seed: Option<u64>,
     /// Whether the loop ran on the virtual clock (otherwise the wall clock).
     pub virtual_time: bool,
     /// Time run on the daemon's clock, s.
@@ -466,7 +466,7 @@ struct SkillSet {
 }
 
 fn load_skills(config: &DaemonConfig) -> Result<SkillSet, DaemonError> {
-    let registry = Registry::load(&config.skills_dir, config.sim.robot)?;
+    let registry = Registry::load(&config.skills_dir, config.robot)?;
     let mut skills = registry.into_skills();
     let set_error = |message: String| DaemonError::SkillSet {
         dir: config.skills_dir.clone(),
@@ -560,20 +560,32 @@ fn wcet_of_calls(
     Ok(wcet_estimate_ns(&mut samples))
 }
 
-/// Measure each task's execution time (max) on scratch copies of the robot, the supervisor,
-/// the estimator and the telemetry channel, and on the real models: `[io, estimator, skill,
-/// high_level, telemetry]`, the order of [`dribble_tasks`]. Skills are reset afterwards, the
-/// high level reseeded, so the run that follows is unaffected.
+/// The input the start-up measurement times the jobs on: the robot standing still in its
+/// default pose, level, feet down. It needs no simulator and touches no robot: the backend is
+/// built only once the analysis has accepted the task set, so nothing reaches the robot before.
+pub fn nominal_standing_state(spec: &RobotSpec) -> LowState {
+    LowState {
+        joint_position_rad: spec.default_position_rad,
+        foot_contact: Some([true; 4]),
+        ..LowState::zeroed(0)
+    }
+}
+
+/// Measure each task's execution time on [`nominal_standing_state`] with scratch copies of
+/// the supervisor, the estimator and the telemetry channel, and on the real models: `[io,
+/// estimator, skill, high_level, telemetry]`, the order of [`dribble_tasks`]. The IO job's
+/// HAL read is a copy of the state the backend's receive side handed over; its write (one
+/// datagram, twelve CAN frames) is not timed, as nothing may be sent yet. Skills are reset
+/// afterwards, the high level reseeded, so the run that follows is unaffected.
 fn measure_wcets(
     config: &DaemonConfig,
     skills: &mut SkillSet,
     stop: StopProbe<'_>,
 ) -> Result<[u64; 5], DaemonError> {
     let calls = config.measure_calls.max(1);
-    let mut scratch = SimRobot::new(config.sim.clone())?;
-    let spec: RobotSpec = scratch.spec().clone();
-    let state = scratch.read_state()?;
-    let mut sup = Supervisor::new(&spec, config.supervisor);
+    let spec: &RobotSpec = config.robot.spec();
+    let state = nominal_standing_state(spec);
+    let mut sup = Supervisor::new(spec, config.supervisor);
     let target = Target {
         position_rad: spec.default_position_rad,
         gains: Gains::STAND_UP,
@@ -590,9 +602,8 @@ fn measure_wcets(
     // Stand-up runs the full fault check and the bounded PD command, as Running does.
     let _ = sup.request(state.stamp_ns, Mode::StandUp, OperatorSource::Runtime);
     let io_ns = wcet_of_calls(calls, stop, || -> Result<(), DaemonError> {
-        let s = scratch.read_state()?;
+        let s = std::hint::black_box(state);
         let command = sup.step(&step_input(s.stamp_ns, &s, &target));
-        scratch.write_command(&command)?;
         let mut record = TelemetryRecord::empty(0);
         record.state = s;
         record.command = command;
@@ -691,6 +702,10 @@ pub struct RunControl<'a> {
     pub operator: Option<&'a mut dyn FnMut() -> Option<OperatorRequest>>,
     /// Takes the loop's status every IO period.
     pub status: Option<&'a mut dyn FnMut(&StatusSnapshot)>,
+    /// Sees every IO period of a `sim` run with the simulator's ground truth; `Break` ends the
+    /// run (summarised as far as it went).
+    #[cfg(feature = "sim")]
+    pub observer: Option<Observer<'a>>,
 }
 
 /// Apply one operator request: a mode change through the supervisor (its verdict returned),
@@ -773,7 +788,7 @@ impl SwapPort {
             .map(|s| SlotContract::of(s).with_step_budget_ns(SWAP_STEP_BUDGET_NS))
             .collect();
         let now_ns = Arc::new(AtomicU64::new(0));
-        let mut stager_config = StagerConfig::new(config.sim.robot, slots);
+        let mut stager_config = StagerConfig::new(config.robot, slots);
         let clock = Arc::clone(&now_ns);
         stager_config.now_ns = Arc::new(move || clock.load(Ordering::Relaxed));
         let (stager, handle) = Stager::spawn(stager_config)?;
@@ -897,17 +912,25 @@ fn scheduled_swap(
 }
 
 /// Run the daemon on the simulated robot (see the module docs) and summarise.
+#[cfg(feature = "sim")]
 pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
-    run(&config, None, RunControl::default())
+    run(&config, RunControl::default())
 }
 
 /// [`run_sim`], calling `observer` after every IO period; the run ends early (summarised as
 /// far as it went) when the observer returns `Break`.
+#[cfg(feature = "sim")]
 pub fn run_sim_observed(
     config: DaemonConfig,
-    observer: &mut dyn FnMut(&PeriodView<'_>) -> ControlFlow<()>,
+    observer: Observer<'_>,
 ) -> Result<RunSummary, DaemonError> {
-    run(&config, Some(observer), RunControl::default())
+    run(
+        &config,
+        RunControl {
+            observer: Some(observer),
+            ..RunControl::default()
+        },
+    )
 }
 
 /// The checks of [`DaemonConfig::validate`] (configurations built in code, the command line's
@@ -934,8 +957,7 @@ const TASK_NAMES: [&str; 5] = ["io", "estimator", "skill", "high_level", "teleme
 /// Run the daemon with the backend `config` names (see the module docs).
 pub fn run(
     config: &DaemonConfig,
-    observer: Option<Observer<'_>>,
-    control: RunControl<'_>,
+    #[cfg_attr(not(feature = "sim"), allow(unused_mut))] mut control: RunControl<'_>,
 ) -> Result<RunSummary, DaemonError> {
     check_config(config)?;
     // Before any file is opened: a second instance must not truncate the first's log.
@@ -1023,7 +1045,11 @@ pub fn run(
         )?),
         None => None,
     };
-    let mut backend = build_backend(config, observer)?;
+    let mut backend = build_backend(
+        config,
+        #[cfg(feature = "sim")]
+        control.observer.take(),
+    )?;
     // Real-time hygiene on the wall clock (ARCHITECTURE.md §4): the loop thread runs all tasks
     // in rate order, so it takes the IO task's SCHED_FIFO priority when permitted (a warning
     // otherwise), is pinned to `cpu` when configured, and goes back to time sharing afterwards
@@ -1094,6 +1120,20 @@ pub fn run(
         })
         .collect();
     Ok(summary)
+}
+
+/// The terrain and seed of the simulator behind the backend, if there is one.
+#[cfg(feature = "sim")]
+fn simulated_world(config: &DaemonConfig) -> Option<(String, u64)> {
+    config
+        .simulated_robot()
+        .then(|| (config.sim.terrain.name().to_string(), config.sim.seed))
+}
+
+/// Without the simulator no backend has one.
+#[cfg(not(feature = "sim"))]
+fn simulated_world(_config: &DaemonConfig) -> Option<(String, u64)> {
+    None
 }
 
 /// The way out of a loop that panicked (a bug): the stop sequence without the scheduler —
@@ -1652,11 +1692,12 @@ fn run_loop(
 
     let name = |i: usize| skills.low[i].name().to_string();
     let simulated_s = (last_tick_ns + BASE_TICK_NS) as f64 / 1e9;
+    let world = simulated_world(config);
     let summary = RunSummary {
         robot: spec.kind.name().to_string(),
         hal: config.hal.name().to_string(),
-        terrain: config.sim.terrain.name().to_string(),
-        seed: config.sim.seed,
+        terrain: world.as_ref().map(|(terrain, _)| terrain.clone()),
+        seed: world.map(|(_, seed)| seed),
         virtual_time: true,
         simulated_s,
         rta_table: String::new(),

@@ -1,20 +1,18 @@
-//! The dribble-rt runtime: the scheduler and its clocks ([`schedule`]), real-time set-up
+//! The dribble-rt runtime: the daemon ([`daemon`], configured by [`config`], driving a
+//! backend through [`plant`]), the scheduler and its clocks ([`schedule`]), real-time set-up
 //! ([`realtime`]), the PD stage ([`pd`]) and the supervisor ([`supervisor`]), telemetry logs
-//! ([`telemetry`]), and fixed built-in controllers on the simulated robot ([`bench`]) used by
-//! `dribble-rt sim`.
+//! ([`telemetry`]) and the control socket ([`control`]).
+//!
+//! Without default features (the onboard build) no MuJoCo is linked: the daemon runs the
+//! `lcm`, `can` and `unitree` backends against real robots. The `sim` feature adds the
+//! simulated robot and what is built on it: the emulated robot sides of those backends, the
+//! evaluation bench ([`evaluation`]), figures and plots, recordings, and the built-in
+//! controllers of `dribble-rt sim` ([`bench`]).
 
 #[cfg(feature = "sim")]
 pub mod bench;
 #[cfg(feature = "sim")]
-pub mod config;
-#[cfg(feature = "sim")]
-pub mod daemon;
-#[cfg(feature = "sim")]
 pub mod evaluation;
-#[cfg(feature = "sim")]
-pub mod fixed_skill;
-#[cfg(feature = "sim")]
-pub mod plant;
 #[cfg(feature = "sim")]
 pub mod plot;
 #[cfg(feature = "sim")]
@@ -22,11 +20,15 @@ pub mod recording;
 
 #[cfg(test)]
 mod alloc_probe;
+pub mod config;
 pub mod control;
+pub mod daemon;
 pub mod export;
+pub mod fixed_skill;
 pub mod instance;
 pub mod let_offset;
 pub mod pd;
+pub mod plant;
 pub mod realtime;
 pub mod remote;
 pub mod schedule;

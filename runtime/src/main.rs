@@ -18,8 +18,8 @@ enum Command {
     /// Run a built-in controller on the simulated robot and print a summary.
     #[cfg(feature = "sim")]
     Sim(commands::sim::SimArgs),
-    /// Run the daemon (`--config FILE`: sim, lcm or can backend; default: the simulated Go2).
-    #[cfg(feature = "sim")]
+    /// Run the daemon (`--config FILE`: the sim, lcm, can or unitree backend; default: the
+    /// simulated Go2).
     Run(commands::run::RunArgs),
     /// Re-simulate a recorded sim run from its log and compare the logs byte for byte.
     #[cfg(feature = "sim")]
@@ -45,7 +45,6 @@ fn main() -> ExitCode {
     let result = match cli.command {
         #[cfg(feature = "sim")]
         Command::Sim(args) => commands::sim::run(args),
-        #[cfg(feature = "sim")]
         Command::Run(args) => commands::run::run_command(args),
         #[cfg(feature = "sim")]
         Command::Replay(args) => commands::replay::run_command(args),

@@ -1044,7 +1044,14 @@ fn with_a_hundred_idle_connections_estop_reaches_damping_within_one_io_period() 
         estop_at = Some((view.now_ns, view.mode, reply));
         ControlFlow::Continue(())
     };
-    let summary = run(&config, Some(&mut observer), Default::default()).unwrap();
+    let summary = run(
+        &config,
+        dribble_runtime::daemon::RunControl {
+            observer: Some(&mut observer),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     drop(idle);
     let (at_ns, mode_before, reply) = estop_at.expect("the run reached 3 s");
     assert_eq!(mode_before, Mode::Running, "{summary:?}");

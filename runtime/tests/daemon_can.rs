@@ -15,13 +15,11 @@ fn can_on_the_simulated_bus_matches_the_sim_run() {
     let dir = scratch("can");
     let sim = run(
         &config(HalKind::Sim, 5.0, &dir.join("sim.tlm")),
-        None,
         RunControl::default(),
     )
     .unwrap();
     let can = run(
         &config(HalKind::Can, 5.0, &dir.join("can.tlm")),
-        None,
         RunControl::default(),
     )
     .unwrap();
@@ -59,7 +57,7 @@ fn can_watchdog_damps_within_the_stale_age_plus_one_period() {
         joint: 4,
         at_s: 4.0,
     });
-    let summary = run(&cfg, None, RunControl::default()).unwrap();
+    let summary = run(&cfg, RunControl::default()).unwrap();
     let damping = summary
         .transitions
         .iter()

@@ -232,9 +232,7 @@ fn a_skill_non_finite_on_the_start_up_input_is_refused_by_name() {
     let packages =
         fixtures::write_packages(&dir, &HighLevel::always("overflowing"), &[overflowing]);
     let config = fixtures::config(packages, 8, 1.0, dir.join("nan.tlm"));
-    let err = run(&config, None, RunControl::default())
-        .unwrap_err()
-        .to_string();
+    let err = run(&config, RunControl::default()).unwrap_err().to_string();
     assert_eq!(
         err,
         "skill 'overflowing' fails on the start-up input (the robot's first state): model output \
@@ -291,12 +289,10 @@ fn a_nan_action_damps_in_the_period_it_becomes_visible() {
     let mut status = |s: &StatusSnapshot| now.set(s.time_ns);
     let summary = run(
         &config,
-        None,
         RunControl {
-            stop_requested: None,
-            rescan_requested: None,
             operator: Some(&mut operator),
             status: Some(&mut status),
+            ..RunControl::default()
         },
     )
     .unwrap();

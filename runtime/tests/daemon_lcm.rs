@@ -16,7 +16,6 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
     let dir = scratch("lcm");
     run(
         &config(HalKind::Sim, 4.0, &dir.join("sim.tlm")),
-        None,
         RunControl::default(),
     )
     .unwrap();
@@ -28,7 +27,7 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
     let mut attempts = 0;
     let lcm = loop {
         attempts += 1;
-        let lcm = run(&cfg, None, RunControl::default()).unwrap();
+        let lcm = run(&cfg, RunControl::default()).unwrap();
         let early = lcm
             .transitions
             .iter()

@@ -61,7 +61,6 @@ fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
             };
             run(
                 &config,
-                None,
                 RunControl {
                     stop_requested: Some(&stop_requested),
                     status: Some(&mut status),

@@ -88,13 +88,8 @@ fn bad_candidates_are_rejected_and_the_robot_runs_exactly_as_without_them() {
     }
     let mut cfg = config(5.0, &dir.join("rejected.tlm"));
     cfg.swaps = swaps;
-    let rejected = run(&cfg, None, RunControl::default()).unwrap();
-    let clean = run(
-        &config(5.0, &dir.join("clean.tlm")),
-        None,
-        RunControl::default(),
-    )
-    .unwrap();
+    let rejected = run(&cfg, RunControl::default()).unwrap();
+    let clean = run(&config(5.0, &dir.join("clean.tlm")), RunControl::default()).unwrap();
     zero_misses(&rejected);
     assert_eq!(rejected.swaps_activated, 0);
     assert_eq!(rejected.swaps.len(), 5);
@@ -145,7 +140,7 @@ fn the_high_level_actor_and_its_context_estimator_swap_mid_run() {
             package_dir: estimator_only.clone(),
         },
     ];
-    let summary = run(&cfg, None, RunControl::default()).unwrap();
+    let summary = run(&cfg, RunControl::default()).unwrap();
     zero_misses(&summary);
     assert_eq!(summary.swaps_activated, 2, "{:#?}", summary.swaps);
     let hash = |r: &dribble_skills::staging::SwapRecord, new: bool, model: &str| {

@@ -75,7 +75,6 @@ fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
     };
     let summary = run(
         &cfg,
-        None,
         RunControl {
             status: Some(&mut status),
             ..RunControl::default()

@@ -18,7 +18,6 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
     let dir = scratch("unitree");
     run(
         &config(HalKind::Sim, SILENT_AT_S, &dir.join("sim.tlm")),
-        None,
         RunControl::default(),
     )
     .unwrap();
@@ -37,7 +36,7 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
     let mut attempts = 0;
     let unitree = loop {
         attempts += 1;
-        let summary = run(&cfg, None, RunControl::default()).unwrap();
+        let summary = run(&cfg, RunControl::default()).unwrap();
         let early = summary
             .transitions
             .iter()

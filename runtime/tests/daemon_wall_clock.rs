@@ -24,7 +24,7 @@ fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
         ..DaemonConfig::default()
     };
     config.sim.seed = 2;
-    let summary = run(&config, None, RunControl::default()).unwrap();
+    let summary = run(&config, RunControl::default()).unwrap();
     assert!(!summary.virtual_time);
     println!("loop wake-up lateness {}", summary.loop_jitter);
     for t in &summary.start_lateness {

@@ -9,7 +9,7 @@
 //! Occlusion by the robot's own legs is not modelled.
 
 use super::noise::{NoiseSource, Stream};
-use crate::camera::CameraModel;
+use crate::camera::{CameraModel, ideal_detection};
 use crate::types::BallDetection;
 use serde::{Deserialize, Serialize};
 
@@ -142,27 +142,4 @@ impl SimCameras {
             _ => None,
         }
     }
-}
-
-/// The detection a perfect detector would report for a ball at `ball_in_base_m`, or `None`
-/// outside the field of view.
-pub fn ideal_detection(
-    camera: &CameraModel,
-    capture_stamp_ns: u64,
-    ball_in_base_m: [f64; 3],
-    ball_radius_m: f64,
-) -> Option<BallDetection> {
-    let p = camera.base_to_camera(ball_in_base_m);
-    let distance = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-    if distance <= ball_radius_m {
-        return None;
-    }
-    let projection = camera.project_camera_point(p)?;
-    Some(BallDetection {
-        capture_stamp_ns,
-        camera: camera.id,
-        center_px: projection.pixel,
-        diameter_px: camera.apparent_diameter_px(ball_radius_m, distance),
-        confidence: 1.0,
-    })
 }

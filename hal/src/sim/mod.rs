@@ -57,7 +57,9 @@ pub enum BallPlacement {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
-    /// Which robot.
+    /// Which robot. Not part of the serialised form: whoever holds a simulator's settings in a
+    /// file names the robot once, beside them (the daemon's top-level `robot`).
+    #[serde(skip)]
     pub robot: RobotKind,
     /// A user MJCF scene to use instead of the generated one. It must contain the robot's 12
     /// joints by name and a floating base (a body named `base`, or else the first free body that

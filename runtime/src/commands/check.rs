@@ -19,16 +19,11 @@ pub struct CheckArgs {
     /// Directory of skill packages, or one package folder.
     pub dir: std::path::PathBuf,
     /// The robot the packages must be for (go2 or go1); without it, they must agree.
-    #[arg(long, value_parser = parse_robot)]
+    #[arg(long, value_parser = super::parse_robot)]
     pub robot: Option<RobotKind>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
-}
-
-/// Parse `go2` / `go1` for clap.
-fn parse_robot(text: &str) -> Result<RobotKind, String> {
-    RobotKind::from_name(text).ok_or_else(|| format!("unknown robot '{text}' (go2, go1)"))
 }
 
 #[derive(Serialize)]

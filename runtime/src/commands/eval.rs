@@ -28,7 +28,7 @@ pub struct EvalArgs {
     #[arg(long, default_value = "skills/packages")]
     pub skills: PathBuf,
     /// Robot: go2 or go1.
-    #[arg(long, default_value = "go2", value_parser = super::sim::parse_robot)]
+    #[arg(long, default_value = "go2", value_parser = super::parse_robot)]
     pub robot: RobotKind,
     /// Terrains: `all` (flat, ramp_up, ramp_down, rough, stairs and the course) or a
     /// comma-separated list of them.
@@ -122,12 +122,18 @@ fn record_trial(
         + trial_config.supervisor.stand_up_duration_ns as f64 / 1e9;
     let duration_s = lead_in_s + trial.time_s + 0.5;
     trial_config.duration_s = Some(RunLength::Seconds(duration_s));
-    let mut recording = Recording::new(&trial_config.sim, duration_s)?;
+    let mut recording = Recording::new(&trial_config.sim_config(), duration_s)?;
     let mut observe = |view: &PeriodView<'_>| {
         recording.observe(view);
         ControlFlow::Continue(())
     };
-    let summary = daemon::run(&trial_config, Some(&mut observe), RunControl::default())?;
+    let summary = daemon::run(
+        &trial_config,
+        RunControl {
+            observer: Some(&mut observe),
+            ..RunControl::default()
+        },
+    )?;
     let path = dir.join(format!("trial_{}_{}.gif", trial.terrain, trial.trial));
     let frames = recording.write(&path)?;
     Ok((path, frames, summary.simulated_s))

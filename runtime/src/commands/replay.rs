@@ -44,7 +44,7 @@ pub fn run_command(args: ReplayArgs) -> Result<ExitCode, Box<dyn std::error::Err
     // The replay must write exactly what the run wrote, so its header carries the recorded
     // configuration unchanged: only the output path differs, and it is not recorded.
     let recorded_path = config.telemetry_path.replace(out.clone());
-    let summary = run(&config, None, RunControl::default())?;
+    let summary = run(&config, RunControl::default())?;
     let replayed = std::fs::read(&out).map_err(|e| format!("{}: {e}", out.display()))?;
     let verdict = compare(&recorded, &replayed);
     println!(

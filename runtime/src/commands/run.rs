@@ -1,20 +1,20 @@
 //! `dribble-rt run`: the daemon, configured by a TOML file (`--config`, see
-//! `dribble_runtime::config`) and command-line overrides; without a file, the simulated Go2 on
-//! the cross-terrain course.
+//! `dribble_runtime::config`) and command-line overrides; without a file (builds with the
+//! simulator only), the simulated Go2 on the cross-terrain course.
 
 use super::status::{LiveStatus, StatusOptions};
 use dribble_hal::RobotKind;
-use dribble_hal::sim::terrain::TerrainKind;
 use dribble_runtime::config::{HalKind, RunLength, StandUpTrigger};
-use dribble_runtime::daemon::{DaemonConfig, DaemonError, PeriodView, RunControl, RunSummary, run};
+use dribble_runtime::daemon::{DaemonConfig, DaemonError, RunControl, RunSummary, run};
 use dribble_runtime::fixed_skill::FixedSkill;
-use dribble_runtime::recording::Recording;
 use dribble_runtime::shutdown::ShutdownSignals;
 use std::io::IsTerminal;
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
+
+#[cfg(feature = "sim")]
+mod sim_run;
 
 /// Arguments of `dribble-rt run`. Flags given override the file's values.
 #[derive(clap::Args)]
@@ -24,12 +24,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Robot: go2 or go1 [default: go2].
-    #[arg(long, value_parser = super::sim::parse_robot)]
+    #[arg(long, value_parser = super::parse_robot)]
     pub robot: Option<RobotKind>,
-    /// Terrain of the simulator: flat, ramp_up, ramp_down, rough, stairs or course [default:
-    /// course].
-    #[arg(long, value_parser = super::sim::parse_terrain)]
-    pub terrain: Option<TerrainKind>,
     /// Directory of skill packages [default: skills/packages].
     #[arg(long)]
     pub skills: Option<PathBuf>,
@@ -46,12 +42,6 @@ pub struct RunArgs {
     /// operator on hardware].
     #[arg(long, value_parser = parse_stand_up, allow_hyphen_values = true)]
     pub stand_up_after: Option<StandUpTrigger>,
-    /// Seed of every random stream [default: 0].
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Pace the simulator with the wall clock (hardware-in-the-loop mode).
-    #[arg(long)]
-    pub realtime: bool,
     /// Start even when the response-time analysis finds a deadline that cannot be met.
     #[arg(long)]
     pub force: bool,
@@ -65,10 +55,6 @@ pub struct RunArgs {
     /// Print a one-line status every second on stderr [default: when stderr is a terminal].
     #[arg(long)]
     pub status: bool,
-    /// Render the sim run offscreen into this video, 30 frames/s, the camera following the
-    /// robot, the ball estimate drawn (.gif; .mp4 through ffmpeg when installed).
-    #[arg(long)]
-    pub record: Option<PathBuf>,
     /// On the wall clock, do not lock memory (the baseline of `make bench-memory`).
     #[arg(long)]
     pub no_lock_memory: bool,
@@ -79,6 +65,10 @@ pub struct RunArgs {
     /// skill: ball vx,vy in m/s).
     #[arg(long, requires = "skill", value_parser = parse_command, allow_hyphen_values = true)]
     pub command: Option<CommandValues>,
+    /// The simulator behind the backend.
+    #[cfg(feature = "sim")]
+    #[command(flatten)]
+    pub sim: sim_run::SimRunArgs,
 }
 
 /// `--command` values.
@@ -106,21 +96,13 @@ pub fn fixed_skill(skill: &Option<String>, command: &Option<CommandValues>) -> O
 pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error>> {
     let mut config = match &args.config {
         Some(path) => DaemonConfig::load(path)?,
-        None => DaemonConfig {
-            telemetry_path: Some(PathBuf::from("out/telemetry.log")),
-            sim: dribble_hal::sim::SimConfig {
-                terrain: TerrainKind::Course,
-                ..Default::default()
-            },
-            ..DaemonConfig::default()
-        },
+        None => default_config()?,
     };
     if let Some(robot) = args.robot {
-        config.sim.robot = robot;
+        config.robot = robot;
     }
-    if let Some(terrain) = args.terrain {
-        config.sim.terrain = terrain;
-    }
+    #[cfg(feature = "sim")]
+    args.sim.apply(&mut config);
     if let Some(skills) = &args.skills {
         config.skills_dir = skills.clone();
     }
@@ -133,18 +115,30 @@ pub fn resolve(args: &RunArgs) -> Result<DaemonConfig, Box<dyn std::error::Error
     if let Some(trigger) = args.stand_up_after {
         config.passive_s = Some(trigger);
     }
-    if let Some(seed) = args.seed {
-        config.sim.seed = seed;
-    }
     if let Some(socket) = &args.control_socket {
         config.control_socket = Some(socket.clone());
     }
     if let Some(fixed) = fixed_skill(&args.skill, &args.command) {
         config.fixed_skill = Some(fixed);
     }
-    config.realtime |= args.realtime;
     config.force |= args.force;
     Ok(config)
+}
+
+/// The configuration without `--config`: the simulated Go2 on the course.
+#[cfg(feature = "sim")]
+fn default_config() -> Result<DaemonConfig, Box<dyn std::error::Error>> {
+    Ok(sim_run::course_config())
+}
+
+/// An onboard build has no simulator to default to: the robot's configuration must be named.
+#[cfg(not(feature = "sim"))]
+fn default_config() -> Result<DaemonConfig, Box<dyn std::error::Error>> {
+    Err(
+        "--config: this dribble-rt is built without the simulator, so it needs the robot's \
+         configuration (examples: runtime/config/lcm.toml, can.toml, unitree.toml)"
+            .into(),
+    )
 }
 
 /// `--duration`: seconds or `until_stopped` (ranges are checked with the configuration's).
@@ -167,31 +161,6 @@ fn parse_stand_up(text: &str) -> Result<StandUpTrigger, String> {
             .map(StandUpTrigger::AfterSeconds)
             .map_err(|_| format!("'{text}' is neither a number of seconds nor operator")),
     }
-}
-
-/// The recording `--record` asks for, its renderer built (and EGL checked) before the run.
-fn start_recording(
-    config: &DaemonConfig,
-    args: &RunArgs,
-) -> Result<Option<(Recording, PathBuf)>, Box<dyn std::error::Error>> {
-    let Some(path) = &args.record else {
-        return Ok(None);
-    };
-    if config.hal != HalKind::Sim {
-        return Err(format!(
-            "--record {}: renders the simulator; this configuration drives hal = \"{}\"",
-            path.display(),
-            config.hal.name()
-        )
-        .into());
-    }
-    let RunLength::Seconds(duration_s) = config.run_length() else {
-        return Err(format!("--record {}: needs a duration (--duration)", path.display()).into());
-    };
-    create_parent(path)?;
-    let recording = Recording::new(&config.sim, duration_s)
-        .map_err(|e| format!("--record {}: {e}", path.display()))?;
-    Ok(Some((recording, path.clone())))
 }
 
 /// When the live status prints, and what the no-state warning names.
@@ -253,26 +222,20 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     let watched = options.lines || options.no_state_warning.is_some();
     let live = LiveStatus::start(options);
     let mut consume = live.consumer();
-    let mut status_observer = live.observer();
-    let mut recording = start_recording(&config, &args)?;
-    let sim_lines = watched && config.hal == HalKind::Sim;
-    let observed = sim_lines || recording.is_some();
-    let mut observe = |view: &PeriodView<'_>| {
-        if sim_lines {
-            let _ = status_observer(view);
-        }
-        if let Some((r, _)) = recording.as_mut() {
-            r.observe(view);
-        }
-        ControlFlow::Continue(())
-    };
+    #[cfg(feature = "sim")]
+    let mut view = sim_run::SimView::start(&args.sim, &config, &live, watched)?;
+    #[cfg(feature = "sim")]
+    let observed = view.wanted();
+    #[cfg(feature = "sim")]
+    let mut observe = |period: &dribble_runtime::daemon::PeriodView<'_>| view.observe(period);
     let result = run(
         &config,
-        observed.then_some(&mut observe as _),
         RunControl {
             stop_requested: Some(&stop),
             rescan_requested: Some(&rescan),
             status: watched.then_some(&mut consume as _),
+            #[cfg(feature = "sim")]
+            observer: observed.then_some(&mut observe as _),
             ..RunControl::default()
         },
     );
@@ -284,15 +247,8 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
         }
         result => result?,
     };
-    if let Some((recording, path)) = recording.take() {
-        let frames = recording.write(&path)?;
-        eprintln!(
-            "dribble-rt: recorded {frames} frames ({} frames/s, {:.3} s run) to {}",
-            dribble_runtime::recording::FRAME_RATE_HZ,
-            summary.simulated_s,
-            path.display()
-        );
-    }
+    #[cfg(feature = "sim")]
+    view.finish(&summary)?;
     for warning in &summary.hygiene_warnings {
         eprintln!("dribble-rt: warning: {warning}");
     }
@@ -384,11 +340,14 @@ pub fn print_report(s: &RunSummary) {
                 .map_or("-".to_string(), |d| format!("{d:.2} m"))
         )
     });
+    let terrain = s
+        .terrain
+        .as_ref()
+        .map_or(String::new(), |t| format!(" on {t}"));
     println!(
-        "{} via {} on {}: {:.1} s in {:.2} s wall ({:.1}x real time){robot}; telemetry {} records to {} ({} dropped)",
+        "{} via {}{terrain}: {:.1} s in {:.2} s wall ({:.1}x real time){robot}; telemetry {} records to {} ({} dropped)",
         s.robot,
         s.hal,
-        s.terrain,
         s.simulated_s,
         s.wall_s,
         s.real_time_factor,

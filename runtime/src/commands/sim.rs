@@ -11,7 +11,7 @@ use std::process::ExitCode;
 #[derive(clap::Args)]
 pub struct SimArgs {
     /// Robot: go2 or go1.
-    #[arg(long, default_value = "go2", value_parser = parse_robot)]
+    #[arg(long, default_value = "go2", value_parser = super::parse_robot)]
     pub robot: RobotKind,
     /// Terrain: flat, ramp_up, ramp_down, rough, stairs or course.
     #[arg(long, default_value = "flat", value_parser = parse_terrain)]
@@ -44,11 +44,6 @@ pub struct SimArgs {
     /// with `python -m mujoco.viewer --mjcf FILE`.
     #[arg(long, conflicts_with = "mjcf")]
     pub export_mjcf: Option<PathBuf>,
-}
-
-/// Parse `go2` / `go1` for clap.
-pub fn parse_robot(name: &str) -> Result<RobotKind, String> {
-    RobotKind::from_name(name).ok_or_else(|| format!("unknown robot '{name}' (go2, go1)"))
 }
 
 /// Parse a duration in seconds for clap: a positive, finite number (`-1` reaches here as a value

@@ -6,8 +6,10 @@
 //! allocates); a printer thread reads the slot and writes the lines.
 
 use dribble_runtime::control::{NATIVE_SKILL_INDEX, StatusSnapshot};
+#[cfg(feature = "sim")]
 use dribble_runtime::daemon::PeriodView;
 use dribble_runtime::supervisor::Mode;
+#[cfg(feature = "sim")]
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -110,6 +112,7 @@ impl LiveStatus {
     }
 
     /// A sim observer adding the base speed and the ball distance.
+    #[cfg(feature = "sim")]
     pub fn observer(&self) -> impl FnMut(&PeriodView<'_>) -> ControlFlow<()> + 'static {
         let slot = Arc::clone(&self.slot);
         move |view| {

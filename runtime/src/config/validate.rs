@@ -90,7 +90,15 @@ pub fn daemon(c: &DaemonConfig) -> Result<(), Invalid> {
     )?;
     range("stop_damping_s", c.stop_damping_s, 0.0, 10.0, " s")?;
     supervisor(&c.supervisor)?;
+    #[cfg(feature = "sim")]
     sim(&c.sim)?;
+    #[cfg(not(feature = "sim"))]
+    if let Some((field, value)) = c.simulated_robot_option() {
+        return Err(Invalid {
+            field: field.into(),
+            message: needs_simulator(value),
+        });
+    }
     if let Some(timeout) = c.can.reply_timeout_ns {
         count(
             "can.reply_timeout_ns",
@@ -200,6 +208,7 @@ fn supervisor(s: &SupervisorConfig) -> Result<(), Invalid> {
     )
 }
 
+#[cfg(feature = "sim")]
 fn sim(s: &dribble_hal::sim::SimConfig) -> Result<(), Invalid> {
     // 0.1 ms … 2 ms, dividing the 2 ms IO period: PD runs at physics rate, and at 0.1 ms an IO
     // period is 20 physics steps (a Go2 steps ~30,000 times a second on one core).
@@ -317,6 +326,35 @@ pub fn locate(text: &str, field: &str) -> Option<usize> {
         table = value.get_ref().as_table()?;
     }
     None
+}
+
+/// Why `value` cannot be used in a build without the simulator.
+pub fn needs_simulator(value: &str) -> String {
+    format!(
+        "\"{value}\" needs the simulator; this dribble-rt is built without it (no `sim` feature)"
+    )
+}
+
+/// The offset of a section this build cannot take, or of the robot named in the wrong place,
+/// with a message (see the module docs of [`crate::config`]).
+pub fn sections_of_this_build(text: &str) -> Option<(usize, String)> {
+    if let Some(at) = locate(text, "sim.robot") {
+        return Some((
+            at,
+            "sim.robot: the robot is named once, at the top of the file (`robot = \"go2\"`)".into(),
+        ));
+    }
+    if cfg!(feature = "sim") {
+        return None;
+    }
+    locate(text, "sim").map(|at| {
+        (
+            at,
+            "sim: this dribble-rt is built without the simulator (no `sim` feature); an onboard \
+             configuration has no [sim] section"
+                .into(),
+        )
+    })
 }
 
 /// The offset of the first `nan` or `inf` literal in `text`, with a message: no field of the

@@ -1,13 +1,12 @@
 //! `hal = "unitree"`: the Go2's DDS topics, with the emulator on the simulator when configured,
 //! and the body state estimator giving the skills and the ball filter base velocity and height.
 
-use super::{Backend, BackendError, BodyMotion, EmulatedRobotSide, GroundTruth, LoopView, Plant};
+use super::{Backend, BackendError, BenchSide, BodyMotion, GroundTruth, LoopView, Plant};
 use crate::config::{DaemonConfig, UnitreeRobot};
 use crate::schedule::MonotonicClock;
 use dribble_estimators::BodyEstimator;
-use dribble_hal::sim::SimRobot;
 use dribble_hal::{BallDetection, Hal, HalError, LowCommand, LowState, RemoteInput, RobotSpec};
-use dribble_hal_unitree::{Emulator, UnitreeError, UnitreeHal};
+use dribble_hal_unitree::{UnitreeError, UnitreeHal};
 use std::ops::ControlFlow;
 
 impl From<UnitreeError> for BackendError {
@@ -23,27 +22,27 @@ impl From<UnitreeError> for BackendError {
 /// the IO task reads.
 struct UnitreePlant {
     hal: UnitreeHal,
-    emulator: EmulatedRobotSide<Emulator<SimRobot>>,
+    emulator: Option<Box<dyn BenchSide>>,
     estimator: BodyEstimator,
     last_state: Option<LowState>,
 }
 
 pub(super) fn build_unitree<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
-    let spec = config.sim.robot.spec();
+    let spec = config.robot.spec();
     let section = &config.unitree;
     let hal_config = section.hal_config();
     let emulator = match section.robot {
         UnitreeRobot::External => None,
-        UnitreeRobot::Emulated => {
-            let robot = SimRobot::new(config.sim.clone())?;
-            Some(Emulator::new(robot, &hal_config.dds)?.spawn()?)
-        }
+        #[cfg(feature = "sim")]
+        UnitreeRobot::Emulated => Some(super::sim::emulated_go2(config, &hal_config.dds)?),
+        #[cfg(not(feature = "sim"))]
+        UnitreeRobot::Emulated => return Err(super::needs_simulator("unitree.robot", "emulated")),
     };
     let hal = UnitreeHal::connect(spec, &hal_config)?;
     Ok(Backend {
         plant: Box::new(UnitreePlant {
             hal,
-            emulator: EmulatedRobotSide::new(emulator, section.emulator_stops_at_s),
+            emulator,
             estimator: BodyEstimator::new(spec, section.body_estimator),
             last_state: None,
         }),
@@ -93,11 +92,13 @@ impl Plant for UnitreePlant {
     }
 
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
-        self.emulator.after_period(view.now_ns);
+        if let Some(emulator) = self.emulator.as_mut() {
+            emulator.after_period(view.now_ns);
+        }
         ControlFlow::Continue(())
     }
 
     fn finish(&mut self) -> Option<GroundTruth> {
-        self.emulator.finish()
+        self.emulator.as_mut()?.finish()
     }
 }

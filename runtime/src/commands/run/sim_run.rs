@@ -1,0 +1,133 @@
+//! What `dribble-rt run` adds with the simulator: its flags, the default configuration (the
+//! Go2 on the course), and the sim observer (the live status's speed and ball distance, the
+//! `--record` video).
+
+use super::super::status::LiveStatus;
+use super::create_parent;
+use dribble_hal::sim::terrain::TerrainKind;
+use dribble_runtime::config::{HalKind, RunLength};
+use dribble_runtime::daemon::{DaemonConfig, PeriodView, RunSummary};
+use dribble_runtime::recording::Recording;
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+
+/// The simulator's flags of `dribble-rt run`.
+#[derive(clap::Args)]
+pub struct SimRunArgs {
+    /// Terrain of the simulator: flat, ramp_up, ramp_down, rough, stairs or course [default:
+    /// course].
+    #[arg(long, value_parser = super::super::sim::parse_terrain)]
+    pub terrain: Option<TerrainKind>,
+    /// Seed of every random stream [default: 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Pace the simulator with the wall clock (hardware-in-the-loop mode).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Render the sim run offscreen into this video, 30 frames/s, the camera following the
+    /// robot, the ball estimate drawn (.gif; .mp4 through ffmpeg when installed).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+}
+
+impl SimRunArgs {
+    /// Apply the flags given to `config`.
+    pub fn apply(&self, config: &mut DaemonConfig) {
+        if let Some(terrain) = self.terrain {
+            config.sim.terrain = terrain;
+        }
+        if let Some(seed) = self.seed {
+            config.sim.seed = seed;
+        }
+        config.realtime |= self.realtime;
+    }
+}
+
+/// The configuration without `--config`: the simulated Go2 on the course, telemetry to
+/// out/telemetry.log.
+pub fn course_config() -> DaemonConfig {
+    let mut config = DaemonConfig {
+        telemetry_path: Some(PathBuf::from("out/telemetry.log")),
+        ..DaemonConfig::default()
+    };
+    config.sim.terrain = TerrainKind::Course;
+    config
+}
+
+/// The sim observer of one run.
+pub struct SimView {
+    status: Option<Box<dyn FnMut(&PeriodView<'_>) -> ControlFlow<()>>>,
+    recording: Option<(Recording, PathBuf)>,
+}
+
+impl SimView {
+    /// The observer for `config`: status lines when `watched` on `hal = "sim"`, and the
+    /// recording `--record` asks for, its renderer built (and EGL checked) before the run.
+    pub fn start(
+        args: &SimRunArgs,
+        config: &DaemonConfig,
+        live: &LiveStatus,
+        watched: bool,
+    ) -> Result<Self, Box<dyn std::error::Error>> {
+        let sim_lines = watched && config.hal == HalKind::Sim;
+        Ok(Self {
+            status: sim_lines.then(|| Box::new(live.observer()) as _),
+            recording: start_recording(config, args)?,
+        })
+    }
+
+    /// Whether the run needs the observer at all.
+    pub fn wanted(&self) -> bool {
+        self.status.is_some() || self.recording.is_some()
+    }
+
+    /// One IO period.
+    pub fn observe(&mut self, view: &PeriodView<'_>) -> ControlFlow<()> {
+        if let Some(status) = self.status.as_mut() {
+            let _ = status(view);
+        }
+        if let Some((r, _)) = self.recording.as_mut() {
+            r.observe(view);
+        }
+        ControlFlow::Continue(())
+    }
+
+    /// Write the recording, if any.
+    pub fn finish(self, summary: &RunSummary) -> Result<(), Box<dyn std::error::Error>> {
+        if let Some((recording, path)) = self.recording {
+            let frames = recording.write(&path)?;
+            eprintln!(
+                "dribble-rt: recorded {frames} frames ({} frames/s, {:.3} s run) to {}",
+                dribble_runtime::recording::FRAME_RATE_HZ,
+                summary.simulated_s,
+                path.display()
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The recording `--record` asks for, its renderer built (and EGL checked) before the run.
+fn start_recording(
+    config: &DaemonConfig,
+    args: &SimRunArgs,
+) -> Result<Option<(Recording, PathBuf)>, Box<dyn std::error::Error>> {
+    let Some(path) = &args.record else {
+        return Ok(None);
+    };
+    if config.hal != HalKind::Sim {
+        return Err(format!(
+            "--record {}: renders the simulator; this configuration drives hal = \"{}\"",
+            path.display(),
+            config.hal.name()
+        )
+        .into());
+    }
+    let RunLength::Seconds(duration_s) = config.run_length() else {
+        return Err(format!("--record {}: needs a duration (--duration)", path.display()).into());
+    };
+    create_parent(path)?;
+    let recording = Recording::new(&config.sim_config(), duration_s)
+        .map_err(|e| format!("--record {}: {e}", path.display()))?;
+    Ok(Some((recording, path.clone())))
+}
