@@ -7,46 +7,10 @@ mod common;
 use common::{CameraSim, PERIOD_NS, SyntheticScene};
 use dribble_estimators::evaluation::BallScene;
 use dribble_estimators::{BallEstimator, BallEstimatorConfig};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-
-thread_local! {
-    // Only the test's own thread is watched: the harness's threads allocate when they like.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-fn counting() -> bool {
-    COUNTING.try_with(Cell::get).unwrap_or(false)
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use dribble_test_support::{CountingAllocator, allocations_during};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn push_detection_and_step_do_not_allocate() {
@@ -78,20 +42,19 @@ fn push_detection_and_step_do_not_allocate() {
     let mut estimator = BallEstimator::new(BallEstimatorConfig::default()).unwrap();
     let mut seen = 0;
     // The counter sees an allocation on this thread...
-    COUNTING.with(|c| c.set(true));
-    std::hint::black_box(Box::new(1u64));
-    COUNTING.with(|c| c.set(false));
-    assert_eq!(ALLOCATIONS.swap(0, Ordering::SeqCst), 1);
-    // ...and none in 10 s of perception.
-    COUNTING.with(|c| c.set(true));
-    for (now, truth, detections) in &periods {
-        for d in detections {
-            estimator.push_detection(d);
+    let (one, _) = allocations_during(|| std::hint::black_box(Box::new(1u64)));
+    assert_eq!(one, 1);
+    // ...and none in 10 s of perception (only this thread is counted: the harness's threads
+    // allocate when they like).
+    let (n, ()) = allocations_during(|| {
+        for (now, truth, detections) in &periods {
+            for d in detections {
+                estimator.push_detection(d);
+            }
+            seen += usize::from(estimator.step(*now, &truth.motion).ball_seen);
         }
-        seen += usize::from(estimator.step(*now, &truth.motion).ball_seen);
-    }
-    COUNTING.with(|c| c.set(false));
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0);
+    });
+    assert_eq!(n, 0);
     let counters = estimator.counters();
     assert_eq!(periods.len(), 501);
     assert!(seen > 350, "seen {seen}");

@@ -14,42 +14,13 @@ use dribble_hal::lcm::{
 };
 use dribble_hal::robot::GO2;
 use dribble_hal::{Hal, HalError, ImuSample, LinkFault, LowCommand};
+use dribble_test_support::{CountingAllocator, allocations_during};
 use lcm_support::FirstOrderRobot;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-struct Counting;
-
-// SAFETY: delegates to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Allocations made by `f` on this thread.
-fn allocations(f: impl FnOnce()) -> u64 {
-    let before = ALLOCATIONS.with(Cell::get);
-    f();
-    ALLOCATIONS.with(Cell::get) - before
-}
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn codec_fragmentation_and_reassembly_do_not_allocate() {
@@ -58,7 +29,7 @@ fn codec_fragmentation_and_reassembly_do_not_allocate() {
     let mut datagrams = vec![vec![0u8; 200]; 8];
     let mut lens = [0usize; 8];
     let from = SocketAddr::from(([127, 0, 0, 1], 9));
-    let n = allocations(|| {
+    let (n, ()) = allocations_during(|| {
         let m = PdTauTargets {
             kp_nm_rad: [20.0; 12],
             ..PdTauTargets::default()
@@ -131,7 +102,7 @@ fn lcm_hal_real_time_calls_do_not_allocate() {
     }
     let command = LowCommand::hold(GO2.default_position_rad, 20.0, 0.5);
     let mut states = 0;
-    let n = allocations(|| {
+    let (n, ()) = allocations_during(|| {
         for _ in 0..200 {
             if hal.read_state().is_ok() {
                 states += 1;
@@ -175,7 +146,7 @@ fn can_hal_real_time_calls_do_not_allocate() {
     .unwrap();
     hal.enter_motor_mode().unwrap();
     let command = LowCommand::hold(GO2.default_position_rad, 20.0, 0.5);
-    let n = allocations(|| {
+    let (n, ()) = allocations_during(|| {
         for i in 1..=500u64 {
             clock.set_ns(i * 2_000_000);
             imu.publish(Some((ImuSample::LEVEL, i * 2_000_000)));
@@ -191,7 +162,7 @@ fn can_hal_real_time_calls_do_not_allocate() {
     let mut bad = command;
     bad.position_rad[3] = f64::NAN;
     let (mut read, mut written) = (None, None);
-    let n = allocations(|| {
+    let (n, ()) = allocations_during(|| {
         bench.step_to(1_002_000_000);
         read = hal.read_state().err();
         written = hal.write_command(&bad).err();

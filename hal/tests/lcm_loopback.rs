@@ -10,19 +10,10 @@ use dribble_hal::lcm::{
 use dribble_hal::robot::GO1;
 use dribble_hal::types::button;
 use dribble_hal::{BallDetection, CameraId, Hal, LowCommand, RemoteInput};
+use dribble_test_support::free_loopback_ports;
 use lcm_support::FirstOrderRobot;
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
-
-/// Two free loopback ports (bound then released).
-fn free_ports() -> (u16, u16) {
-    let a = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let b = UdpSocket::bind("127.0.0.1:0").unwrap();
-    (
-        a.local_addr().unwrap().port(),
-        b.local_addr().unwrap().port(),
-    )
-}
 
 fn url(target: u16, bind: u16) -> LcmUrl {
     format!("udp://127.0.0.1:{target}?bind=127.0.0.1:{bind}")
@@ -31,7 +22,7 @@ fn url(target: u16, bind: u16) -> LcmUrl {
 }
 
 fn start() -> (LcmHal, BridgeHandle<FirstOrderRobot>, u16) {
-    let (hal_port, bridge_port) = free_ports();
+    let [hal_port, bridge_port] = free_loopback_ports();
     // The bridge and a detector process on this host (any port of 127.0.0.1).
     let hal_url =
         format!("udp://127.0.0.1:{bridge_port}?bind=127.0.0.1:{hal_port}&peer=127.0.0.1:0")
@@ -248,7 +239,7 @@ fn own_udp_local_addresses() -> Vec<String> {
 
 #[test]
 fn unicast_accepts_only_the_peer_and_binds_only_the_configured_address() {
-    let (hal_port, bridge_port) = free_ports();
+    let [hal_port, bridge_port] = free_loopback_ports();
     let hal = LcmHal::connect(&GO1, LcmHalConfig::new(url(bridge_port, hal_port))).unwrap();
     let bridge = BridgeEmulator::new(
         FirstOrderRobot::new(GO1.crouch_position_rad),

@@ -8,7 +8,7 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 
 thread_local! {
     static THREAD_ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
@@ -17,7 +17,11 @@ thread_local! {
 /// Set once the counting allocator has served a request: until then counts are meaningless.
 static ACTIVE: AtomicBool = AtomicBool::new(false);
 
-/// The system allocator, counting every allocation and reallocation made by the calling thread.
+/// Heap bytes held by the whole process (allocated minus freed).
+static LIVE_BYTES: AtomicI64 = AtomicI64::new(0);
+
+/// The system allocator, counting every allocation and reallocation made by the calling thread,
+/// and the heap bytes the process holds.
 pub struct CountingAllocator;
 
 fn count_one() {
@@ -30,6 +34,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         count_one();
         ACTIVE.store(true, Ordering::Relaxed);
+        LIVE_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -37,17 +42,20 @@ unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
         count_one();
         ACTIVE.store(true, Ordering::Relaxed);
+        LIVE_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc_zeroed(layout) }
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE_BYTES.fetch_sub(layout.size() as i64, Ordering::Relaxed);
         // SAFETY: same contract as the caller's.
         unsafe { System.dealloc(ptr, layout) }
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         count_one();
+        LIVE_BYTES.fetch_add(new_size as i64 - layout.size() as i64, Ordering::Relaxed);
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -67,4 +75,10 @@ pub fn counting_active() -> bool {
         drop(std::hint::black_box(Box::new(0u8)));
     }
     ACTIVE.load(Ordering::Relaxed)
+}
+
+/// Heap bytes the process holds now (allocated minus freed); 0 when the counting allocator is
+/// not installed.
+pub fn live_heap_bytes() -> i64 {
+    LIVE_BYTES.load(Ordering::Relaxed)
 }

@@ -11,7 +11,7 @@ pub mod allocation;
 pub mod author;
 mod model;
 
-pub use allocation::{CountingAllocator, counting_active, thread_allocations};
+pub use allocation::{CountingAllocator, counting_active, live_heap_bytes, thread_allocations};
 pub use model::{
     DeclaredDim, LatencySummary, Model, ModelError, RunError, RunStats, TensorSpec,
     external_data_files,

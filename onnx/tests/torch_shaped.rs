@@ -5,15 +5,9 @@ use dribble_onnx::author::{
     Activation, BatchAxis, LinearLayer, LinearStyle, OnnxGraph, WeightStorage,
 };
 use dribble_onnx::{Model, ModelError, TensorSpec};
+use dribble_test_support::scratch;
 use std::path::{Path, PathBuf};
 use tract_onnx::pb;
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-onnx-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 fn elu(x: f32) -> f32 {
     if x > 0.0 { x } else { x.exp() - 1.0 }

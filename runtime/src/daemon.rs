@@ -228,11 +228,11 @@ pub struct TransitionEntry {
     /// When, s since start.
     pub time_s: f64,
     /// Mode left.
-    pub from: String,
+    pub from: Mode,
     /// Mode entered.
-    pub to: String,
+    pub to: Mode,
     /// Why.
-    pub cause: String,
+    pub cause: Cause,
 }
 
 /// How often one low-level skill ran.
@@ -282,9 +282,9 @@ pub struct RunSummary {
     pub transitions: Vec<TransitionEntry>,
     /// The mode when the run was ended (the duration ran out, a stop was requested, or the
     /// observer ended it): what the robot was doing.
-    pub mode_at_stop: String,
+    pub mode_at_stop: Mode,
     /// The mode at the end: Passive after the stop sequence.
-    pub final_mode: String,
+    pub final_mode: Mode,
     /// Skill jobs per low-level skill, in the high-level actor's order.
     pub skill_usage: Vec<SkillUsage>,
     /// Arbitration switches (the first [`SWITCH_LOG_LEN`] kept in `switch_log`).
@@ -357,18 +357,6 @@ struct SkillPublication {
 struct ActionPair {
     last: [f32; JOINT_COUNT],
     previous: [f32; JOINT_COUNT],
-}
-
-fn mode_name(mode: Mode) -> String {
-    format!("{mode:?}")
-}
-
-fn cause_text(cause: &Cause) -> String {
-    match cause {
-        Cause::Operator(OperatorSource::Duration) => "duration elapsed".into(),
-        Cause::Operator(source) => format!("operator ({source:?})"),
-        Cause::Fault(fault) => format!("fault: {fault}"),
-    }
 }
 
 /// Fill the signals every policy reads from the IO snapshot, the ball estimate and the user
@@ -1708,13 +1696,13 @@ fn run_loop(
             .iter()
             .map(|t| TransitionEntry {
                 time_s: t.stamp_ns.saturating_sub(origin_ns.unwrap_or(0)) as f64 / 1e9,
-                from: mode_name(t.from),
-                to: mode_name(t.to),
-                cause: cause_text(&t.cause),
+                from: t.from,
+                to: t.to,
+                cause: t.cause,
             })
             .collect(),
-        mode_at_stop: mode_name(mode_at_stop.unwrap_or(sup.mode())),
-        final_mode: mode_name(sup.mode()),
+        mode_at_stop: mode_at_stop.unwrap_or(sup.mode()),
+        final_mode: sup.mode(),
         skill_usage: (0..skill_count)
             .map(|i| SkillUsage {
                 skill: name(i),

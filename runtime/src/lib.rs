@@ -18,8 +18,12 @@ pub mod plot;
 #[cfg(feature = "sim")]
 pub mod recording;
 
+/// The unit tests prove real-time paths allocate nothing
+/// (`dribble_test_support::allocations_during`).
 #[cfg(test)]
-mod alloc_probe;
+#[global_allocator]
+static ALLOCATOR: dribble_test_support::CountingAllocator = dribble_test_support::CountingAllocator;
+
 pub mod config;
 pub mod control;
 pub mod daemon;

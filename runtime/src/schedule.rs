@@ -867,7 +867,7 @@ mod tests {
         let mut stepped_to = 0u64;
         let mut clock = VirtualClock::new(0, |_, to| stepped_to = to);
         let mut cell = LetCell::new([0.0f64; 12]);
-        let (allocations, released) = crate::alloc_probe::allocations_during(|| {
+        let (allocations, released) = dribble_test_support::allocations_during(|| {
             let mut released = 0usize;
             for _ in 0..1000 {
                 let tick = sched.next_tick(&mut clock);

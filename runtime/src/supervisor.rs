@@ -25,8 +25,8 @@ use crate::pd::{GainRamp, Gains, StandUp, bounded_command, damping_command};
 use dribble_hal::{JointArray, LowCommand, LowState, RobotSpec, StateField};
 use serde::{Deserialize, Serialize};
 
-/// The supervisor's modes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+/// The supervisor's modes (serialised by name: `"Passive"`, `"Running"`, ...).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 #[repr(u8)]
 pub enum Mode {
     /// Zero torque.
@@ -40,7 +40,8 @@ pub enum Mode {
 }
 
 /// Where an operator request came from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
 #[repr(u8)]
 pub enum OperatorSource {
     /// The remote controller (LCM `rc_command` or the robot's wireless remote).
@@ -55,8 +56,9 @@ pub enum OperatorSource {
     Duration = 4,
 }
 
-/// A fault that forces damping.
-#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+/// A fault that forces damping (serialised with its kind in `fault`, its values beside it).
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error, Serialize)]
+#[serde(tag = "fault", rename_all = "snake_case")]
 pub enum Fault {
     /// No state, or a state older than allowed.
     #[error("robot state is {age_ns} ns old")]
@@ -125,13 +127,25 @@ impl Fault {
     }
 }
 
-/// Why a transition happened.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Why a transition happened (serialised `{"operator": "signal"}`, `{"fault": {...}}`; shown
+/// as `operator (Signal)`, `duration elapsed`, `fault: <what>`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Cause {
     /// An operator asked.
     Operator(OperatorSource),
     /// A fault forced it.
     Fault(Fault),
+}
+
+impl std::fmt::Display for Cause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Cause::Operator(OperatorSource::Duration) => f.write_str("duration elapsed"),
+            Cause::Operator(source) => write!(f, "operator ({source:?})"),
+            Cause::Fault(fault) => write!(f, "fault: {fault}"),
+        }
+    }
 }
 
 /// One logged transition.
@@ -524,10 +538,10 @@ impl Supervisor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::alloc_probe::allocations_during;
     use crate::pd::tests::assert_within_bounds;
     use dribble_hal::JOINT_COUNT;
     use dribble_hal::robot::GO2;
+    use dribble_test_support::allocations_during;
 
     const IO_NS: u64 = 2_000_000;
     const SKILL: SkillOutput = SkillOutput {

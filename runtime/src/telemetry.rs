@@ -828,7 +828,7 @@ pub fn create_log(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::alloc_probe::allocations_during;
+    use dribble_test_support::allocations_during;
 
     fn header(tick_ns: u64) -> LogHeader {
         LogHeader {

@@ -5,6 +5,7 @@
 //! e-stop reaches Damping.
 
 use dribble_runtime::telemetry::{RECORD_SIZE, read_log_file};
+use dribble_test_support::scratch;
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
@@ -17,13 +18,6 @@ fn binary() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_dribble-rt"));
     c.current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
     c
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 #[test]
@@ -141,9 +135,12 @@ fn sigterm_damps_flushes_the_log_and_exits_zero() {
         unreachable!()
     };
     assert_eq!(damped["to"], "Damping");
-    assert_eq!(damped["cause"], "operator (Signal)");
+    assert_eq!(damped["cause"], serde_json::json!({ "operator": "signal" }));
     assert_eq!(passive["to"], "Passive");
-    assert_eq!(passive["cause"], "operator (Signal)");
+    assert_eq!(
+        passive["cause"],
+        serde_json::json!({ "operator": "signal" })
+    );
     // Damping for exactly stop_damping_s (0.5 s) after the signal, one passive period, then
     // the end, long before the 1000 s the run was given.
     let simulated_s = summary["simulated_s"].as_f64().unwrap();
@@ -276,7 +273,11 @@ fn the_control_socket_survives_abuse_while_the_daemon_keeps_its_rate_and_estops(
         .find(|t| t["to"] == "Damping")
         .unwrap_or_else(|| panic!("{summary:#}"))
         .clone();
-    assert_eq!(estop["cause"], "operator (ControlSocket)", "{summary:#}");
+    assert_eq!(
+        estop["cause"],
+        serde_json::json!({ "operator": "control_socket" }),
+        "{summary:#}"
+    );
     for task in summary["deadline_misses"].as_array().unwrap() {
         assert_eq!(task["misses"], 0, "{task}");
     }

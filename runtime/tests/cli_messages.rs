@@ -4,6 +4,7 @@
 //! names, defaults in `run --help`, the Makefile and README agreeing, and the LCM daemon
 //! warning when no bridge answers.
 
+use dribble_test_support::scratch;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -21,13 +22,6 @@ fn dribble_rt(args: &[&str]) -> Output {
 
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-messages-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 #[test]

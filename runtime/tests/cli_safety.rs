@@ -3,8 +3,8 @@
 //! SIGTERM is honoured at once even in the longest start-up the configuration allows.
 
 use dribble_runtime::telemetry::read_log_file;
-use std::os::unix::fs::PermissionsExt;
-use std::path::{Path, PathBuf};
+use dribble_test_support::scratch;
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -15,13 +15,6 @@ fn binary() -> Command {
 }
 
 /// A private scratch folder (mode 0700: a socket directory nobody else can write).
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-safety-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
-    dir
-}
 
 fn wait_for(path: &Path) {
     let started = Instant::now();

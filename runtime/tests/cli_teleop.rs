@@ -3,10 +3,11 @@
 //! prints the live status line once per second.
 
 use dribble_runtime::telemetry::read_log_file;
+use dribble_test_support::scratch;
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -14,13 +15,6 @@ fn binary() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_dribble-rt"));
     c.current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
     c
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-teleop-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 /// The daemon's mode from a `status` request.

@@ -3,8 +3,8 @@
 //! disconnects, a connection storm, the supervisor's verdict in mode replies, and
 //! allocation-free real-time calls.
 
-#[path = "../src/alloc_probe.rs"]
-mod alloc_probe;
+#[global_allocator]
+static ALLOCATOR: dribble_test_support::CountingAllocator = dribble_test_support::CountingAllocator;
 
 use dribble_hal::LowState;
 use dribble_hal::robot::GO2;
@@ -14,7 +14,7 @@ use dribble_runtime::control::{
 };
 use dribble_runtime::pd::Gains;
 use dribble_runtime::supervisor::{
-    CycleInput, Mode, OperatorSource, SkillOutput as Target, Supervisor, SupervisorConfig,
+    Cause, CycleInput, Mode, OperatorSource, SkillOutput as Target, Supervisor, SupervisorConfig,
 };
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
@@ -54,13 +54,10 @@ impl Drop for Scratch {
 /// `control.sock` in a fresh directory for one test.
 fn scratch(name: &str) -> Scratch {
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
-    let dir = std::env::temp_dir().join(format!(
-        "dribble-ctl-{name}-{}-{}",
-        std::process::id(),
+    let dir = dribble_test_support::scratch(&format!(
+        "ctl-{name}-{}",
         COUNTER.fetch_add(1, Ordering::Relaxed)
     ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
     Scratch {
         path: dir.join("control.sock"),
         dir,
@@ -695,7 +692,7 @@ fn the_real_time_calls_allocate_nothing() {
     port.report_mode_result(Ok(()));
     let mut snapshot = StatusSnapshot::EMPTY;
     snapshot.task_count = 5;
-    let (allocations, taken) = alloc_probe::allocations_during(|| {
+    let (allocations, taken) = dribble_test_support::allocations_during(|| {
         let mut taken = 0u32;
         for k in 0..10_000u64 {
             snapshot.time_ns = k * 2_000_000;
@@ -721,7 +718,7 @@ fn the_real_time_calls_allocate_nothing() {
         to: Mode::Running,
         reason: "",
     });
-    let (allocations, (commands, modes)) = alloc_probe::allocations_during(|| {
+    let (allocations, (commands, modes)) = dribble_test_support::allocations_during(|| {
         let (mut commands, mut modes) = (0, 0);
         for _ in 0..10_000 {
             match port.try_request() {
@@ -1068,7 +1065,10 @@ fn with_a_hundred_idle_connections_estop_reaches_damping_within_one_io_period() 
     let damping = summary
         .transitions
         .iter()
-        .find(|t| t.to == "Damping")
+        .find(|t| t.to == Mode::Damping)
         .unwrap();
-    assert_eq!(damping.cause, "operator (ControlSocket)");
+    assert_eq!(
+        damping.cause,
+        Cause::Operator(OperatorSource::ControlSocket)
+    );
 }

@@ -24,6 +24,7 @@ use dribble_hal::sim::SimRobot;
 use dribble_hal::{Hal, JOINT_COUNT};
 use dribble_onnx::{CountingAllocator, counting_active, thread_allocations};
 use dribble_runtime::daemon::run_sim_observed;
+use dribble_runtime::supervisor::Mode;
 use dribble_skills::{Signals, Skill};
 use std::ops::ControlFlow;
 
@@ -92,8 +93,8 @@ fn after_start_up_the_daemon_allocates_only_inside_tract() {
     })
     .unwrap();
     assert_eq!(seen.len(), TICKS + STOP_TICKS);
-    assert_eq!(summary.mode_at_stop, "Running");
-    assert_eq!(summary.final_mode, "Passive");
+    assert_eq!(summary.mode_at_stop, Mode::Running);
+    assert_eq!(summary.final_mode, Mode::Passive);
 
     // Every tick after the first (tick 0 ends the start-up: it holds the first IO job, the
     // first estimator job and everything `run` did before the loop) is accounted for.

@@ -15,6 +15,7 @@ mod fixtures;
 use dribble_hal::JOINT_COUNT;
 use dribble_hal::robot::GO2;
 use dribble_runtime::daemon::run_sim;
+use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::read_log_file;
 use fixtures::{HighLevel, IO_NS, LowLevel, RUNNING, Term};
 
@@ -60,7 +61,7 @@ fn switching_every_100_ms_ramps_gains_and_bounds_torque_steps() {
     let mut config = fixtures::config(packages, 5, 3.5, log_path.clone());
     config.supervisor.gain_ramp_ns = RAMP_NS;
     let summary = run_sim(config).unwrap();
-    assert_eq!(summary.mode_at_stop, "Running", "{summary:#?}");
+    assert_eq!(summary.mode_at_stop, Mode::Running, "{summary:#?}");
 
     // Switches at the skill releases 2.6, 2.7, ..., 3.4 s (the decision of the high-level
     // release at h is visible at h + 100 ms, a skill boundary); 2.52 s entered `soft` (the

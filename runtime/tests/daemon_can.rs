@@ -7,6 +7,7 @@ mod support;
 
 use dribble_runtime::config::{HalKind, UnresponsiveMotor};
 use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::supervisor::{Cause, Fault, Mode};
 use dribble_runtime::telemetry::read_log_file;
 use support::{config, max_joint_difference, scratch, stood_and_ran};
 
@@ -61,9 +62,12 @@ fn can_watchdog_damps_within_the_stale_age_plus_one_period() {
     let damping = summary
         .transitions
         .iter()
-        .find(|t| t.to == "Damping")
+        .find(|t| t.to == Mode::Damping)
         .unwrap_or_else(|| panic!("{summary:#?}"));
-    assert!(damping.cause.contains("state"), "{damping:?}");
+    assert!(
+        matches!(damping.cause, Cause::Fault(Fault::StaleState { .. })),
+        "{damping:?}"
+    );
     // The motor's last reply answers the command of the 3.998 s period; from 4.0 s it is
     // silent. Stale age 20 ms + one 2 ms IO period, on the daemon's (virtual) clock.
     let delay_s = damping.time_s - 4.0;
@@ -73,7 +77,7 @@ fn can_watchdog_damps_within_the_stale_age_plus_one_period() {
         damping.cause
     );
     assert!(delay_s > 0.018 && delay_s <= 0.022 + 1e-9, "{delay_s} s");
-    assert_eq!(summary.mode_at_stop, "Damping");
-    assert_eq!(summary.final_mode, "Passive");
+    assert_eq!(summary.mode_at_stop, Mode::Damping);
+    assert_eq!(summary.final_mode, Mode::Passive);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -26,7 +26,7 @@ use dribble_runtime::control::{OperatorRequest, StatusSnapshot, UserCommand};
 use dribble_runtime::daemon::{
     DaemonConfig, RunControl, RunSummary, run, run_sim, run_sim_observed,
 };
-use dribble_runtime::supervisor::SupervisorConfig;
+use dribble_runtime::supervisor::{Cause, Mode, OperatorSource, SupervisorConfig};
 use dribble_runtime::telemetry::{TelemetryRecord, read_log_file};
 use fixtures::{DAMPING, HighLevel, IO_NS, LowLevel, PASSIVE, RUNNING, Term};
 use std::cell::Cell;
@@ -61,24 +61,34 @@ fn assert_damped_at(
     code: u8,
     cause: &str,
 ) {
-    let path: Vec<(f64, &str, &str)> = summary
+    let path: Vec<(f64, Mode, Cause)> = summary
         .transitions
         .iter()
-        .map(|t| (t.time_s, t.to.as_str(), t.cause.as_str()))
+        .map(|t| (t.time_s, t.to, t.cause))
         .collect();
+    let runtime = Cause::Operator(OperatorSource::Runtime);
     // The fault's Damping lasts until the duration runs out; the stop sequence then leaves the
     // motors passive.
     assert_eq!(path.len(), 4, "{path:?}");
-    assert_eq!(path[3].1, "Passive", "{path:?}");
-    assert_eq!(path[3].2, "duration elapsed", "{path:?}");
-    assert_eq!(path[0], (0.5, "StandUp", "operator (Runtime)"));
-    assert_eq!(path[1], (2.5, "Running", "operator (Runtime)"));
-    assert_eq!(path[2].1, "Damping");
-    assert_eq!(path[2].2, cause);
+    assert_eq!(path[3].1, Mode::Passive, "{path:?}");
+    assert_eq!(
+        path[3].2,
+        Cause::Operator(OperatorSource::Duration),
+        "{path:?}"
+    );
+    assert_eq!(path[0], (0.5, Mode::StandUp, runtime));
+    assert_eq!(path[1], (2.5, Mode::Running, runtime));
+    assert_eq!(path[2].1, Mode::Damping);
+    // The fault by its code (the kind) and as the operator reads it.
+    let Cause::Fault(fault) = path[2].2 else {
+        panic!("damped by a fault: {path:?}")
+    };
+    assert_eq!(fault.code(), code, "{fault:?}");
+    assert_eq!(path[2].2.to_string(), cause);
     // The transition stamp is the detecting IO release (the loop's origin is 0 in virtual
     // time); compare in ns to avoid float formatting.
     assert_eq!((path[2].0 * 1e9).round() as u64, detected_ns, "{path:?}");
-    assert_eq!(summary.final_mode, "Passive");
+    assert_eq!(summary.final_mode, Mode::Passive);
     let (last, records) = records.split_last().unwrap();
     assert_eq!(last.mode, PASSIVE, "the last command is passive");
     assert_eq!(last.command.kp_nm_rad, [0.0; JOINT_COUNT]);
@@ -372,7 +382,12 @@ fn five_consecutive_deadline_misses_damp_four_do_not() {
 
     // A 10 ms stall skips 4 IO releases: below the limit of 5, the run stays in Running.
     let (summary, log) = stall_run("stall10", 10);
-    assert_eq!(summary.mode_at_stop, "Running", "{:?}", summary.transitions);
+    assert_eq!(
+        summary.mode_at_stop,
+        Mode::Running,
+        "{:?}",
+        summary.transitions
+    );
     assert_eq!(summary.transitions.len(), 4, "{:?}", summary.transitions);
     assert_eq!(misses(&summary, "io"), (4, 4));
     assert!(log.iter().all(|r| r.fault == 0));

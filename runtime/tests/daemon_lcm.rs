@@ -8,6 +8,7 @@ mod support;
 
 use dribble_runtime::config::HalKind;
 use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::supervisor::{Cause, Fault, Mode};
 use dribble_runtime::telemetry::read_log_file;
 use support::{config, max_joint_difference, modes, scratch};
 
@@ -31,7 +32,7 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
         let early = lcm
             .transitions
             .iter()
-            .find(|t| t.to == "Damping" && t.time_s < 4.0);
+            .find(|t| t.to == Mode::Damping && t.time_s < 4.0);
         match early {
             Some(t) if attempts < 5 => {
                 eprintln!("attempt {attempts} disturbed by the host: {t:?}; retrying");
@@ -45,24 +46,19 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
     );
     assert!(!lcm.virtual_time);
     let modes = modes(&lcm);
-    assert_eq!(
-        modes[0],
-        ("Passive".to_string(), "StandUp".to_string()),
-        "{lcm:#?}"
-    );
-    assert_eq!(
-        modes[1],
-        ("StandUp".to_string(), "Running".to_string()),
-        "{lcm:#?}"
-    );
+    assert_eq!(modes[0], (Mode::Passive, Mode::StandUp), "{lcm:#?}");
+    assert_eq!(modes[1], (Mode::StandUp, Mode::Running), "{lcm:#?}");
     let truth = lcm.ground_truth.as_ref().expect("bridge's sim");
     assert!(truth.final_base_height_m > 0.1, "{truth:?}");
     let damping = lcm
         .transitions
         .iter()
-        .find(|t| t.to == "Damping")
+        .find(|t| t.to == Mode::Damping)
         .unwrap_or_else(|| panic!("{lcm:#?}"));
-    assert!(damping.cause.contains("state"), "{damping:?}");
+    assert!(
+        matches!(damping.cause, Cause::Fault(Fault::StaleState { .. })),
+        "{damping:?}"
+    );
     let delay_s = damping.time_s - 4.0;
     eprintln!(
         "LCM watchdog: Damping {:.1} ms after the bridge stopped ({})",

@@ -23,6 +23,7 @@ mod fixtures;
 use dribble_hal::JOINT_COUNT;
 use dribble_hal::robot::GO2;
 use dribble_runtime::daemon::run_sim;
+use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::{RECORD_SIZE, TelemetryRecord, read_log_file};
 use fixtures::{HighLevel, IO_NS, LowLevel, RUNNING, SKILL_NS, Term};
 
@@ -89,7 +90,7 @@ fn check_let_offset(name: &str, trained_delay_s: Option<f64>, offset_ns: u64) ->
     }
     let log_path = dir.join("let.tlm");
     let summary = run_sim(fixtures::config(packages, 11, 3.5, log_path.clone())).unwrap();
-    assert_eq!(summary.mode_at_stop, "Running", "{summary:#?}");
+    assert_eq!(summary.mode_at_stop, Mode::Running, "{summary:#?}");
     assert_eq!(summary.step_errors, 0);
     let chosen = summary.skill_usage[0].output_offset_ns;
     assert_eq!(chosen, offset_ns, "the daemon's output offset");

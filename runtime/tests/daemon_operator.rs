@@ -6,7 +6,7 @@
 
 use dribble_runtime::config::{BridgeKind, RunLength, StandUpTrigger};
 use dribble_runtime::daemon::{DaemonConfig, RunControl, run};
-use dribble_runtime::supervisor::Mode;
+use dribble_runtime::supervisor::{Cause, Mode, OperatorSource};
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::UnixStream;
@@ -106,16 +106,25 @@ fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
         stop.store(true, Ordering::Relaxed);
         daemon.join().unwrap().unwrap()
     });
-    let path: Vec<(&str, &str)> = summary
+    let path: Vec<(Mode, Cause)> = summary
         .transitions
         .iter()
-        .map(|t| (t.to.as_str(), t.cause.as_str()))
+        .map(|t| (t.to, t.cause))
         .collect();
-    assert_eq!(path[0], ("StandUp", "operator (ControlSocket)"), "{path:?}");
+    let operator = |source| Cause::Operator(source);
+    assert_eq!(
+        path[0],
+        (Mode::StandUp, operator(OperatorSource::ControlSocket)),
+        "{path:?}"
+    );
     assert!(summary.transitions[0].time_s >= 10.0, "{path:?}");
-    assert_eq!(path[1], ("Running", "operator (Runtime)"), "{path:?}");
-    assert_eq!(summary.mode_at_stop, "Running");
-    assert_eq!(summary.final_mode, "Passive");
+    assert_eq!(
+        path[1],
+        (Mode::Running, operator(OperatorSource::Runtime)),
+        "{path:?}"
+    );
+    assert_eq!(summary.mode_at_stop, Mode::Running);
+    assert_eq!(summary.final_mode, Mode::Passive);
     // The way out on the wire: Damping (kp 0, kd 2) for the 0.5 s of stop_damping_s, then the
     // last command limp (kp = kd = 0), never the running gains.
     let records = dribble_runtime::telemetry::read_log_file(&dir.join("lcm.tlm"))
@@ -128,7 +137,7 @@ fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
     // Counted in the loop's clock, not in records: on a loaded host the wall clock skips
     // periods, which write no record.
     let damped_at_ns = (summary.transitions[2].time_s * 1e9).round() as u64;
-    assert_eq!(path[2].0, "Damping", "{path:?}");
+    assert_eq!(path[2].0, Mode::Damping, "{path:?}");
     let damping: Vec<_> = before
         .iter()
         .filter(|r| r.stamp_ns >= damped_at_ns)

@@ -4,17 +4,13 @@
 use dribble_hal::sim::SimConfig;
 use dribble_hal::sim::terrain::TerrainKind;
 use dribble_runtime::daemon::{DaemonConfig, RunSummary, run_sim};
+use dribble_runtime::supervisor::{Cause, Mode, OperatorSource};
 use dribble_runtime::telemetry::{LogComparison, compare_files, read_log_file};
+use dribble_test_support::scratch;
 use std::path::{Path, PathBuf};
 
 fn packages() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages")
-}
-
-fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-daemon-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 fn config(terrain: TerrainKind, seed: u64, duration_s: f64, log: PathBuf) -> DaemonConfig {
@@ -35,18 +31,22 @@ fn config(terrain: TerrainKind, seed: u64, duration_s: f64, log: PathBuf) -> Dae
 const SKILLS: [&str; 4] = ["dribble_1", "dribble_2", "loco_fast", "loco_rough"];
 
 fn check_run(summary: &RunSummary) {
-    let modes: Vec<(&str, &str, &str)> = summary
+    let modes: Vec<(Mode, Mode, Cause)> = summary
         .transitions
         .iter()
-        .map(|t| (t.from.as_str(), t.to.as_str(), t.cause.as_str()))
+        .map(|t| (t.from, t.to, t.cause))
         .collect();
+    let (runtime, duration) = (
+        Cause::Operator(OperatorSource::Runtime),
+        Cause::Operator(OperatorSource::Duration),
+    );
     assert_eq!(
         modes,
         [
-            ("Passive", "StandUp", "operator (Runtime)"),
-            ("StandUp", "Running", "operator (Runtime)"),
-            ("Running", "Damping", "duration elapsed"),
-            ("Damping", "Passive", "duration elapsed")
+            (Mode::Passive, Mode::StandUp, runtime),
+            (Mode::StandUp, Mode::Running, runtime),
+            (Mode::Running, Mode::Damping, duration),
+            (Mode::Damping, Mode::Passive, duration)
         ],
         "{summary:#?}"
     );
@@ -54,7 +54,7 @@ fn check_run(summary: &RunSummary) {
     // IO job, so Running is requested at the tick of 2.5 s.
     assert_eq!(summary.transitions[0].time_s, 0.5);
     assert_eq!(summary.transitions[1].time_s, 2.5);
-    assert_eq!(summary.mode_at_stop, "Running");
+    assert_eq!(summary.mode_at_stop, Mode::Running);
     let truth = summary.ground_truth.as_ref().expect("sim ground truth");
     let min_h = truth.min_base_height_running_m.expect("was Running");
     assert!(min_h > 0.2, "base height fell to {min_h} m while Running");
@@ -90,7 +90,7 @@ fn check_run(summary: &RunSummary) {
 
 #[test]
 fn five_seconds_on_flat_ground_stand_up_run_and_reproduce() {
-    let dir = scratch_dir("flat");
+    let dir = scratch("flat");
     let (a, b) = (dir.join("a.tlm"), dir.join("b.tlm"));
     let first = run_sim(config(TerrainKind::Flat, 7, 5.0, a.clone())).unwrap();
     eprintln!("{}", serde_json::to_string_pretty(&first).unwrap());
@@ -155,7 +155,7 @@ fn sampling_packages(dir: &Path) -> PathBuf {
 
 #[test]
 fn sampled_skill_choices_switch_at_skill_boundaries_and_reproduce() {
-    let dir = scratch_dir("sample");
+    let dir = scratch("sample");
     let skills_dir = sampling_packages(&dir);
     let run = |log: &str| {
         let mut cfg = config(TerrainKind::Flat, 3, 5.0, dir.join(log));
@@ -244,7 +244,7 @@ fn a_missing_package_directory_is_a_clear_error() {
 #[test]
 #[ignore]
 fn course_30_s() {
-    let dir = scratch_dir("course");
+    let dir = scratch("course");
     let summary = run_sim(config(TerrainKind::Course, 1, 30.0, dir.join("course.tlm"))).unwrap();
     println!("{}", summary.rta_table);
     println!("{}", serde_json::to_string_pretty(&summary).unwrap());

@@ -10,6 +10,7 @@ mod swap_support;
 use dribble_onnx::author::{Activation, BatchAxis, LinearStyle, OnnxGraph};
 use dribble_runtime::config::ScheduledSwap;
 use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::read_log_file;
 use dribble_skills::bundled::{
     CONTEXT_DIMS, HIGH_LEVEL_FRAME, HIGH_LEVEL_HISTORY, write_go2_package_versions,
@@ -99,7 +100,7 @@ fn bad_candidates_are_rejected_and_the_robot_runs_exactly_as_without_them() {
         assert_eq!(r.state, SwapState::Rejected, "{name}: {r:?}");
         assert!(reason.contains(needle), "{name}: {reason}");
     }
-    assert_eq!(rejected.mode_at_stop, "Running");
+    assert_eq!(rejected.mode_at_stop, Mode::Running);
     // The robot ran exactly as without the candidates: every record is identical.
     let (a, b) = (
         read_log_file(&dir.join("rejected.tlm")).unwrap(),
@@ -180,6 +181,6 @@ fn the_high_level_actor_and_its_context_estimator_swap_mid_run() {
             rec.stamp_ns
         );
     }
-    assert_eq!(summary.mode_at_stop, "Running");
+    assert_eq!(summary.mode_at_stop, Mode::Running);
     std::fs::remove_dir_all(&dir).unwrap();
 }

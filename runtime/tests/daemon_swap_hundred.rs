@@ -8,41 +8,18 @@ mod swap_support;
 use dribble_runtime::config::ScheduledSwap;
 use dribble_runtime::control::StatusSnapshot;
 use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::read_log_file;
 use dribble_skills::bundled::write_go2_package_versions;
 use dribble_skills::sha256_hex;
 use dribble_skills::staging::SwapState;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicI64, Ordering};
+use dribble_test_support::{CountingAllocator, live_heap_bytes};
 use swap_support::{bundled, config, copy_package, resident_bytes, scratch, zero_misses};
 
 /// Live heap bytes of the whole process: what resident memory would be without the
 /// allocator's own arenas and fragmentation, so a leak shows here and nowhere else.
-struct LiveBytes;
-
-static LIVE_BYTES: AtomicI64 = AtomicI64::new(0);
-
-// SAFETY: every call forwards to the system allocator unchanged; the counter is a side effect.
-unsafe impl GlobalAlloc for LiveBytes {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        LIVE_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
-        // SAFETY: forwarded as received.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        LIVE_BYTES.fetch_sub(layout.size() as i64, Ordering::Relaxed);
-        // SAFETY: forwarded as received.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        LIVE_BYTES.fetch_add(new_size as i64 - layout.size() as i64, Ordering::Relaxed);
-        // SAFETY: forwarded as received.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static ALLOCATOR: LiveBytes = LiveBytes;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
@@ -70,7 +47,7 @@ fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
     let mut status = |s: &StatusSnapshot| {
         if s.time_ns % 100_000_000 == 98_000_000 {
             rss.push((s.time_ns, resident_bytes()));
-            live.push((s.time_ns, LIVE_BYTES.load(Ordering::Relaxed)));
+            live.push((s.time_ns, live_heap_bytes()));
         }
     };
     let summary = run(
@@ -83,7 +60,7 @@ fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
     .unwrap();
     zero_misses(&summary);
     assert_eq!(summary.swaps_activated, 100, "{:#?}", summary.swaps);
-    assert_eq!(summary.mode_at_stop, "Running");
+    assert_eq!(summary.mode_at_stop, Mode::Running);
     let usage: Vec<(&str, u64)> = summary
         .skill_usage
         .iter()

@@ -8,6 +8,7 @@ mod support;
 
 use dribble_runtime::config::{HalKind, UnitreeRobot};
 use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::supervisor::{Cause, Fault, Mode};
 use dribble_runtime::telemetry::read_log_file;
 use support::{config, max_joint_difference, modes, scratch};
 
@@ -40,7 +41,7 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
         let early = summary
             .transitions
             .iter()
-            .find(|t| t.to == "Damping" && t.time_s < SILENT_AT_S);
+            .find(|t| t.to == Mode::Damping && t.time_s < SILENT_AT_S);
         match early {
             Some(t) if attempts < 5 => {
                 eprintln!("attempt {attempts} disturbed by the host: {t:?}; retrying");
@@ -53,8 +54,8 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
     assert_eq!(
         modes[..2],
         [
-            ("Passive".to_string(), "StandUp".to_string()),
-            ("StandUp".to_string(), "Running".to_string())
+            (Mode::Passive, Mode::StandUp),
+            (Mode::StandUp, Mode::Running)
         ],
         "{unitree:#?}"
     );
@@ -65,9 +66,12 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
     let damping = unitree
         .transitions
         .iter()
-        .find(|t| t.to == "Damping")
+        .find(|t| t.to == Mode::Damping)
         .unwrap_or_else(|| panic!("{unitree:#?}"));
-    assert!(damping.cause.contains("state"), "{damping:?}");
+    assert!(
+        matches!(damping.cause, Cause::Fault(Fault::StaleState { .. })),
+        "{damping:?}"
+    );
     let delay_s = damping.time_s - SILENT_AT_S;
     eprintln!(
         "unitree watchdog: Damping {:.1} ms after the emulator went silent ({})",

@@ -6,6 +6,7 @@
 
 use dribble_runtime::config::{DaemonConfig, TaskStall};
 use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::supervisor::{Cause, Fault, Mode};
 use std::path::Path;
 
 #[test]
@@ -62,9 +63,12 @@ fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
     let damping = summary
         .transitions
         .iter()
-        .find(|t| t.to == "Damping")
+        .find(|t| t.to == Mode::Damping)
         .unwrap_or_else(|| panic!("{summary:#?}"));
-    assert!(damping.cause.contains("deadline"), "{damping:?}");
+    assert!(
+        matches!(damping.cause, Cause::Fault(Fault::DeadlineMisses { .. })),
+        "{damping:?}"
+    );
     println!("damped at {:.3} s: {}", damping.time_s, damping.cause);
     assert!(damping.time_s < 6.2, "damped at {} s", damping.time_s);
     if damping.time_s >= 6.0 {
@@ -74,7 +78,7 @@ fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
             damping.time_s
         );
     }
-    assert_eq!(summary.mode_at_stop, "Damping");
-    assert_eq!(summary.final_mode, "Passive");
+    assert_eq!(summary.mode_at_stop, Mode::Damping);
+    assert_eq!(summary.final_mode, Mode::Passive);
     assert!(summary.simulated_s >= 9.99, "{}", summary.simulated_s);
 }

@@ -5,15 +5,10 @@
 use dribble_runtime::evaluation::figures::{skill_usage_cells, success_table_cells};
 use dribble_runtime::evaluation::outcome::Outcome;
 use dribble_runtime::evaluation::{EvalResults, Z_95, wilson_interval};
+use dribble_test_support::scratch;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-eval-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
 
 /// Run the small evaluation into `out` with `jobs` workers.
 fn eval(out: &Path, jobs: usize) {
@@ -54,12 +49,12 @@ fn eval_with(out: &Path, args: &[&str]) -> String {
 
 #[test]
 fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
-    let whole = scratch_dir("shard-whole");
+    let whole = scratch("shard-whole");
     let args = ["--terrain", "flat,rough,stairs,course", "--jobs", "1"];
     eval_with(&whole, &args);
     let shards: Vec<PathBuf> = (0..3)
         .map(|i| {
-            let dir = scratch_dir(&format!("shard-{i}"));
+            let dir = scratch(&format!("shard-{i}"));
             let shard = format!("{i}/3");
             let mut with_shard = args.to_vec();
             with_shard.extend(["--shard", &shard]);
@@ -78,7 +73,7 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
         })
         .collect();
     assert_eq!(counts, [2, 1, 1]);
-    let merged = scratch_dir("shard-merged");
+    let merged = scratch("shard-merged");
     let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .args(["eval", "merge"])
         .args(shards.iter().rev())
@@ -102,7 +97,7 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
         .args(["eval", "merge"])
         .args(&shards[..2])
         .arg("--out")
-        .arg(scratch_dir("shard-incomplete"))
+        .arg(scratch("shard-incomplete"))
         .output()
         .unwrap();
     assert!(!output.status.success());
@@ -112,7 +107,7 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
 
 #[test]
 fn the_same_command_gives_identical_results_with_any_number_of_workers() {
-    let (a, b) = (scratch_dir("seed-a"), scratch_dir("seed-b"));
+    let (a, b) = (scratch("seed-a"), scratch("seed-b"));
     eval(&a, 2);
     eval(&b, 1);
     let ra = std::fs::read(a.join("results.json")).unwrap();
@@ -186,7 +181,7 @@ fn png_size(path: &Path) -> (u32, u32) {
 
 #[test]
 fn every_number_of_the_report_and_the_figures_is_in_results_json() {
-    let out = scratch_dir("report");
+    let out = scratch("report");
     eval(&out, 2);
     let text = std::fs::read_to_string(out.join("results.json")).unwrap();
     let json: Value = serde_json::from_str(&text).unwrap();
@@ -335,7 +330,7 @@ fn every_number_of_the_report_and_the_figures_is_in_results_json() {
 
 #[test]
 fn bad_arguments_fail_clearly_before_any_trial() {
-    let out = scratch_dir("bad");
+    let out = scratch("bad");
     let run = |args: &[&str]| {
         let o = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
             .arg("eval")

@@ -1,25 +1,19 @@
 //! The onboard build is the daemon a robot runs: `dribble-rt` without the `sim` feature, so no
-//! MuJoCo is linked. `make onboard` builds it in its own target directory and runs this test
-//! on it (CI does, before `make test`, where the test is ignored). Here it links no libmujoco, and it drives the walk-these-ways bridge emulator, run
-//! by this test process with the MuJoCo Go2 behind it, over loopback LCM: the Go2 stands up,
-//! runs the bundled skills and damps at the end, as on the robot.
-
-#[allow(
-    dead_code,
-    reason = "the backend tests' helpers; this test takes only the scratch directory"
-)]
-mod support;
+//! MuJoCo is linked. `make onboard` builds it in its own target directory and runs these tests
+//! on it (CI does, before `make test`, where they are ignored). It links no libmujoco, and it
+//! drives the walk-these-ways bridge emulator, run by this test process with the MuJoCo Go2
+//! behind it, over loopback LCM: the Go2 stands up, runs the bundled skills and damps at the
+//! end, as on the robot.
 
 use dribble_hal::RobotKind;
 use dribble_hal::lcm::{BridgeEmulator, LcmChannels, LcmUrl};
 use dribble_hal::sim::{SimConfig, SimRobot};
 use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::read_log_file;
+use dribble_test_support::{free_loopback_ports, scratch};
 use serde_json::Value;
-use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::process::Command;
-use support::scratch;
 
 /// The onboard binary `make onboard` built (`DRIBBLE_ONBOARD_BIN`).
 fn onboard_binary() -> PathBuf {
@@ -28,14 +22,6 @@ fn onboard_binary() -> PathBuf {
         .expect("DRIBBLE_ONBOARD_BIN names the onboard build: run this test with `make onboard`");
     assert!(path.is_file(), "{} is missing", path.display());
     path
-}
-
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 fn url(target: u16, bind: u16) -> String {
@@ -55,7 +41,7 @@ fn the_onboard_daemon_links_no_mujoco_and_stands_the_go2_up_through_the_lcm_brid
         "the onboard daemon links MuJoCo: {needs}"
     );
 
-    let (daemon_port, bridge_port) = (free_port(), free_port());
+    let [daemon_port, bridge_port] = free_loopback_ports();
     let bridge_url: LcmUrl = url(daemon_port, bridge_port).parse().unwrap();
     let robot = SimRobot::new(SimConfig {
         seed: 4,

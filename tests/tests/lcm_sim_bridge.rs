@@ -4,16 +4,8 @@
 use dribble_hal::lcm::{BridgeEmulator, LcmChannels, LcmHal, LcmHalConfig, LcmUrl};
 use dribble_hal::sim::{SimConfig, SimRobot};
 use dribble_hal::{Hal, LowCommand, RobotKind};
-use std::net::UdpSocket;
+use dribble_test_support::free_loopback_ports;
 use std::time::{Duration, Instant};
-
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 fn url(target: u16, bind: u16) -> LcmUrl {
     format!("udp://127.0.0.1:{target}?bind=127.0.0.1:{bind}")
@@ -39,7 +31,7 @@ fn go2_stands_through_the_lcm_bridge_like_the_direct_sim() {
     let direct_q = direct.read_state().unwrap().joint_position_rad;
 
     // Through LCM: the bridge steps the sim in real time on its own thread.
-    let (hal_port, bridge_port) = (free_port(), free_port());
+    let [hal_port, bridge_port] = free_loopback_ports();
     let mut hal = LcmHal::connect(spec, LcmHalConfig::new(url(bridge_port, hal_port))).unwrap();
     let robot = SimRobot::new(config).unwrap();
     let bridge = BridgeEmulator::new(robot, &url(hal_port, bridge_port), LcmChannels::default())

@@ -269,11 +269,11 @@ pub fn print_report(s: &RunSummary) {
     println!("mode transitions:");
     for t in &s.transitions {
         println!(
-            "  {:7.3} s  {} -> {}  ({})",
+            "  {:7.3} s  {:?} -> {:?}  ({})",
             t.time_s, t.from, t.to, t.cause
         );
     }
-    println!("final mode: {}", s.final_mode);
+    println!("final mode: {:?}", s.final_mode);
     println!("skill usage (skill-period invocations):");
     for u in &s.skill_usage {
         println!("  {:12} {}", u.skill, u.invocations);

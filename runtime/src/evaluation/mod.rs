@@ -795,7 +795,7 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         start_yaw_deg: round_to(start_yaw_rad.to_degrees(), 1),
         ball_heading_drift_deg: drift,
         skill_steps: summary.skill_usage.iter().map(|u| u.invocations).collect(),
-        final_mode: summary.mode_at_stop,
+        final_mode: format!("{:?}", summary.mode_at_stop),
     };
     Ok(TrialRun {
         record,

@@ -3,14 +3,10 @@
 
 use dribble_runtime::config::{BridgeKind, CanTransportKind, DaemonConfig, HalKind};
 use dribble_runtime::daemon::RunSummary;
+use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::TelemetryLog;
-use std::path::{Path, PathBuf};
-
-pub fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-backends-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+pub use dribble_test_support::scratch;
+use std::path::Path;
 
 pub fn config(hal: HalKind, duration_s: f64, log: &Path) -> DaemonConfig {
     let mut config = DaemonConfig {
@@ -34,12 +30,8 @@ pub fn config(hal: HalKind, duration_s: f64, log: &Path) -> DaemonConfig {
     config
 }
 
-pub fn modes(summary: &RunSummary) -> Vec<(String, String)> {
-    summary
-        .transitions
-        .iter()
-        .map(|t| (t.from.clone(), t.to.clone()))
-        .collect()
+pub fn modes(summary: &RunSummary) -> Vec<(Mode, Mode)> {
+    summary.transitions.iter().map(|t| (t.from, t.to)).collect()
 }
 
 #[allow(dead_code)] // used by daemon_can, not daemon_lcm
@@ -47,11 +39,11 @@ pub fn stood_and_ran(summary: &RunSummary) {
     assert_eq!(
         modes(summary),
         [
-            ("Passive".to_string(), "StandUp".to_string()),
-            ("StandUp".to_string(), "Running".to_string()),
+            (Mode::Passive, Mode::StandUp),
+            (Mode::StandUp, Mode::Running),
             // The stop sequence at the end of the duration.
-            ("Running".to_string(), "Damping".to_string()),
-            ("Damping".to_string(), "Passive".to_string())
+            (Mode::Running, Mode::Damping),
+            (Mode::Damping, Mode::Passive)
         ],
         "{summary:#?}"
     );

@@ -7,17 +7,11 @@ use dribble_onnx::author::{OnnxGraph, WeightStorage};
 use dribble_runtime::config::DaemonConfig;
 use dribble_runtime::daemon::RunSummary;
 use dribble_skills::sha256_hex;
+pub use dribble_test_support::scratch;
 use std::path::{Path, PathBuf};
 
 pub fn bundled() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages")
-}
-
-pub fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-swap-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 pub fn config(duration_s: f64, log: &Path) -> DaemonConfig {

@@ -1,0 +1,89 @@
+//! What the workspace's tests share (a dev-dependency only): fresh scratch directories, free
+//! loopback ports, and allocation counting for the real-time paths.
+//!
+//! Counting needs the one counting allocator installed as the test binary's global allocator:
+//!
+//! ```ignore
+//! #[global_allocator]
+//! static ALLOCATOR: dribble_test_support::CountingAllocator = dribble_test_support::CountingAllocator;
+//! ```
+//!
+//! It is `dribble_onnx`'s, which the skills' own allocation accounting reads, so one allocator
+//! serves the tests and the product.
+
+use std::os::unix::fs::PermissionsExt;
+use std::path::PathBuf;
+
+pub use dribble_onnx::CountingAllocator;
+
+/// A fresh, empty directory for one test, `<tmp>/dribble-<name>-<pid>`, owner-only (the
+/// control socket refuses a directory others can write). The test removes it when it passes;
+/// a failed test leaves it for a look.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dribble-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+    dir
+}
+
+/// `N` distinct UDP ports on 127.0.0.1 that were free a moment ago (all bound at once, so no
+/// two are the same, then released).
+pub fn free_loopback_ports<const N: usize>() -> [u16; N] {
+    let sockets: [std::net::UdpSocket; N] = std::array::from_fn(|_| {
+        std::net::UdpSocket::bind("127.0.0.1:0").expect("a UDP socket on 127.0.0.1")
+    });
+    sockets.map(|socket| {
+        socket
+            .local_addr()
+            .expect("a bound socket's address")
+            .port()
+    })
+}
+
+/// Allocations and reallocations the calling thread made while running `f`.
+///
+/// # Panics
+/// When [`CountingAllocator`] is not the global allocator (every count would read 0).
+pub fn allocations_during<R>(f: impl FnOnce() -> R) -> (u64, R) {
+    assert!(
+        dribble_onnx::counting_active(),
+        "install dribble_test_support::CountingAllocator as the global allocator"
+    );
+    let before = dribble_onnx::thread_allocations();
+    let result = f();
+    (dribble_onnx::thread_allocations() - before, result)
+}
+
+/// Heap bytes the whole process holds now (allocated minus freed), when [`CountingAllocator`]
+/// is the global allocator: a leak shows here and in nothing the system allocator reports.
+pub fn live_heap_bytes() -> i64 {
+    dribble_onnx::live_heap_bytes()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[global_allocator]
+    static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+    #[test]
+    fn the_counter_sees_an_allocation_and_its_bytes() {
+        let (n, v) = allocations_during(|| vec![1u8; 4096]);
+        assert_eq!((n, v.len()), (1, 4096));
+        let (n, ()) = allocations_during(|| ());
+        assert_eq!(n, 0);
+    }
+
+    #[test]
+    fn scratch_directories_are_fresh_and_owner_only() {
+        let dir = scratch("support-self-test");
+        std::fs::write(dir.join("left"), b"x").unwrap();
+        let again = scratch("support-self-test");
+        assert_eq!(std::fs::read_dir(&again).unwrap().count(), 0);
+        let mode = std::fs::metadata(&again).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o700);
+        std::fs::remove_dir_all(&again).unwrap();
+    }
+}
