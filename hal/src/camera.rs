@@ -194,6 +194,30 @@ impl CameraModel {
     }
 }
 
+/// The detection a perfect detector would report for a ball at `ball_in_base_m`, or `None`
+/// outside the field of view: the simulated cameras add their noise to it, and the daemon times
+/// the ball estimator on it at start-up (no simulator needed).
+pub fn ideal_detection(
+    camera: &CameraModel,
+    capture_stamp_ns: u64,
+    ball_in_base_m: [f64; 3],
+    ball_radius_m: f64,
+) -> Option<BallDetection> {
+    let p = camera.base_to_camera(ball_in_base_m);
+    let distance = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+    if distance <= ball_radius_m {
+        return None;
+    }
+    let projection = camera.project_camera_point(p)?;
+    Some(BallDetection {
+        capture_stamp_ns,
+        camera: camera.id,
+        center_px: projection.pixel,
+        diameter_px: camera.apparent_diameter_px(ball_radius_m, distance),
+        confidence: 1.0,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -259,28 +283,4 @@ mod tests {
             assert!((cam.distance_from_diameter_m(0.0889, px) - d).abs() < 1e-12);
         }
     }
-}
-
-/// The detection a perfect detector would report for a ball at `ball_in_base_m`, or `None`
-/// outside the field of view: the simulated cameras add their noise to it, and the daemon times
-/// the ball estimator on it at start-up (no simulator needed).
-pub fn ideal_detection(
-    camera: &CameraModel,
-    capture_stamp_ns: u64,
-    ball_in_base_m: [f64; 3],
-    ball_radius_m: f64,
-) -> Option<BallDetection> {
-    let p = camera.base_to_camera(ball_in_base_m);
-    let distance = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-    if distance <= ball_radius_m {
-        return None;
-    }
-    let projection = camera.project_camera_point(p)?;
-    Some(BallDetection {
-        capture_stamp_ns,
-        camera: camera.id,
-        center_px: projection.pixel,
-        diameter_px: camera.apparent_diameter_px(ball_radius_m, distance),
-        confidence: 1.0,
-    })
 }

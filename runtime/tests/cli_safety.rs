@@ -14,8 +14,6 @@ fn binary() -> Command {
     c
 }
 
-/// A private scratch folder (mode 0700: a socket directory nobody else can write).
-
 fn wait_for(path: &Path) {
     let started = Instant::now();
     while !path.exists() {

@@ -54,9 +54,12 @@ pub fn course_config() -> DaemonConfig {
     config
 }
 
+/// The live status's view of a sim period.
+type StatusObserver = Box<dyn FnMut(&PeriodView<'_>) -> ControlFlow<()>>;
+
 /// The sim observer of one run.
 pub struct SimView {
-    status: Option<Box<dyn FnMut(&PeriodView<'_>) -> ControlFlow<()>>>,
+    status: Option<StatusObserver>,
     recording: Option<(Recording, PathBuf)>,
 }
 
