@@ -78,7 +78,7 @@ ONBOARD_DIR  := $(or $(CARGO_TARGET_DIR),target)/onboard
 onboard: setup
 	$(CARGO) build -p dribble-runtime --no-default-features --features socketcan --bin dribble-rt \
 	    --target-dir $(ONBOARD_DIR)
-	DRIBBLE_ONBOARD_BIN=$(ONBOARD_DIR)/debug/dribble-rt \
+	DRIBBLE_ONBOARD_BIN=$(abspath $(ONBOARD_DIR))/debug/dribble-rt \
 	    $(CARGO) test --workspace --test onboard -- --ignored
 
 test: setup

@@ -315,7 +315,7 @@ fn build_socketcan<'o>(
     hal_config: CanHalConfig,
 ) -> Result<Backend<'o>, BackendError> {
     use dribble_hal::can::{LcmImuSource, MonotonicClock as HalMonotonic, SocketCanTransport};
-    let CanImuSource::Lcm { url, channel } = &config.can.imu else {
+    let crate::config::CanImuSource::Lcm { url, channel } = &config.can.imu else {
         return Err(BackendError::Config {
             field: "can.imu",
             message: "SocketCAN needs an IMU source: source = \"lcm\" with url and channel".into(),

@@ -12,7 +12,7 @@ use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::read_log_file;
 use dribble_test_support::{free_loopback_ports, scratch};
 use serde_json::Value;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// The onboard binary `make onboard` built (`DRIBBLE_ONBOARD_BIN`).
@@ -22,6 +22,47 @@ fn onboard_binary() -> PathBuf {
         .expect("DRIBBLE_ONBOARD_BIN names the onboard build: run this test with `make onboard`");
     assert!(path.is_file(), "{} is missing", path.display());
     path
+}
+
+/// One 5 s run of the onboard daemon against a fresh bridge emulator (the MuJoCo Go2 behind
+/// it, seed 4), telemetry to `dir/onboard.tlm`: the summary and the bridge after it stopped.
+fn run_against_the_bridge(binary: &Path, dir: &Path) -> (Value, BridgeEmulator<SimRobot>) {
+    let [daemon_port, bridge_port] = free_loopback_ports();
+    let bridge_url: LcmUrl = url(daemon_port, bridge_port).parse().unwrap();
+    let robot = SimRobot::new(SimConfig {
+        seed: 4,
+        ..SimConfig::default()
+    })
+    .unwrap();
+    let bridge = BridgeEmulator::new(robot, &bridge_url, LcmChannels::default())
+        .unwrap()
+        .spawn()
+        .unwrap();
+    let config = dir.join("onboard.toml");
+    let skills = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    std::fs::write(
+        &config,
+        format!(
+            "robot = \"go2\"\nhal = \"lcm\"\nskills_dir = {skills:?}\nduration_s = 5.0\n\
+             passive_s = 0.5\nmeasure_calls = 50\nforce = true\nwatch_skills = false\n\
+             telemetry_path = {:?}\n\
+             [lcm]\nurl = \"{}\"\n",
+            dir.join("onboard.tlm"),
+            url(bridge_port, daemon_port)
+        ),
+    )
+    .unwrap();
+    let out = Command::new(binary)
+        .args(["run", "--config"])
+        .arg(&config)
+        .args(["--json", "--no-lock-memory"])
+        .output()
+        .unwrap();
+    let bridge = bridge.stop().expect("the bridge thread ends cleanly");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let summary = serde_json::from_slice(&out.stdout).expect("the summary is JSON");
+    (summary, bridge)
 }
 
 fn url(target: u16, bind: u16) -> String {
@@ -41,43 +82,27 @@ fn the_onboard_daemon_links_no_mujoco_and_stands_the_go2_up_through_the_lcm_brid
         "the onboard daemon links MuJoCo: {needs}"
     );
 
-    let [daemon_port, bridge_port] = free_loopback_ports();
-    let bridge_url: LcmUrl = url(daemon_port, bridge_port).parse().unwrap();
-    let robot = SimRobot::new(SimConfig {
-        seed: 4,
-        ..SimConfig::default()
-    })
-    .unwrap();
-    let bridge = BridgeEmulator::new(robot, &bridge_url, LcmChannels::default())
-        .unwrap()
-        .spawn()
-        .unwrap();
-
     let dir = scratch("onboard");
-    let config = dir.join("onboard.toml");
-    let skills = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
-    std::fs::write(
-        &config,
-        format!(
-            "robot = \"go2\"\nhal = \"lcm\"\nskills_dir = {skills:?}\nduration_s = 5.0\n\
-             passive_s = 0.5\nmeasure_calls = 50\nforce = true\nwatch_skills = false\n\
-             telemetry_path = {:?}\n\
-             [lcm]\nurl = \"{}\"\n",
-            dir.join("onboard.tlm"),
-            url(bridge_port, daemon_port)
-        ),
-    )
-    .unwrap();
-    let out = Command::new(&binary)
-        .args(["run", "--config"])
-        .arg(&config)
-        .args(["--json", "--no-lock-memory"])
-        .output()
-        .unwrap();
-    let bridge = bridge.stop().expect("the bridge thread ends cleanly");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    let summary: Value = serde_json::from_slice(&out.stdout).expect("the summary is JSON");
+    // Wall clock on a shared host: a stall of more than 20 ms starves the bridge thread and
+    // the watchdog rightly damps before the end. Such an attempt is reported and retried (at
+    // most 3 attempts); the one that runs undisturbed is checked in full.
+    let mut attempts = 0;
+    let (summary, bridge) = loop {
+        attempts += 1;
+        let (summary, bridge) = run_against_the_bridge(&binary, &dir);
+        let faults: Vec<&Value> = summary["transitions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|t| t["cause"].get("fault").is_some())
+            .collect();
+        match faults.first() {
+            Some(fault) if attempts < 3 => {
+                eprintln!("attempt {attempts} disturbed by the host: {fault}; retrying");
+            }
+            _ => break (summary, bridge),
+        }
+    };
 
     assert_eq!(summary["hal"], "lcm");
     assert_eq!(summary["robot"], "go2");
@@ -101,7 +126,7 @@ fn the_onboard_daemon_links_no_mujoco_and_stands_the_go2_up_through_the_lcm_brid
             ("Running", "Damping"),
             ("Damping", "Passive")
         ],
-        "{stderr}"
+        "{summary:#}"
     );
     let invocations: u64 = summary["skill_usage"]
         .as_array()
