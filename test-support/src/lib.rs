@@ -14,7 +14,9 @@
 use std::os::unix::fs::PermissionsExt;
 use std::path::PathBuf;
 
-pub use dribble_onnx::CountingAllocator;
+/// Heap bytes the whole process holds ([`live_heap_bytes`]) are counted by the same allocator:
+/// a leak shows there and in nothing the system allocator reports.
+pub use dribble_onnx::{CountingAllocator, live_heap_bytes};
 
 /// A fresh, empty directory for one test, `<tmp>/dribble-<name>-<pid>`, owner-only (the
 /// control socket refuses a directory others can write). The test removes it when it passes;
@@ -53,12 +55,6 @@ pub fn allocations_during<R>(f: impl FnOnce() -> R) -> (u64, R) {
     let before = dribble_onnx::thread_allocations();
     let result = f();
     (dribble_onnx::thread_allocations() - before, result)
-}
-
-/// Heap bytes the whole process holds now (allocated minus freed), when [`CountingAllocator`]
-/// is the global allocator: a leak shows here and in nothing the system allocator reports.
-pub fn live_heap_bytes() -> i64 {
-    dribble_onnx::live_heap_bytes()
 }
 
 #[cfg(test)]

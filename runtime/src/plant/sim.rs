@@ -254,14 +254,17 @@ impl Plant for SimPlant<'_> {
     }
 }
 
-/// A free UDP port on 127.0.0.1 (bound and released: the emulated bridge's two ends).
-fn free_loopback_port() -> Result<u16, BackendError> {
-    let socket =
-        std::net::UdpSocket::bind("127.0.0.1:0").map_err(dribble_hal::lcm::LcmError::from)?;
-    Ok(socket
-        .local_addr()
-        .map_err(dribble_hal::lcm::LcmError::from)?
-        .port())
+/// Two free UDP ports on 127.0.0.1 for the emulated bridge's two ends, bound together (so they
+/// differ) and released.
+fn free_loopback_ports() -> Result<[u16; 2], BackendError> {
+    let bound = || -> std::io::Result<(std::net::UdpSocket, u16)> {
+        let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let port = socket.local_addr()?.port();
+        Ok((socket, port))
+    };
+    let lcm = |e| BackendError::from(dribble_hal::lcm::LcmError::from(e));
+    let ((_first, a), (_second, b)) = (bound().map_err(lcm)?, bound().map_err(lcm)?);
+    Ok([a, b])
 }
 
 /// The simulated robot side behind a hardware backend on the bench: its emulator thread,
@@ -308,7 +311,7 @@ impl<E: RobotSideEmulator<Robot = SimRobot>> BenchSide for EmulatedRobotSide<E> 
 pub(super) fn emulated_bridge(
     config: &DaemonConfig,
 ) -> Result<(LcmHalConfig, Box<dyn BenchSide>), BackendError> {
-    let (hal_port, bridge_port) = (free_loopback_port()?, free_loopback_port()?);
+    let [hal_port, bridge_port] = free_loopback_ports()?;
     let url = |target: u16, bind: u16| {
         super::parse_url(
             "lcm.url",
