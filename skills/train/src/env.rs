@@ -8,7 +8,7 @@
 //! state (true body velocities, height, contacts, the randomised parameters, the push).
 
 use crate::config::{EnvConfig, RewardConfig};
-use crate::reward::{StepTruth, TERMS, Terms};
+use crate::reward::{StepTruth, TERMS, Terms, desired_stance};
 use crate::rollout::{EpisodeStats, Rollout, StepBatch};
 use dribble_hal::sim::faults::{FaultPlan, Push, SensorNoise};
 use dribble_hal::sim::terrain::{TerrainKind, TerrainParams};
@@ -27,6 +27,11 @@ const PHYSICS_DT_S: f64 = 0.002;
 
 /// Seconds after a command change excluded from the tracking error (settling).
 const SETTLE_S: f64 = 1.0;
+
+/// The gait clock's stance fraction and the width of its smoothed switch (walk-these-ways'
+/// trot: half the cycle on the ground, `kappa_gait_probs` 0.07).
+const STANCE_DUTY: f64 = 0.5;
+const STANCE_KAPPA: f64 = 0.07;
 
 /// Why the environment could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +59,8 @@ pub struct Contract {
     pub command_dims: Vec<usize>,
     /// Policy period, s.
     pub period_s: f64,
+    /// The SDK foot (FR, FL, RR, RL) of each policy leg (the gait clock's foot order).
+    pub sdk_foot_of_policy_leg: [usize; 4],
 }
 
 impl Contract {
@@ -89,6 +96,7 @@ impl Contract {
             decoder,
             command_dims,
             period_s: 1.0 / manifest.skill.rate_hz,
+            sdk_foot_of_policy_leg: core::array::from_fn(|leg| map.policy_to_sdk[3 * leg] / 3),
         })
     }
 
@@ -509,6 +517,14 @@ impl World {
             self.last_contact[foot] = contact[foot];
         }
         let default = contract.decoder.default_sdk();
+        let desired_stance = self.plan.clock().map(|clock| {
+            let mut want = [0.0; 4];
+            for (leg, &foot) in contract.sdk_foot_of_policy_leg.iter().enumerate() {
+                let phase = clock.phase + clock.foot_offsets[leg];
+                want[foot] = desired_stance(phase, STANCE_DUTY, STANCE_KAPPA);
+            }
+            want
+        });
         let truth = StepTruth {
             command: self.command,
             linear_velocity_m_s: rotate_inverse(base.quaternion_wxyz, base.linear_velocity_m_s),
@@ -528,6 +544,8 @@ impl World {
             }),
             action_change: core::array::from_fn(|i| f64::from(action[i] - previous_action[i])),
             touchdown_air_time_s: touchdown,
+            foot_contact: contact,
+            desired_stance,
             terminated: self.robot.base_height_m() < config.termination_height_m
                 || gravity[2] > -config.termination_tilt_rad.cos(),
         };

@@ -1,7 +1,8 @@
 //! PPO as rsl_rl implements it: rollout storage, GAE with timeout bootstrapping, advantage
 //! normalisation over the batch, minibatch epochs of the clipped surrogate plus the clipped
 //! value loss minus the entropy bonus, the KL-adaptive learning rate, and gradient-norm
-//! clipping before each Adam step.
+//! clipping before each Adam step. One departure: the update stops early once the KL passes
+//! twice its target (see [`Ppo::update`]).
 
 use crate::config::PpoConfig;
 use crate::model::{ActorCritic, Adam, Result, gaussian_log_prob};
@@ -292,14 +293,15 @@ impl Ppo {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
 
-    /// One update over `storage`.
+    /// One update over `storage`: up to `learning_epochs` passes of `mini_batches` steps,
+    /// ending early once the KL passes twice its target.
     pub fn update(&mut self, model: &ActorCritic, storage: &Storage) -> Result<UpdateStats> {
         let n = storage.steps * storage.worlds;
         let size = n / self.config.mini_batches;
         let vars: Vec<_> = model.named_vars().into_iter().map(|(_, v)| v).collect();
         let mut stats = UpdateStats::default();
         let mut count = 0.0;
-        for _ in 0..self.config.learning_epochs {
+        'epochs: for _ in 0..self.config.learning_epochs {
             let mut order: Vec<usize> = (0..n).collect();
             for i in (1..n).rev() {
                 let j = self.rng.random_range(0..=i);
@@ -309,6 +311,9 @@ impl Ppo {
                 let mb = storage.minibatch(chunk)?;
                 let loss = ppo_loss(model, &mb, &self.config)?;
                 self.adapt_learning_rate(loss.kl);
+                if self.kl_too_far(loss.kl) && count > 0.0 {
+                    break 'epochs;
+                }
                 let grads = loss.total.backward()?;
                 let mut list = Vec::with_capacity(vars.len());
                 let mut square = 0.0f64;
@@ -346,6 +351,17 @@ impl Ppo {
         stats.grad_norm /= count;
         stats.learning_rate = self.adam.learning_rate;
         Ok(stats)
+    }
+
+    /// The policy has moved past the trust region: the update ends here (target-KL early
+    /// stopping, as Spinning Up and Stable-Baselines3 do). rsl_rl does not stop, but with its
+    /// 24k-sample minibatches its KL estimate is smooth; with ours (1–2k samples) a single
+    /// noisy step past 2× the target made every later minibatch of the iteration divide the rate
+    /// again, down to the 1e-5 floor (measured in the first loco_fast run: the rate sat at the
+    /// floor after 12 % of the iterations, at or below 5e-5 after 22 %, median 1.7e-4, and
+    /// tracking had not improved after 4 M steps).
+    fn kl_too_far(&self, kl: f64) -> bool {
+        self.config.desired_kl > 0.0 && kl > 2.0 * self.config.desired_kl
     }
 
     /// rsl_rl's adaptive schedule: ÷1.5 above 2× the target KL, ×1.5 below half of it.

@@ -6,7 +6,7 @@ use crate::config::RewardConfig;
 use dribble_hal::JOINT_COUNT;
 
 /// Every term name a configuration may weight, in the order [`Terms::values`] returns them.
-pub const TERMS: [&str; 13] = [
+pub const TERMS: [&str; 14] = [
     "tracking_lin_vel",
     "tracking_ang_vel",
     "lin_vel_z",
@@ -19,6 +19,7 @@ pub const TERMS: [&str; 13] = [
     "base_height",
     "dof_pos_limits",
     "stand_still",
+    "gait_contact",
     "termination",
 ];
 
@@ -47,8 +48,33 @@ pub struct StepTruth {
     pub action_change: [f64; JOINT_COUNT],
     /// Per foot: air time at touch-down, s (0 when the foot did not touch down this step).
     pub touchdown_air_time_s: [f64; 4],
+    /// Per foot (FR, FL, RR, RL): in contact with the ground.
+    pub foot_contact: [bool; 4],
+    /// Per foot (FR, FL, RR, RL): how much the skill's gait clock wants it in stance, 0..1
+    /// (`None` without a clock).
+    pub desired_stance: Option<[f64; 4]>,
     /// The episode ended by a fall (not a timeout).
     pub terminated: bool,
+}
+
+/// walk-these-ways' smoothed stance indicator for a foot at clock phase `phase` (stance in
+/// [0, duty), swing after): products of normal CDFs of width `kappa`, so the reward's gradient
+/// does not vanish at the switch.
+pub fn desired_stance(phase: f64, duty: f64, kappa: f64) -> f64 {
+    let cdf = |x: f64| 0.5 * (1.0 + erf(x / (kappa * std::f64::consts::SQRT_2)));
+    let p = phase.rem_euclid(1.0);
+    cdf(p) * (1.0 - cdf(p - duty)) + cdf(p - 1.0) * (1.0 - cdf(p - 1.0 - duty))
+}
+
+/// The error function (Abramowitz and Stegun 7.1.26, |error| < 1.5e-7).
+fn erf(x: f64) -> f64 {
+    let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let y = 1.0 - poly * (-x * x).exp();
+    if x >= 0.0 { y } else { -y }
 }
 
 fn square_sum(v: &[f64]) -> f64 {
@@ -103,6 +129,10 @@ impl Terms {
             } else {
                 0.0
             },
+            s.desired_stance.map_or(0.0, |want| {
+                let agree = |(&w, &c): (&f64, &bool)| if c { w } else { 1.0 - w };
+                want.iter().zip(&s.foot_contact).map(agree).sum::<f64>() / 4.0
+            }),
             if s.terminated { 1.0 } else { 0.0 },
         ]
     }
@@ -122,5 +152,43 @@ impl Terms {
             rest
         };
         rest + out[last]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stance_is_wanted_in_the_first_half_of_the_cycle_only() {
+        assert!(desired_stance(0.25, 0.5, 0.07) > 0.999);
+        assert!(desired_stance(0.75, 0.5, 0.07) < 0.001);
+        // Halfway through the switch on either side, and periodic.
+        assert!((desired_stance(0.0, 0.5, 0.07) - 0.5).abs() < 1e-3);
+        assert!((desired_stance(0.5, 0.5, 0.07) - 0.5).abs() < 1e-3);
+        assert!((desired_stance(1.25, 0.5, 0.07) - desired_stance(0.25, 0.5, 0.07)).abs() < 1e-12);
+        assert!((erf(1.0) - 0.842_700_79).abs() < 2e-7);
+    }
+
+    #[test]
+    fn gait_contact_rewards_feet_that_follow_the_clock() {
+        let mut config: RewardConfig = toml::from_str(
+            "tracking_sigma = 0.25\nfeet_air_time_target_s = 0.5\nbase_height_target_m = 0.25\n\
+             only_positive = false\n[weights]\ngait_contact = 1.0\n",
+        )
+        .unwrap();
+        config.only_positive = false;
+        let terms = Terms::new(&config);
+        let index = TERMS.iter().position(|&t| t == "gait_contact").unwrap();
+        let mut s = StepTruth {
+            desired_stance: Some([1.0, 0.0, 0.0, 1.0]),
+            foot_contact: [true, false, false, true],
+            ..StepTruth::default()
+        };
+        assert_eq!(terms.values(&s)[index], 1.0);
+        s.foot_contact = [true; 4];
+        assert_eq!(terms.values(&s)[index], 0.5);
+        s.desired_stance = None;
+        assert_eq!(terms.values(&s)[index], 0.0);
     }
 }
