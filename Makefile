@@ -27,7 +27,10 @@ all: build
 FONT         := /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf
 
 # `run --record` renders offscreen through EGL on Mesa (software rendering without a GPU):
-# Debian's libegl1 and libgl1-mesa-dri, loaded at run time.
+# Debian's libegl1 and libgl1-mesa-dri, loaded at run time. `run --view` shows those frames in an
+# X11 window (libx11-6, loaded at run time); its test runs it on a virtual X server (xvfb) and
+# takes a screenshot with xwd (x11-apps).
+GL_PACKAGES  := libegl1 libgl1-mesa-dri libx11-6 xvfb x11-apps
 GL_STAMP     := $(VENV)/.stamp-gl
 
 setup: $(STAMP) $(CARGO_CONFIG) $(FONT) $(GL_STAMP)
@@ -35,9 +38,9 @@ setup: $(STAMP) $(CARGO_CONFIG) $(FONT) $(GL_STAMP)
 $(FONT):
 	apt-get update -qq && apt-get install -y -qq fonts-dejavu-core
 
-$(GL_STAMP): $(STAMP)
-	dpkg -s libegl1 libgl1-mesa-dri >/dev/null 2>&1 || \
-	    { apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri; }
+$(GL_STAMP): $(STAMP) Makefile
+	dpkg -s $(GL_PACKAGES) >/dev/null 2>&1 || \
+	    { apt-get update -qq && apt-get install -y -qq --no-install-recommends $(GL_PACKAGES); }
 	touch $@
 
 # The wheel's library is libmujoco.so.$(MUJOCO_VER); the linker wants libmujoco.so beside it.

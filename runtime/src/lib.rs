@@ -6,7 +6,7 @@
 //! Without default features (the onboard build) no MuJoCo is linked: the daemon runs the
 //! `lcm`, `can` and `unitree` backends against real robots. The `sim` feature adds the
 //! simulated robot and what is built on it: the emulated robot sides of those backends, the
-//! evaluation bench ([`evaluation`]), figures and plots, recordings, and the built-in
+//! evaluation bench ([`evaluation`]), figures and plots, recordings and the viewer, and the built-in
 //! controllers of `dribble-rt sim` ([`bench`]).
 
 #[cfg(feature = "sim")]
@@ -17,6 +17,8 @@ pub mod evaluation;
 pub mod plot;
 #[cfg(feature = "sim")]
 pub mod recording;
+#[cfg(feature = "sim")]
+pub mod viewer;
 
 /// The unit tests prove real-time paths allocate nothing
 /// (`dribble_test_support::allocations_during`).

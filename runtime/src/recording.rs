@@ -77,13 +77,7 @@ impl Recording {
                 return;
             }
             self.qpos.extend_from_slice(qpos);
-            let e = view.ball_estimate;
-            let base = view.robot.base_state();
-            let world = e.ball_seen.then(|| {
-                let d = rotate(base.quaternion_wxyz, e.position_base_m);
-                core::array::from_fn(|k| base.position_m[k] + d[k])
-            });
-            self.estimates_m.push(world);
+            self.estimates_m.push(ball_estimate_world_m(view));
         }
     }
 
@@ -106,6 +100,17 @@ impl Recording {
         sink.finish().map_err(out)?;
         Ok(self.frames())
     }
+}
+
+/// Where the skills believe the ball to be, in the world frame (the marker sphere), when they
+/// see it.
+pub fn ball_estimate_world_m(view: &PeriodView<'_>) -> Option<[f64; 3]> {
+    let e = view.ball_estimate;
+    let base = view.robot.base_state();
+    e.ball_seen.then(|| {
+        let d = rotate(base.quaternion_wxyz, e.position_base_m);
+        core::array::from_fn(|k| base.position_m[k] + d[k])
+    })
 }
 
 /// Where frames go.

@@ -1,6 +1,6 @@
 //! What `dribble-rt run` adds with the simulator: its flags, the default configuration (the
 //! Go2 on the course), and the sim observer (the live status's speed and ball distance, the
-//! `--record` video).
+//! `--record` video, the `--view` window).
 
 use super::super::status::LiveStatus;
 use super::create_parent;
@@ -8,6 +8,7 @@ use dribble_hal::sim::terrain::TerrainKind;
 use dribble_runtime::config::{HalKind, RunLength};
 use dribble_runtime::daemon::{DaemonConfig, PeriodView, RunSummary};
 use dribble_runtime::recording::Recording;
+use dribble_runtime::viewer::Viewer;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
@@ -28,6 +29,10 @@ pub struct SimRunArgs {
     /// robot, the ball estimate drawn (.gif; .mp4 through ffmpeg when installed).
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Show the sim run in a window (X11), in real time, the camera following the robot, the
+    /// ball estimate drawn; closing the window ends the run.
+    #[arg(long)]
+    pub view: bool,
 }
 
 impl SimRunArgs {
@@ -39,7 +44,8 @@ impl SimRunArgs {
         if let Some(seed) = self.seed {
             config.sim.seed = seed;
         }
-        config.realtime |= self.realtime;
+        // A window is watched at the wall clock's pace.
+        config.realtime |= self.realtime || self.view;
     }
 }
 
@@ -61,11 +67,13 @@ type StatusObserver = Box<dyn FnMut(&PeriodView<'_>) -> ControlFlow<()>>;
 pub struct SimView {
     status: Option<StatusObserver>,
     recording: Option<(Recording, PathBuf)>,
+    viewer: Option<Viewer>,
 }
 
 impl SimView {
     /// The observer for `config`: status lines when `watched` on `hal = "sim"`, and the
-    /// recording `--record` asks for, its renderer built (and EGL checked) before the run.
+    /// recording `--record` asks for and the `--view` window, their renderers built (and EGL
+    /// and the display checked) before the run.
     pub fn start(
         args: &SimRunArgs,
         config: &DaemonConfig,
@@ -76,12 +84,13 @@ impl SimView {
         Ok(Self {
             status: sim_lines.then(|| Box::new(live.observer()) as _),
             recording: start_recording(config, args)?,
+            viewer: start_viewer(config, args)?,
         })
     }
 
     /// Whether the run needs the observer at all.
     pub fn wanted(&self) -> bool {
-        self.status.is_some() || self.recording.is_some()
+        self.status.is_some() || self.recording.is_some() || self.viewer.is_some()
     }
 
     /// One IO period.
@@ -92,11 +101,17 @@ impl SimView {
         if let Some((r, _)) = self.recording.as_mut() {
             r.observe(view);
         }
-        ControlFlow::Continue(())
+        match self.viewer.as_mut() {
+            Some(viewer) => viewer.observe(view),
+            None => ControlFlow::Continue(()),
+        }
     }
 
-    /// Write the recording, if any.
+    /// Close the window and write the recording, if any.
     pub fn finish(self, summary: &RunSummary) -> Result<(), Box<dyn std::error::Error>> {
+        if let Some(viewer) = self.viewer {
+            viewer.close()?;
+        }
         if let Some((recording, path)) = self.recording {
             let frames = recording.write(&path)?;
             eprintln!(
@@ -133,4 +148,22 @@ fn start_recording(
     let recording = Recording::new(&config.sim_config(), duration_s)
         .map_err(|e| format!("--record {}: {e}", path.display()))?;
     Ok(Some((recording, path.clone())))
+}
+
+/// The window `--view` asks for (the simulator's scene only).
+fn start_viewer(
+    config: &DaemonConfig,
+    args: &SimRunArgs,
+) -> Result<Option<Viewer>, Box<dyn std::error::Error>> {
+    if !args.view {
+        return Ok(None);
+    }
+    if config.hal != HalKind::Sim {
+        return Err(format!(
+            "--view: shows the simulator; this configuration drives hal = \"{}\"",
+            config.hal.name()
+        )
+        .into());
+    }
+    Ok(Some(Viewer::open(&config.sim_config())?))
 }
