@@ -213,6 +213,9 @@ pub struct LcmSection {
     /// Emulated bridge only: it stops publishing at this time, s after start (the watchdog
     /// bench: a bridge that hangs).
     pub bridge_stops_at_s: Option<f64>,
+    /// Record the backend's traffic (every message sent and received) into this LCM log file
+    /// during the run, for `lcm-logplayer` or `lcm.EventLog`.
+    pub traffic_log: Option<PathBuf>,
 }
 
 impl Default for LcmSection {
@@ -222,6 +225,7 @@ impl Default for LcmSection {
             channels: LcmChannels::default(),
             bridge: BridgeKind::External,
             bridge_stops_at_s: None,
+            traffic_log: None,
         }
     }
 }

@@ -238,6 +238,7 @@ fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
         BridgeKind::Emulated => return Err(needs_simulator("lcm.bridge", "emulated")),
     };
     hal_config.channels = config.lcm.channels.clone();
+    hal_config.traffic_log = config.lcm.traffic_log.clone();
     let hal = LcmHal::connect(config.robot.spec(), hal_config)?;
     Ok(Backend {
         plant: Box::new(LcmPlant { hal, bridge }),

@@ -4,6 +4,9 @@
 
 use dribble_runtime::export::{RunInfo, mode_name};
 use dribble_runtime::telemetry::{TelemetryLog, read_log_file};
+mod reference_lcm;
+
+use reference_lcm::run_python;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -26,29 +29,6 @@ fn dribble_rt(args: &[&str]) -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn python() -> PathBuf {
-    let python = std::env::var("DRIBBLE_PYTHON").expect(
-        "DRIBBLE_PYTHON is not set: run `make setup` (it installs .venv with mcap and lcm)",
-    );
-    PathBuf::from(python)
-}
-
-/// Run a Python script with arguments; its stdout is JSON.
-fn run_python(script: &str, args: &[&Path]) -> Value {
-    let out = Command::new(python())
-        .arg("-c")
-        .arg(script)
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "python: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 /// A 3 s sim run on flat ground, logged once for all tests of this file.
@@ -160,7 +140,7 @@ fn mcap_export_reads_back_in_the_reference_reader_with_every_message() {
         stdout.contains(&format!("{} records", log.records.len())),
         "{stdout}"
     );
-    let got = run_python(MCAP_SCRIPT, &[&mcap]);
+    let got = run_python(MCAP_SCRIPT, &[mcap.as_os_str()]);
 
     let records = log.records.len() as u64;
     let with_truth = log.records.iter().filter(|r| r.truth.known).count() as u64;
@@ -307,25 +287,6 @@ fn csv_export_names_every_column_and_has_a_row_per_period() {
     }
 }
 
-const LCM_SCRIPT: &str = r#"
-import importlib, json, sys
-sys.path.insert(0, sys.argv[2])
-import lcm
-types = {"leg_control_data": "leg_control_data_lcmt", "state_estimator_data": "state_estimator_lcmt",
-         "pd_plustau_targets": "pd_tau_targets_lcmt"}
-out = {"counts": {}, "first": {}, "events": 0}
-for e in lcm.EventLog(sys.argv[1], "r"):
-    channel = e.channel if isinstance(e.channel, str) else e.channel.decode()
-    name = types[channel]
-    m = getattr(importlib.import_module(name), name).decode(e.data)
-    out["counts"][channel] = out["counts"].get(channel, 0) + 1
-    out["events"] += 1
-    if channel not in out["first"]:
-        out["first"][channel] = {"timestamp": e.timestamp,
-            "values": list(m.q if channel == "leg_control_data" else m.p if channel == "state_estimator_data" else m.kp)}
-json.dump(out, sys.stdout)
-"#;
-
 #[test]
 fn lcm_export_decodes_in_lcm_event_log_with_lcm_gen_types() {
     let (log_path, log) = run_log();
@@ -338,25 +299,8 @@ fn lcm_export_decodes_in_lcm_event_log_with_lcm_gen_types() {
         "--out",
         lcm.to_str().unwrap(),
     ]);
-    let types = output("lcm_types");
-    std::fs::create_dir_all(&types).unwrap();
-    let lcm_gen = python().with_file_name("lcm-gen");
-    let dir = root().join("hal/lcm_types");
-    let status = Command::new(&lcm_gen)
-        .args(["--python", "--ppath"])
-        .arg(&types)
-        .args(
-            [
-                "leg_control_data_lcmt.lcm",
-                "state_estimator_lcmt.lcm",
-                "pd_tau_targets_lcmt.lcm",
-            ]
-            .map(|f| dir.join(f)),
-        )
-        .status()
-        .unwrap_or_else(|e| panic!("{}: {e} (run `make setup`)", lcm_gen.display()));
-    assert!(status.success());
-    let got = run_python(LCM_SCRIPT, &[&lcm, &types]);
+    let got = reference_lcm::read_event_log(&lcm, run_log().0.parent().unwrap());
+    assert_eq!(got["numbered"], true);
     let n = log.records.len() as u64;
     assert_eq!(got["events"].as_u64(), Some(3 * n));
     for channel in [
@@ -475,7 +419,7 @@ fn sim_export_mjcf_writes_a_scene_the_mujoco_python_package_loads() {
         stdout.contains("python -m mujoco.viewer --mjcf"),
         "{stdout}"
     );
-    let got = run_python(MJCF_SCRIPT, &[&xml]);
+    let got = run_python(MJCF_SCRIPT, &[xml.as_os_str()]);
     assert_eq!(got["timestep"].as_f64(), Some(0.002));
     let joints: Vec<&str> = got["joints"]
         .as_array()

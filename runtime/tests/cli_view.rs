@@ -200,8 +200,8 @@ fn the_viewer_window_shows_the_robot_in_real_time() {
     );
     let edge = count(&shot, (0, h / 2, w / 8, h * 5 / 8), robot);
     assert!(
-        corner * 50 < w / 8 * h / 8,
-        "robot-coloured pixels in the corner: {corner}"
+        edge * 50 < w / 8 * h / 8,
+        "robot-coloured pixels at the left edge: {edge}"
     );
     let lit = count(&shot, window, |sum| sum >= 3 * 70);
     assert!(lit * 4 > w * h, "lit ground in the window: {lit} pixels");

@@ -3,7 +3,9 @@
 //! bridge and the daemon run in real time): it stands the Go2 up, runs the bundled skills, is
 //! compared joint by joint with the `hal = "sim"` run of the same seed, and then the bridge
 //! stops publishing and the watchdog's delay to Damping is measured in the daemon's clock.
+//! The run records its LCM traffic, which the reference `lcm.EventLog` reads back.
 
+mod reference_lcm;
 mod support;
 
 use dribble_runtime::config::HalKind;
@@ -22,6 +24,8 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
     .unwrap();
     let mut cfg = config(HalKind::Lcm, 4.5, &dir.join("lcm.tlm"));
     cfg.lcm.bridge_stops_at_s = Some(4.0);
+    let traffic = dir.join("traffic.lcmlog");
+    cfg.lcm.traffic_log = Some(traffic.clone());
     // Wall clock on a shared VM: a host stall of more than 20 ms starves the bridge thread,
     // and the watchdog rightly damps before the injected stop. Such an attempt is reported and
     // retried (at most 5 attempts); the one that runs undisturbed is checked in full.
@@ -88,6 +92,23 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
             .all(|w| w[0].link.received <= w[1].link.received)
     );
     assert!(a.records.iter().all(|r| r.link == Default::default()));
+    // The traffic log: every message received from the bridge (one datagram each), and one
+    // command per IO period, each decoding with its lcm-gen type, in time order.
+    let got = reference_lcm::read_event_log(&traffic, &dir);
+    eprintln!("LCM traffic log: {}", got["counts"]);
+    assert_eq!(
+        (&got["numbered"], &got["in_time_order"]),
+        (&true.into(), &true.into())
+    );
+    let count = |channel: &str| got["counts"][channel].as_u64().unwrap_or(0);
+    let received = count("leg_control_data") + count("state_estimator_data") + count("rc_command");
+    assert_eq!(received, link.received, "{}", got["counts"]);
+    let commands = count("pd_plustau_targets");
+    let periods = b.records.len() as u64;
+    assert!(
+        commands + 2 >= periods && commands <= periods + 2,
+        "{commands} commands recorded in {periods} IO periods"
+    );
     // LCM carries f32 and runs on the wall clock: the bridge's 500 Hz ticks are not aligned
     // with the daemon's, so a state is up to one period older, and the start of the stand-up
     // depends on when the first state arrived. The posture after the stand-up agrees to a

@@ -22,11 +22,13 @@ use super::messages::{
 };
 use super::reassembly::ReassemblyConfig;
 use super::receiver::ReceiverThread;
+use super::traffic::{TrafficCounts, TrafficLog, TrafficTap};
 use super::transport::{LcmSocket, LcmUrl};
 use crate::types::{
     BallDetection, CameraId, HalError, LinkFault, LowCommand, LowState, RemoteInput,
 };
 use crate::{Hal, RobotSpec};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -72,6 +74,8 @@ pub struct LcmHalConfig {
     pub contact_force_threshold: f32,
     /// Limits for fragmented messages.
     pub reassembly: ReassemblyConfig,
+    /// Record the traffic (sent and received) into this LCM log file.
+    pub traffic_log: Option<PathBuf>,
 }
 
 impl LcmHalConfig {
@@ -82,6 +86,7 @@ impl LcmHalConfig {
             channels: LcmChannels::default(),
             contact_force_threshold: 200.0,
             reassembly: ReassemblyConfig::default(),
+            traffic_log: None,
         }
     }
 }
@@ -127,6 +132,8 @@ pub struct LcmStats {
     pub socket_errors: u64,
     /// Commands that could not be sent.
     pub send_errors: u64,
+    /// The traffic log's counts, when one is recorded.
+    pub traffic: Option<TrafficCounts>,
 }
 
 /// The robot behind an `lcm_position`-style bridge.
@@ -141,6 +148,8 @@ pub struct LcmHal {
     counters: Arc<Counters>,
     send_errors: u64,
     receiver: ReceiverThread,
+    /// Declared after the receiver, so that it stops (and is recorded) first.
+    traffic: Option<(TrafficLog, TrafficTap)>,
 }
 
 impl LcmHal {
@@ -168,12 +177,24 @@ impl LcmHal {
             imu: None,
             last_detection_seq: None,
         };
+        let (traffic, mut received_tap) = match &config.traffic_log {
+            Some(path) => {
+                let (log, sent, received) = TrafficLog::create(path, monotonic_ns)?;
+                (Some((log, sent)), Some(received))
+            }
+            None => (None, None),
+        };
         let receiver = ReceiverThread::spawn(
             "lcm-receive",
             socket.receiver()?,
             socket.peers().clone(),
             config.reassembly,
-            move |channel, payload, received_ns| dispatcher.dispatch(channel, payload, received_ns),
+            move |channel, payload, received_ns| {
+                if let Some(tap) = received_tap.as_mut() {
+                    tap.record(channel, payload, received_ns);
+                }
+                dispatcher.dispatch(channel, payload, received_ns)
+            },
         )?;
         Ok(Self {
             spec,
@@ -186,6 +207,7 @@ impl LcmHal {
             counters,
             send_errors: 0,
             receiver,
+            traffic,
         })
     }
 
@@ -212,6 +234,7 @@ impl LcmHal {
             detections_overflowed: self.detections.dropped(),
             socket_errors: get(&link.socket_errors),
             send_errors: self.send_errors,
+            traffic: self.traffic.as_ref().map(|(log, _)| log.counts()),
         }
     }
 }
@@ -230,10 +253,15 @@ impl Hal for LcmHal {
     }
 
     fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError> {
-        let message = command_to_lcm(command, (monotonic_ns() / 1000) as i64);
+        let now_ns = monotonic_ns();
+        let message = command_to_lcm(command, (now_ns / 1000) as i64);
         let sent = message.encode(&mut self.command_buf).and_then(|n| {
             self.socket
-                .publish(&self.command_channel, &self.command_buf[..n])
+                .publish(&self.command_channel, &self.command_buf[..n])?;
+            if let Some((_, tap)) = self.traffic.as_mut() {
+                tap.record(&self.command_channel, &self.command_buf[..n], now_ns);
+            }
+            Ok(())
         });
         sent.map_err(|e| {
             self.send_errors += 1;

@@ -19,7 +19,8 @@
 //! The protocol is small and fully specified, so it is implemented here: lcm-gen fingerprints as
 //! constants ([`fingerprint`]), fixed-size big-endian messages encoded into caller buffers
 //! ([`LcmMessage`], [`lcm_message!`](crate::lcm_message)), the `LC02`/`LC03` datagrams
-//! ([`datagram`]), bounded-memory reassembly ([`Reassembler`]), log files ([`log`]), a
+//! ([`datagram`]), bounded-memory reassembly ([`Reassembler`]), log files ([`log`]) and the
+//! backend's traffic recorded into one during a run ([`TrafficLog`]), a
 //! multicast or unicast transport ([`LcmUrl`], [`LcmSocket`]), the backend ([`LcmHal`]) and a
 //! bridge emulator for tests ([`BridgeEmulator`]). Byte compatibility is tested against the
 //! reference vectors and, in `tests/lcm_interop.rs`, against the Python `lcm` package itself.
@@ -43,6 +44,7 @@ pub mod log;
 mod messages;
 mod reassembly;
 mod receiver;
+mod traffic;
 mod transport;
 
 pub use bridge::{BRIDGE_RATE_HZ, BridgeEmulator, BridgeHandle, HOLD_KD_NM_S_RAD, HOLD_KP_NM_RAD};
@@ -57,6 +59,9 @@ pub use log::{LogEvent, LogReader, LogWriter};
 pub use messages::{BallDetectionMessage, LegControlData, PdTauTargets, RcCommand, StateEstimator};
 pub use reassembly::{Message, RECENTLY_COMPLETED, Reassembler, ReassemblyConfig, ReassemblyStats};
 pub use receiver::{LinkCounters, PeerFilter, RECEIVER_STACK_BYTES, ReceiverThread};
+pub use traffic::{
+    TRAFFIC_MAX_CHANNEL, TRAFFIC_MAX_PAYLOAD, TrafficCounts, TrafficLog, TrafficTap,
+};
 pub use transport::{DEFAULT_URL, LcmSocket, LcmUrl};
 
 /// Everything that can go wrong encoding, decoding or moving LCM messages. Offsets are bytes
@@ -160,6 +165,14 @@ pub enum LcmError {
         url: String,
         /// What is wrong with it.
         reason: &'static str,
+    },
+    /// The traffic log file could not be created.
+    #[error("LCM traffic log {path}: {message}")]
+    TrafficLog {
+        /// The file.
+        path: String,
+        /// What failed.
+        message: String,
     },
     /// A socket or file error.
     #[error("LCM I/O: {0}")]

@@ -203,6 +203,9 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     if let Some(path) = &config.control_socket {
         create_parent(path)?;
     }
+    if let Some(path) = &config.lcm.traffic_log {
+        create_parent(path)?;
+    }
     if !config.virtual_time() && !args.no_lock_memory {
         let locked = dribble_runtime::realtime::lock_memory();
         if !locked.applied() {

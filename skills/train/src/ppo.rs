@@ -1,8 +1,9 @@
 //! PPO as rsl_rl implements it: rollout storage, GAE with timeout bootstrapping, advantage
 //! normalisation over the batch, minibatch epochs of the clipped surrogate plus the clipped
 //! value loss minus the entropy bonus, the KL-adaptive learning rate, and gradient-norm
-//! clipping before each Adam step. One departure: the update stops early once the KL passes
-//! twice its target (see [`Ppo::update`]).
+//! clipping before each Adam step. Two departures, for minibatches 16 times smaller than
+//! rsl_rl's: the rate adapts once per update, not per minibatch, and the update stops early
+//! once the KL passes twice its target (see [`Ppo::update`]).
 
 use crate::config::PpoConfig;
 use crate::model::{ActorCritic, Adam, Result, gaussian_log_prob};
@@ -301,6 +302,7 @@ impl Ppo {
         let vars: Vec<_> = model.named_vars().into_iter().map(|(_, v)| v).collect();
         let mut stats = UpdateStats::default();
         let mut count = 0.0;
+        let mut moved_kl = 0.0;
         'epochs: for _ in 0..self.config.learning_epochs {
             let mut order: Vec<usize> = (0..n).collect();
             for i in (1..n).rev() {
@@ -310,7 +312,7 @@ impl Ppo {
             for chunk in order.chunks(size).take(self.config.mini_batches) {
                 let mb = storage.minibatch(chunk)?;
                 let loss = ppo_loss(model, &mb, &self.config)?;
-                self.adapt_learning_rate(loss.kl);
+                moved_kl = loss.kl;
                 if self.kl_too_far(loss.kl) && count > 0.0 {
                     break 'epochs;
                 }
@@ -344,6 +346,7 @@ impl Ppo {
                 count += 1.0;
             }
         }
+        self.adapt_learning_rate(moved_kl);
         stats.surrogate /= count;
         stats.value /= count;
         stats.entropy /= count;
@@ -354,17 +357,21 @@ impl Ppo {
     }
 
     /// The policy has moved past the trust region: the update ends here (target-KL early
-    /// stopping, as Spinning Up and Stable-Baselines3 do). rsl_rl does not stop, but with its
-    /// 24k-sample minibatches its KL estimate is smooth; with ours (1–2k samples) a single
-    /// noisy step past 2× the target made every later minibatch of the iteration divide the rate
-    /// again, down to the 1e-5 floor (measured in the first loco_fast run: the rate sat at the
-    /// floor after 12 % of the iterations, at or below 5e-5 after 22 %, median 1.7e-4, and
-    /// tracking had not improved after 4 M steps).
+    /// stopping, as Spinning Up and Stable-Baselines3 do).
     fn kl_too_far(&self, kl: f64) -> bool {
         self.config.desired_kl > 0.0 && kl > 2.0 * self.config.desired_kl
     }
 
-    /// rsl_rl's adaptive schedule: ÷1.5 above 2× the target KL, ×1.5 below half of it.
+    /// rsl_rl's adaptive rule (÷1.5 above 2× the target KL, ×1.5 below half of it), applied
+    /// once per update to how far the update moved the policy. rsl_rl applies it before every
+    /// minibatch; with its 24k-sample minibatches the estimate is smooth, with ours (1–2k) it
+    /// is not. Measured on loco_fast: per minibatch without a stop, one noisy step past 2× the
+    /// target made every later minibatch of the iteration divide the rate again (at the 1e-5
+    /// floor after 12 % of 661 iterations, tracking flat after 4 M steps); per minibatch with
+    /// the stop, the rate rose on every update's first minibatch (whose KL is 0 by
+    /// construction) until most updates stopped after two steps, so the critic trained two
+    /// steps per iteration (tracking flat from 0.6 to 2.6 M steps). Once per update, the rate
+    /// settles where the whole update moves the policy by about the target.
     fn adapt_learning_rate(&mut self, kl: f64) {
         let target = self.config.desired_kl;
         if target <= 0.0 {
