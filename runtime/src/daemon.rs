@@ -74,6 +74,7 @@ use crate::control::{
     ControlHandlers, ControlPort, ControlServer, NATIVE_SKILL_INDEX as NATIVE_SKILL,
     OperatorRequest, StatusSnapshot, UserCommand,
 };
+use crate::fixed_skill::FixedDecisions;
 use crate::pd::Gains;
 use crate::plant::{BackendError, LoopView, Plant, build_backend};
 use crate::remote::RemoteOperator;
@@ -440,8 +441,8 @@ fn arbitrate(
 enum HighLevelSource {
     /// The high-level actor (boxed: a skill is far larger than a decision).
     Actor(Box<Skill>),
-    /// One skill with a fixed command ([`crate::fixed_skill`]).
-    Fixed(HighLevelDecision),
+    /// One skill with a fixed command or a schedule of them ([`crate::fixed_skill`]).
+    Fixed(FixedDecisions),
 }
 
 /// The skill set the daemon runs: the high-level source and its low-level skills in its order.
@@ -468,9 +469,9 @@ fn load_skills(config: &DaemonConfig) -> Result<SkillSet, DaemonError> {
                 set_error(format!("fixed_skill.skill '{}' is not loaded", fixed.skill))
             })?;
         let skill = skills.remove(at);
-        let decision = fixed.decision(&skill).map_err(set_error)?;
+        let decisions = fixed.decisions(&skill).map_err(set_error)?;
         return Ok(SkillSet {
-            high_level: HighLevelSource::Fixed(decision),
+            high_level: HighLevelSource::Fixed(decisions),
             low: vec![skill],
             output_offset_ns: vec![crate::schedule::SKILL_PERIOD_NS],
         });
@@ -651,8 +652,8 @@ fn measure_wcets(
             actor.reseed(seed);
             ns
         }
-        HighLevelSource::Fixed(decision) => wcet_of_calls(calls, stop, || {
-            std::hint::black_box(*decision);
+        HighLevelSource::Fixed(decisions) => wcet_of_calls(calls, stop, || {
+            std::hint::black_box(*decisions.at(std::hint::black_box(0)));
             Ok(())
         })?,
     };
@@ -1623,7 +1624,7 @@ fn run_loop(
                         hl_signals.last_action = actions.last;
                         hl_signals.previous_action = actions.previous;
                         match &mut skills.high_level {
-                            HighLevelSource::Fixed(d) => Some(*d),
+                            HighLevelSource::Fixed(d) => Some(*d.at(r.release_ns)),
                             HighLevelSource::Actor(actor) => match actor.step(&hl_signals) {
                                 Ok(SkillOutput::HighLevel(d)) => Some(*d),
                                 Ok(_) | Err(_) => {

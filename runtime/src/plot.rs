@@ -25,13 +25,13 @@ pub const PANELS: [&str; 6] = [
     "deadline misses",
 ];
 
-const COMMANDED: RGBColor = RGBColor(214, 39, 40);
-const MEASURED: RGBColor = RGBColor(31, 119, 180);
+pub(crate) const COMMANDED: RGBColor = RGBColor(214, 39, 40);
+pub(crate) const MEASURED: RGBColor = RGBColor(31, 119, 180);
 const ESTIMATE: RGBColor = RGBColor(44, 160, 44);
 const SIDEWAYS: RGBColor = RGBColor(255, 127, 14);
 const MODES: [&str; 4] = ["Passive", "StandUp", "Running", "Damping"];
 
-fn font(size: u32) -> TextStyle<'static> {
+pub(crate) fn font(size: u32) -> TextStyle<'static> {
     (FAMILY, size).into_font().color(&BLACK)
 }
 
@@ -82,11 +82,12 @@ fn range_of(all: &[&[(f64, f64)]], floor: f64) -> (f64, f64) {
 }
 
 /// One line of `(label, colour, points)`.
-type Line<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+pub(crate) type Line<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
 
-type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+pub(crate) type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
-fn draw_lines(
+/// A panel of lines over time (`last`: the bottom panel, with the time axis's name).
+pub(crate) fn draw_lines(
     panel: &Area<'_>,
     name: &str,
     t_end_s: f64,

@@ -354,3 +354,74 @@ fn bad_arguments_fail_clearly_before_any_trial() {
     // Nothing was written.
     assert!(!out.join("results.json").exists());
 }
+
+#[test]
+fn locomotion_task_tracks_the_protocols_commands_and_reports_what_it_measured() {
+    let out = scratch("eval-locomotion");
+    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .args(["eval", "--task", "locomotion", "--skills"])
+        .arg(&packages)
+        .args(["--trials", "2", "--jobs", "2", "--seed", "3", "--out"])
+        .arg(&out)
+        .output()
+        .expect("dribble-rt runs");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("locomotion.json")).unwrap())
+            .unwrap();
+    let trials = r["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 2);
+    let mean = |key: &str| trials.iter().map(|t| t[key].as_f64().unwrap()).sum::<f64>() / 2.0;
+    assert!((r["lin_error_m_s"].as_f64().unwrap() - mean("lin_error_m_s")).abs() < 1e-12);
+    let falls = trials.iter().filter(|t| t["fell"] == true).count();
+    assert_eq!(r["falls"].as_u64(), Some(falls as u64));
+    // Trial 0's trace: 25 samples a second of running; its command is the protocol's, a new
+    // one every 5 s; its errors, recomputed from the samples after 1 s of settling, agree with
+    // the trial's (which averages every 2 ms period).
+    let trace = r["trace"].as_array().unwrap();
+    let t0 = &trials[0];
+    if t0["fell"] == false {
+        assert_eq!(trace.len(), 500);
+    }
+    let commands = t0["commands"].as_array().unwrap();
+    assert_eq!(commands.len(), 4);
+    let (mut lin, mut yaw, mut n) = (0.0, 0.0, 0);
+    for s in trace {
+        let t = s["t_s"].as_f64().unwrap();
+        let k = (t / 5.0) as usize;
+        assert_eq!(s["command"], commands[k.min(3)], "at {t} s");
+        let c: Vec<f64> = serde_json::from_value(s["command"].clone()).unwrap();
+        let m: Vec<f64> = serde_json::from_value(s["measured"].clone()).unwrap();
+        if t - 5.0 * k as f64 > 1.0 {
+            lin += (c[0] - m[0]).hypot(c[1] - m[1]);
+            yaw += (c[2] - m[2]).abs();
+            n += 1;
+        }
+    }
+    let (lin, yaw) = (lin / n as f64, yaw / n as f64);
+    let (lin0, yaw0) = (
+        t0["lin_error_m_s"].as_f64().unwrap(),
+        t0["yaw_error_rad_s"].as_f64().unwrap(),
+    );
+    assert!((lin - lin0).abs() < 0.05, "trace {lin} vs trial {lin0} m/s");
+    assert!(
+        (yaw - yaw0).abs() < 0.05,
+        "trace {yaw} vs trial {yaw0} rad/s"
+    );
+    // The table says what the JSON holds.
+    let table = std::fs::read_to_string(out.join("locomotion.md")).unwrap();
+    let line = format!(
+        "| 2 | {:.3} | {:.3} | {falls} |",
+        r["lin_error_m_s"].as_f64().unwrap(),
+        r["yaw_error_rad_s"].as_f64().unwrap()
+    );
+    assert!(table.contains(&line), "{line} in {table}");
+    assert!(stdout.contains(&line), "{stdout}");
+    assert_eq!(png_size(&out.join("locomotion.png")), (1200, 800));
+}

@@ -8,6 +8,7 @@ use dribble_hal::sim::actuation::Actuation;
 use dribble_hal::sim::terrain::TerrainKind;
 use dribble_runtime::config::RunLength;
 use dribble_runtime::daemon::{self, PeriodView, RunControl};
+use dribble_runtime::evaluation::locomotion::{self, LocomotionProtocol, run_locomotion};
 use dribble_runtime::evaluation::report::write_outputs;
 use dribble_runtime::evaluation::{EvalConfig, EvalResults, Shard, TrialRecord, merge, run_eval};
 use dribble_runtime::recording::Recording;
@@ -24,6 +25,10 @@ pub struct EvalArgs {
     /// `merge DIR...`: merge the results of `--shard` runs.
     #[command(subcommand)]
     pub action: Option<EvalAction>,
+    /// `dribbling`: the paper's protocol (Table I, Fig. 4, Fig. 5). `locomotion`: velocity
+    /// tracking of one locomotion skill (`--skill`, default loco_fast) under pushes.
+    #[arg(long, default_value = "dribbling", value_parser = ["dribbling", "locomotion"])]
+    pub task: String,
     /// Directory of skill packages.
     #[arg(long, default_value = "skills/packages")]
     pub skills: PathBuf,
@@ -31,12 +36,15 @@ pub struct EvalArgs {
     #[arg(long, default_value = "go2", value_parser = super::parse_robot)]
     pub robot: RobotKind,
     /// Terrains: `all` (flat, ramp_up, ramp_down, rough, stairs and the course) or a
-    /// comma-separated list of them.
-    #[arg(long, default_value = "all", value_parser = parse_terrains)]
-    pub terrain: TerrainList,
-    /// Trials per single terrain.
-    #[arg(long, default_value_t = 100)]
-    pub trials: usize,
+    /// comma-separated list of them [default: all; locomotion: flat, one terrain].
+    #[arg(long, value_parser = parse_terrains)]
+    pub terrain: Option<TerrainList>,
+    /// Trials per single terrain [default: 100; locomotion: 50].
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// Locomotion: the push every 4 s, N (0: none).
+    #[arg(long, default_value_t = 50.0)]
+    pub push_n: f64,
     /// Trials on the course (five tiles long, so counted apart).
     #[arg(long, default_value_t = 1)]
     pub course_trials: usize,
@@ -56,8 +64,9 @@ pub struct EvalArgs {
     /// directory, 30 frames/s, from the start to half a second after the decision.
     #[arg(long, default_value_t = 0)]
     pub record_trials: usize,
-    /// Run this one low-level skill with `--command` instead of the high-level actor.
-    #[arg(long, requires = "command")]
+    /// Run this one low-level skill with `--command` instead of the high-level actor
+    /// (locomotion: the skill evaluated, its commands drawn by the protocol).
+    #[arg(long)]
     pub skill: Option<String>,
     /// The fixed skill's command, one value per dim of its `[command] dims`.
     #[arg(long, requires = "skill", value_parser = parse_command, allow_hyphen_values = true)]
@@ -200,14 +209,25 @@ pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if args.task == "locomotion" {
+        return run_locomotion_task(&args, jobs);
+    }
+    if args.skill.is_some() && args.command.is_none() {
+        return Err(
+            "--skill NAME needs --command VALUES (one per dim of its [command] dims)".into(),
+        );
+    }
     let config = EvalConfig {
         fixed_skill: fixed_skill(&args.skill, &args.command),
         actuation: actuation(&args),
         shard: args.shard,
         skills_dir: args.skills,
         robot: args.robot,
-        terrains: args.terrain.0,
-        trials: args.trials,
+        terrains: args.terrain.map_or_else(
+            || parse_terrains("all").map(|t| t.0).unwrap_or_default(),
+            |t| t.0,
+        ),
+        trials: args.trials.unwrap_or(100),
         course_trials: args.course_trials,
         time_limit_per_tile_s: args.time_limit,
         jobs,
@@ -253,5 +273,45 @@ pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
             path.display()
         );
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `eval --task locomotion`: the velocity-tracking protocol of one locomotion skill.
+fn run_locomotion_task(
+    args: &EvalArgs,
+    jobs: usize,
+) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    let skill = args.skill.as_deref().unwrap_or("loco_fast");
+    let mut protocol = LocomotionProtocol::new(args.skills.clone(), args.robot, skill);
+    protocol.jobs = jobs;
+    protocol.seed = args.seed;
+    protocol.push_force_n = args.push_n;
+    if let Some(trials) = args.trials {
+        protocol.trials = trials;
+    }
+    match args.terrain.as_ref().map(|t| t.0.as_slice()) {
+        None => {}
+        Some([one]) => protocol.terrain = *one,
+        Some(_) => return Err("--terrain: the locomotion task runs on one terrain".into()),
+    }
+    let bar =
+        ProgressBar::with_draw_target(Some(protocol.trials as u64), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} trials, eta {eta}")?
+            .progress_chars("=> "),
+    );
+    let started = std::time::Instant::now();
+    let results = run_locomotion(&protocol, &|_| bar.inc(1))?;
+    bar.finish_and_clear();
+    let files = locomotion::write_outputs(&args.out, &results)?;
+    print!("{}", locomotion::table_markdown(&results));
+    println!(
+        "{} trials in {:.1} s on {jobs} workers; wrote {}, {}, {}",
+        results.trials.len(),
+        started.elapsed().as_secs_f64(),
+        files.results.display(),
+        files.table.display(),
+        files.figure.display()
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -88,6 +88,7 @@ pub fn fixed_skill(skill: &Option<String>, command: &Option<CommandValues>) -> O
         .map(|(skill, command)| FixedSkill {
             skill: skill.clone(),
             command: command.0.clone(),
+            schedule: Vec::new(),
         })
 }
 

@@ -48,6 +48,7 @@
 //! the base's position along the course, every [`TRACE_PERIOD_NS`].
 
 pub mod figures;
+pub mod locomotion;
 pub mod outcome;
 pub mod report;
 pub mod shard;
@@ -464,7 +465,7 @@ fn round_to(x: f64, decimals: i32) -> f64 {
     (x * scale).round() / scale
 }
 
-fn splitmix64(state: &mut u64) -> u64 {
+pub(crate) fn splitmix64(state: &mut u64) -> u64 {
     *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
     let mut z = *state;
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);

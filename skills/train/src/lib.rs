@@ -66,7 +66,6 @@
 pub mod config;
 pub mod curves;
 pub mod env;
-pub mod evaluate;
 pub mod export;
 pub mod model;
 pub mod point_mass;
