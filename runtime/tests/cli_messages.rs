@@ -153,7 +153,7 @@ fn run_help_shows_the_defaults() {
 }
 
 #[test]
-fn makefile_and_readme_agree_on_the_physics_step_and_name_the_font_package() {
+fn makefile_and_readme_agree_on_the_physics_step_and_the_debian_packages() {
     let makefile = std::fs::read_to_string(root().join("Makefile")).unwrap();
     let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
     let one_line = |s: &str| s.split_whitespace().collect::<Vec<_>>().join(" ");
@@ -163,18 +163,19 @@ fn makefile_and_readme_agree_on_the_physics_step_and_name_the_font_package() {
     assert!(readme.contains("default step 2 ms") && readme.contains("| 2 ms (default"));
     assert!(!makefile.contains("default 1 ms") && !readme.contains("1 ms (default"));
     assert!(makefile.contains("apt-get install -y -qq fonts-dejavu-core"));
-    assert!(
-        readme.contains("the Debian font package `fonts-dejavu-core` (with `apt-get`"),
-        "README names the font package make setup installs"
-    );
-}
-
-fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    // Every Debian package `make setup` installs is named in the README.
+    let gl = makefile
+        .split("GL_PACKAGES := ")
+        .nth(1)
+        .and_then(|rest| rest.split(" GL_STAMP").next())
+        .expect("GL_PACKAGES in the Makefile");
+    for package in std::iter::once("fonts-dejavu-core").chain(gl.split_whitespace()) {
+        assert!(
+            readme.contains(&format!("`{package}`")),
+            "README names {package}, which make setup installs"
+        );
+    }
+    assert!(readme.contains("Debian packages with `apt-get`"));
 }
 
 #[test]
@@ -182,12 +183,11 @@ fn the_lcm_daemon_without_a_bridge_warns_after_a_second() {
     let dir = scratch("lcm");
     let config = dir.join("lcm.toml");
     let skills = root().join("skills/packages");
+    let [target, bind] = dribble_test_support::free_loopback_ports::<2>();
     std::fs::write(
         &config,
         format!(
-            "hal = \"lcm\"\nskills_dir = {skills:?}\nduration_s = 2.0\npassive_s = 0.5\nforce = true\nmeasure_calls = 50\n\n[lcm]\nbridge = \"external\"\nurl = \"udp://127.0.0.1:{}?bind=127.0.0.1:{}\"\n",
-            free_udp_port(),
-            free_udp_port()
+            "hal = \"lcm\"\nskills_dir = {skills:?}\nduration_s = 2.0\npassive_s = 0.5\nforce = true\nmeasure_calls = 50\n\n[lcm]\nbridge = \"external\"\nurl = \"udp://127.0.0.1:{target}?bind=127.0.0.1:{bind}\"\n",
         ),
     )
     .unwrap();
@@ -205,4 +205,25 @@ fn the_lcm_daemon_without_a_bridge_warns_after_a_second() {
         "{}",
         text(&out.stdout)
     );
+}
+
+#[test]
+fn a_bridge_that_answers_gets_no_warning_even_when_the_run_ends_in_passive() {
+    let out = dribble_rt(&[
+        "run",
+        "--config",
+        "runtime/config/lcm_emulated.toml",
+        "--duration",
+        "1.5",
+        "--force",
+        "--telemetry",
+        scratch("lcm-answers").join("t.log").to_str().unwrap(),
+    ]);
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let stdout = text(&out.stdout);
+    // The robot stood up (its state arrived), and the stop sequence ended in Passive.
+    assert!(stdout.contains("Passive -> StandUp"), "{stdout}");
+    assert!(stdout.contains("final mode: Passive"), "{stdout}");
+    assert!(!stderr.contains("no robot state"), "{stderr}");
 }

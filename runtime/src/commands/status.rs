@@ -140,6 +140,8 @@ impl LiveStatus {
 fn print_loop(slot: &Mutex<Slot>, done: &AtomicBool, options: &StatusOptions) {
     let started = Instant::now();
     let mut next_line = started + Duration::from_secs(1);
+    // Once the robot has left Passive its state did arrive: the Passive at the end of the
+    // stop sequence is no reason to warn.
     let mut warned = false;
     while !done.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(50));
@@ -147,6 +149,7 @@ fn print_loop(slot: &Mutex<Slot>, done: &AtomicBool, options: &StatusOptions) {
             Ok(s) => (s.status, s.extras),
             Err(_) => return,
         };
+        warned |= status.is_some_and(|s| s.mode != Mode::Passive);
         if let Some((after, backend)) = &options.no_state_warning
             && !warned
             && let Some(s) = status
