@@ -210,9 +210,6 @@ pub struct LcmSection {
     pub channels: LcmChannels,
     /// Who plays the bridge.
     pub bridge: BridgeKind,
-    /// Emulated bridge only: it stops publishing at this time, s after start (the watchdog
-    /// bench: a bridge that hangs).
-    pub bridge_stops_at_s: Option<f64>,
     /// Record the backend's traffic (every message sent and received) into this LCM log file
     /// during the run, for `lcm-logplayer` or `lcm.EventLog`.
     pub traffic_log: Option<PathBuf>,
@@ -224,7 +221,6 @@ impl Default for LcmSection {
             url: DEFAULT_URL.to_string(),
             channels: LcmChannels::default(),
             bridge: BridgeKind::External,
-            bridge_stops_at_s: None,
             traffic_log: None,
         }
     }
@@ -258,9 +254,6 @@ pub struct UnitreeSection {
     pub contact_force_threshold: i16,
     /// How long to listen for a running motion service before taking control, s.
     pub discovery_wait_s: f64,
-    /// Emulated robot only: it stops publishing at this time, s after start (the watchdog
-    /// bench).
-    pub emulator_stops_at_s: Option<f64>,
     /// The body state estimator (base velocity and height for the skills and the ball filter).
     pub body_estimator: BodyEstimatorConfig,
 }
@@ -274,7 +267,6 @@ impl Default for UnitreeSection {
             interface: hal.dds.interface,
             contact_force_threshold: hal.contact_force_threshold,
             discovery_wait_s: hal.discovery_wait_s,
-            emulator_stops_at_s: None,
             body_estimator: BodyEstimatorConfig::default(),
         }
     }
@@ -338,6 +330,26 @@ pub struct UnresponsiveMotor {
     pub at_s: f64,
 }
 
+/// `[bench]`: what the bench injects into a run — faults of the task set, scripted hot swaps
+/// and faults of the emulated robot sides. None of it has a place on a robot, so an onboard
+/// build refuses the section.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BenchSection {
+    /// A task that overruns its budget (the supervisor's deadline handling).
+    pub stall: Option<TaskStall>,
+    /// Swaps requested at set times (virtual time only).
+    pub swaps: Vec<ScheduledSwap>,
+    /// `lcm.bridge = "emulated"`: the bridge stops publishing at this time, s after start (the
+    /// watchdog bench: a bridge that hangs).
+    pub bridge_stops_at_s: Option<f64>,
+    /// `can.transport = "simulated"`: a motor that stops replying.
+    pub unresponsive_motor: Option<UnresponsiveMotor>,
+    /// `unitree.robot = "emulated"`: the emulator stops publishing at this time, s after start
+    /// (the watchdog bench).
+    pub emulator_stops_at_s: Option<f64>,
+}
+
 /// `hal = "can"`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -352,8 +364,6 @@ pub struct CanSection {
     pub reply_timeout_ns: Option<u64>,
     /// The IMU source.
     pub imu: CanImuSource,
-    /// Simulated transport only: a motor that stops replying.
-    pub unresponsive_motor: Option<UnresponsiveMotor>,
 }
 
 /// The motor table used when the file gives none: one bus per leg in SDK leg order (FR, FL,
@@ -459,13 +469,12 @@ pub struct DaemonConfig {
     pub can: CanSection,
     /// `hal = "unitree"`.
     pub unitree: UnitreeSection,
-    /// Injected task stall (tests and benches).
-    pub stall: Option<TaskStall>,
     /// Watch [`DaemonConfig::skills_dir`] and swap in a package whose files change (the
     /// write-then-rename convention of skills/README.md).
     pub watch_skills: bool,
-    /// Swaps requested at set times (virtual time only).
-    pub swaps: Vec<ScheduledSwap>,
+    /// `[bench]`: fault injection and scripted events of the bench (only builds with the
+    /// simulator accept the section in a file; on a robot it stays empty).
+    pub bench: BenchSection,
     /// Run this one low-level skill with a fixed command instead of the high-level actor (the
     /// directory then needs no high level).
     pub fixed_skill: Option<crate::fixed_skill::FixedSkill>,
@@ -497,9 +506,8 @@ impl Default for DaemonConfig {
             lcm: LcmSection::default(),
             can: CanSection::default(),
             unitree: UnitreeSection::default(),
-            stall: None,
             watch_skills: true,
-            swaps: Vec::new(),
+            bench: BenchSection::default(),
             fixed_skill: None,
         }
     }
@@ -689,8 +697,8 @@ mod tests {
         let emulated = DaemonConfig::load(&dir.join("lcm_emulated.toml")).unwrap();
         assert_eq!(emulated.lcm.bridge, BridgeKind::Emulated);
         let demo = DaemonConfig::load(&dir.join("demo.toml")).unwrap();
-        assert_eq!(demo.swaps.len(), 1);
-        assert_eq!(demo.swaps[0].skill, "loco_rough");
+        assert_eq!(demo.bench.swaps.len(), 1);
+        assert_eq!(demo.bench.swaps[0].skill, "loco_rough");
         assert!(demo.virtual_time());
     }
 

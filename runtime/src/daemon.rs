@@ -929,7 +929,7 @@ fn check_config(config: &DaemonConfig) -> Result<(), DaemonError> {
         field: invalid.field,
         message: invalid.message,
     })?;
-    if let Some(stall) = &config.stall
+    if let Some(stall) = &config.bench.stall
         && !TASK_NAMES.contains(&stall.task.as_str())
     {
         return Err(DaemonError::Config {
@@ -1019,7 +1019,7 @@ pub fn run(
         Some(path) => create_log(path, header, config.telemetry_capacity)?,
         None => spawn_writer(std::io::sink(), header, config.telemetry_capacity)?,
     };
-    if !config.swaps.is_empty() && !config.virtual_time() {
+    if !config.bench.swaps.is_empty() && !config.virtual_time() {
         return Err(DaemonError::Config {
             field: "swaps".into(),
             message: "scheduled swaps need the virtual clock; on the wall clock swap through the control socket or the skills directory".into(),
@@ -1246,6 +1246,7 @@ fn run_loop(
     let mut swap_slot = crate::telemetry::NO_SWAP;
     let mut next_scheduled = 0usize;
     let stall_task = config
+        .bench
         .stall
         .as_ref()
         .and_then(|s| sched.task_index(&s.task).map(|t| (t, s)));
@@ -1480,7 +1481,7 @@ fn run_loop(
                 }
             } else if r.task == skill_task {
                 // Swaps take effect here, at a skill-period boundary, before arbitration.
-                if let Some(due) = config.swaps.get(next_scheduled)
+                if let Some(due) = config.bench.swaps.get(next_scheduled)
                     && r.release_ns - origin >= (due.at_s * 1e9).round() as u64
                 {
                     next_scheduled += 1;

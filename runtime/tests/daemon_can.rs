@@ -54,7 +54,7 @@ fn can_on_the_simulated_bus_matches_the_sim_run() {
 fn can_watchdog_damps_within_the_stale_age_plus_one_period() {
     let dir = scratch("can-watchdog");
     let mut cfg = config(HalKind::Can, 4.5, &dir.join("can.tlm"));
-    cfg.can.unresponsive_motor = Some(UnresponsiveMotor {
+    cfg.bench.unresponsive_motor = Some(UnresponsiveMotor {
         joint: 4,
         at_s: 4.0,
     });

@@ -335,7 +335,7 @@ fn a_nan_action_damps_in_the_period_it_becomes_visible() {
 fn stall_run(name: &str, stall_ms: u64) -> (RunSummary, Vec<TelemetryRecord>) {
     let dir = fixtures::scratch(name);
     let mut config = fixtures::config(hold_packages(&dir), 2, 3.2, dir.join("stall.tlm"));
-    config.stall = Some(TaskStall {
+    config.bench.stall = Some(TaskStall {
         task: "skill".into(),
         at_s: 3.0,
         duration_s: stall_ms as f64 * 1e-3,

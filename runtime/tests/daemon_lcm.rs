@@ -23,7 +23,7 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
     )
     .unwrap();
     let mut cfg = config(HalKind::Lcm, 4.5, &dir.join("lcm.tlm"));
-    cfg.lcm.bridge_stops_at_s = Some(4.0);
+    cfg.bench.bridge_stops_at_s = Some(4.0);
     let traffic = dir.join("traffic.lcmlog");
     cfg.lcm.traffic_log = Some(traffic.clone());
     // Wall clock on a shared VM: a host stall of more than 20 ms starves the bridge thread,

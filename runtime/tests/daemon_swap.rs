@@ -88,7 +88,7 @@ fn bad_candidates_are_rejected_and_the_robot_runs_exactly_as_without_them() {
         });
     }
     let mut cfg = config(5.0, &dir.join("rejected.tlm"));
-    cfg.swaps = swaps;
+    cfg.bench.swaps = swaps;
     let rejected = run(&cfg, RunControl::default()).unwrap();
     let clean = run(&config(5.0, &dir.join("clean.tlm")), RunControl::default()).unwrap();
     zero_misses(&rejected);
@@ -129,7 +129,7 @@ fn the_high_level_actor_and_its_context_estimator_swap_mid_run() {
     replace_file(&estimator_only, "estimator.onnx", &bytes, true);
 
     let mut cfg = config(5.0, &dir.join("hl.tlm"));
-    cfg.swaps = vec![
+    cfg.bench.swaps = vec![
         ScheduledSwap {
             at_s: 3.0,
             skill: "high_level".into(),

@@ -28,7 +28,7 @@ fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
     let v1 = write_go2_package_versions(&dir.join("v1"), 1, Some("loco_rough")).unwrap();
     let v0 = copy_package(&bundled(), "loco_rough", &dir.join("v0"));
     let mut cfg = config(13.5, &dir.join("swaps.tlm"));
-    cfg.swaps = (0..100)
+    cfg.bench.swaps = (0..100)
         .map(|k| ScheduledSwap {
             at_s: 3.0 + 0.1 * k as f64,
             skill: "loco_rough".into(),

@@ -30,7 +30,7 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
     cfg.unitree.robot = UnitreeRobot::Emulated;
     cfg.unitree.domain_id = 95;
     cfg.unitree.discovery_wait_s = 0.3;
-    cfg.unitree.emulator_stops_at_s = Some(SILENT_AT_S);
+    cfg.bench.emulator_stops_at_s = Some(SILENT_AT_S);
     // Wall clock on a shared VM: a host stall of more than 20 ms starves the emulator thread
     // and the watchdog rightly damps early. Such an attempt is reported and retried (at most 5
     // attempts); the one that runs undisturbed is checked in full.

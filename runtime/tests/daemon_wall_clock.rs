@@ -4,7 +4,7 @@
 //! the injected overrun is detected, counted, skipped over in whole periods and handled by the
 //! supervisor, and it prints the per-task jitter.
 
-use dribble_runtime::config::{DaemonConfig, TaskStall};
+use dribble_runtime::config::{BenchSection, DaemonConfig, TaskStall};
 use dribble_runtime::daemon::{RunControl, run};
 use dribble_runtime::supervisor::{Cause, Fault, Mode};
 use std::path::Path;
@@ -17,11 +17,14 @@ fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
         realtime: true,
         measure_calls: 50,
         force: true,
-        stall: Some(TaskStall {
-            task: "io".into(),
-            at_s: 6.0,
-            duration_s: 0.060,
-        }),
+        bench: BenchSection {
+            stall: Some(TaskStall {
+                task: "io".into(),
+                at_s: 6.0,
+                duration_s: 0.060,
+            }),
+            ..BenchSection::default()
+        },
         ..DaemonConfig::default()
     };
     config.sim.seed = 2;

@@ -201,6 +201,16 @@ fn the_onboard_daemon_refuses_what_needs_the_simulator_by_name() {
             && sim_section.contains("built without the simulator"),
         "{sim_section}"
     );
+    let bench_section = refusal(
+        "bench",
+        Some("hal = \"lcm\"\n[bench]\nbridge_stops_at_s = 2.0\n"),
+    );
+    assert!(
+        bench_section.contains("bench.toml:2:")
+            && bench_section.contains("bench: this dribble-rt is built without the simulator")
+            && bench_section.contains("fault injection"),
+        "{bench_section}"
+    );
     for (name, text, field) in [
         ("sim", "hal = \"sim\"\n", "hal"),
         (

@@ -124,15 +124,21 @@ pub fn daemon(c: &DaemonConfig) -> Result<(), Invalid> {
         30.0,
         " s",
     )?;
-    if let Some(s) = c.unitree.emulator_stops_at_s {
-        range("unitree.emulator_stops_at_s", s, 0.0, 864_000.0, " s")?;
+    if let Some(s) = c.bench.emulator_stops_at_s {
+        range("bench.emulator_stops_at_s", s, 0.0, 864_000.0, " s")?;
     }
-    if let Some(stall) = &c.stall {
-        range("stall.at_s", stall.at_s, 0.0, 864_000.0, " s")?;
-        range("stall.duration_s", stall.duration_s, 0.0, 10.0, " s")?;
+    if let Some(stall) = &c.bench.stall {
+        range("bench.stall.at_s", stall.at_s, 0.0, 864_000.0, " s")?;
+        range("bench.stall.duration_s", stall.duration_s, 0.0, 10.0, " s")?;
     }
-    for (i, swap) in c.swaps.iter().enumerate() {
-        range(&format!("swaps[{i}].at_s"), swap.at_s, 0.0, 864_000.0, " s")?;
+    for (i, swap) in c.bench.swaps.iter().enumerate() {
+        range(
+            &format!("bench.swaps[{i}].at_s"),
+            swap.at_s,
+            0.0,
+            864_000.0,
+            " s",
+        )?;
     }
     c.ball_estimator.validate().map_err(|e| Invalid {
         field: "ball_estimator".into(),
@@ -347,14 +353,19 @@ pub fn sections_of_this_build(text: &str) -> Option<(usize, String)> {
     if cfg!(feature = "sim") {
         return None;
     }
-    locate(text, "sim").map(|at| {
-        (
-            at,
-            "sim: this dribble-rt is built without the simulator (no `sim` feature); an onboard \
-             configuration has no [sim] section"
-                .into(),
-        )
-    })
+    let onboard = |section: &str, what: &str| {
+        locate(text, section).map(|at| {
+            (
+                at,
+                format!(
+                    "{section}: this dribble-rt is built without the simulator (no `sim` \
+                     feature); an onboard configuration has no [{section}] section ({what})"
+                ),
+            )
+        })
+    };
+    onboard("sim", "the simulated world")
+        .or_else(|| onboard("bench", "the bench's fault injection"))
 }
 
 /// The offset of the first `nan` or `inf` literal in `text`, with a message: no field of the

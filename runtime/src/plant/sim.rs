@@ -327,7 +327,7 @@ pub(super) fn emulated_bridge(
     .spawn()?;
     Ok((
         LcmHalConfig::new(url(bridge_port, hal_port)?),
-        EmulatedRobotSide::boxed(bridge, config.lcm.bridge_stops_at_s),
+        EmulatedRobotSide::boxed(bridge, config.bench.bridge_stops_at_s),
     ))
 }
 
@@ -340,7 +340,7 @@ pub(super) fn emulated_go2(
     let emulator = Emulator::new(robot, dds)?.spawn()?;
     Ok(EmulatedRobotSide::boxed(
         emulator,
-        config.unitree.emulator_stops_at_s,
+        config.bench.emulator_stops_at_s,
     ))
 }
 
@@ -426,7 +426,7 @@ pub(super) fn simulated_can<'o>(
     let side = SimulatedBus {
         bench,
         unresponsive: config
-            .can
+            .bench
             .unresponsive_motor
             .map(|m| (m.joint, (m.at_s * 1e9) as u64)),
     };
