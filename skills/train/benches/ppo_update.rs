@@ -1,6 +1,7 @@
-//! One PPO update (5 epochs × 4 minibatches, loco_fast's network and batch) in candle — the
-//! crate's own [`Ppo::update`] — and the same network, loss and Adam written in burn
-//! (ndarray backend with autodiff), side by side on this machine.
+//! One PPO update (5 epochs × 4 minibatches, loco_fast's network and batch: 256 worlds × 24
+//! steps) in candle — the crate's own [`Ppo::update`] — and the same network, loss and Adam
+//! written in burn (ndarray backend with autodiff), side by side on this machine: rounds
+//! alternate the two, and the medians and their ratio are printed.
 //!
 //! `cargo bench -p dribble-train --features burn-bench --bench ppo_update [-- SAMPLES]`
 
@@ -16,10 +17,13 @@ use std::time::Instant;
 type Ad = Autodiff<NdArray<f32>>;
 type Inner = NdArray<f32>;
 
-const ACTOR_IN: usize = 225;
-const CRITIC_IN: usize = 68;
+/// loco_fast's actor input: 3 frames of 49 (configs/loco_fast.skill.toml).
+const ACTOR_IN: usize = 147;
+/// The newest frame and the 23 privileged values.
+const CRITIC_IN: usize = 72;
 const ACTIONS: usize = 12;
-const HIDDEN: [usize; 3] = [256, 128, 64];
+const HIDDEN: [usize; 2] = [128, 64];
+const ROUNDS: usize = 5;
 
 fn config() -> PpoConfig {
     PpoConfig {
@@ -201,21 +205,30 @@ fn burn_update(storage: &Storage) -> f64 {
     started.elapsed().as_secs_f64()
 }
 
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
 fn main() {
     let samples = std::env::args()
         .skip(1)
         .find_map(|a| a.parse().ok())
-        .unwrap_or(12_288);
+        .unwrap_or(6_144);
     let storage = random_storage(samples);
-    let candle_s = candle_update(&storage);
-    let burn_s = burn_update(&storage);
+    let (mut candle, mut burn) = (Vec::new(), Vec::new());
+    for _ in 0..ROUNDS {
+        candle.push(candle_update(&storage));
+        burn.push(burn_update(&storage));
+    }
+    let (candle_s, burn_s) = (median(candle), median(burn));
+    let widths = HIDDEN.map(|w| w.to_string()).join("-");
     println!(
-        "one PPO update, {samples} samples, 5 epochs x 4 minibatches, actor {ACTOR_IN}-256-128-64-{ACTIONS}, critic {CRITIC_IN}-256-128-64-1"
+        "one PPO update, {samples} samples, 5 epochs x 4 minibatches, actor {ACTOR_IN}-{widths}-{ACTIONS}, critic {CRITIC_IN}-{widths}-1, median of {ROUNDS} alternating rounds"
     );
-    println!("candle 0.10 (CPU)          {:>7.3} s", candle_s);
+    println!("candle 0.9 (CPU)             {candle_s:>7.3} s");
     println!(
-        "burn 0.19 (ndarray+autodiff) {:>5.3} s   ratio burn/candle {:.2}",
-        burn_s,
+        "burn 0.19 (ndarray+autodiff) {burn_s:>7.3} s   ratio burn/candle {:.2}",
         burn_s / candle_s
     );
 }

@@ -54,14 +54,22 @@ pub struct TrainConfig {
     pub network: NetworkConfig,
 }
 
+fn one() -> usize {
+    1
+}
+
 /// Run size, seed, logging and checkpoints.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunConfig {
     /// Seed of every random stream (worlds, network initialisation, minibatches).
     pub seed: u64,
-    /// Worker threads stepping the worlds (0: all cores).
+    /// Worker threads stepping the worlds (0: all cores), in each rollout process.
     pub threads: usize,
+    /// Processes stepping the worlds (1: this one; more: child processes of this binary,
+    /// [`crate::worker::ProcessRollout`]); the same seed gives the same run either way.
+    #[serde(default = "one")]
+    pub processes: usize,
     /// Parallel worlds.
     pub worlds: usize,
     /// Policy steps per world per PPO iteration.

@@ -189,6 +189,20 @@ impl LocomotionEnv {
         threads: usize,
         seed: u64,
     ) -> Result<Self, EnvError> {
+        Self::slice(contract, config, rewards, 0..worlds, threads, seed)
+    }
+
+    /// Worlds `indices` of the batch [`LocomotionEnv::new`] would build (one rollout process's
+    /// share): world `i` is the same world in either.
+    pub fn slice(
+        contract: Contract,
+        config: &EnvConfig,
+        rewards: &RewardConfig,
+        indices: std::ops::Range<usize>,
+        threads: usize,
+        seed: u64,
+    ) -> Result<Self, EnvError> {
+        let worlds = indices.len();
         let kinds: Vec<TerrainKind> = config
             .terrain
             .kinds
@@ -196,7 +210,7 @@ impl LocomotionEnv {
             .filter_map(|k| TerrainKind::from_name(k))
             .collect();
         let mut built = Vec::with_capacity(worlds);
-        for index in 0..worlds {
+        for index in indices {
             let mut rng = ChaCha8Rng::seed_from_u64(
                 seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );

@@ -49,12 +49,13 @@
 //! # Scaling out
 //!
 //! Rollouts sit behind [`rollout::Rollout`]. The PPO loop needs from a batch of worlds only
-//! observations, rewards and episode ends, so a `Rollout` whose `step` sends the actions to
-//! worker processes and gathers their results spreads the worlds over processes or machines
-//! without touching the trainer. On a cluster, use an existing engine for that: Ray actors
-//! (one actor per group of worlds, `ray.get` on their `step` futures) or Slurm array jobs
-//! for independent seeds and configurations (`--array`, one `dribble-train --config` per
-//! task, each writing its own `--out`). This crate ships the in-process threaded batch only.
+//! observations, rewards and episode ends. Two batches ship: the in-process worlds on threads
+//! ([`env::LocomotionEnv`]) and the same worlds split over child processes of this binary
+//! ([`worker::ProcessRollout`], `[run] processes = N`): the same seed gives the same run
+//! either way (tests/determinism.rs). On a cluster, use an existing engine behind the same
+//! seam: Ray actors (one actor per worker process, `ray.get` on their `step` futures) or Slurm
+//! array jobs for independent seeds and configurations (`--array`, one `dribble-train --config`
+//! per task, each writing its own `--out`).
 //!
 //! # Determinism
 //!
@@ -74,3 +75,4 @@ pub mod reward;
 pub mod rollout;
 pub mod run;
 pub mod trainer;
+pub mod worker;

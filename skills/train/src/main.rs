@@ -2,7 +2,7 @@
 //! curves and the exported package under DIR.
 
 use clap::Parser;
-use dribble_train::run::{RunOptions, train};
+use dribble_train::run::{RunOptions, serve_worker, train};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -14,8 +14,8 @@ struct Args {
     #[arg(long)]
     config: PathBuf,
     /// Output folder: checkpoint.*, curves.csv, curves.png, package/<skill>/.
-    #[arg(long)]
-    out: PathBuf,
+    #[arg(long, required_unless_present = "worker")]
+    out: Option<PathBuf>,
     /// Continue from DIR's checkpoint.
     #[arg(long)]
     resume: bool,
@@ -28,6 +28,9 @@ struct Args {
     /// Override the configuration's world count.
     #[arg(long)]
     worlds: Option<usize>,
+    /// Serve worlds FIRST:COUNT to a parent run on stdin / stdout (`[run] processes`).
+    #[arg(long, hide = true)]
+    worker: Option<String>,
 }
 
 /// Keep glibc's mmap threshold fixed at its 128 KiB default. Every episode builds a fresh world
@@ -48,12 +51,21 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let options = RunOptions {
         config: args.config,
-        out: args.out,
+        out: args.out.unwrap_or_default(),
         resume: args.resume,
         iterations: args.iterations,
         threads: args.threads,
         worlds: args.worlds,
     };
+    if let Some(share) = &args.worker {
+        return match serve_worker(&options, share) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("dribble-train --worker {share}: {e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     match train(&options) {
         Ok(summary) => {
             println!("{summary}");

@@ -27,18 +27,55 @@ impl StepBatch {
 }
 
 /// Statistics of the episodes that finished since the last call.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeStats {
     /// Episodes finished.
     pub count: usize,
-    /// Mean undiscounted return.
+    /// Mean undiscounted return (NaN without episodes: JSON null).
+    #[serde(deserialize_with = "crate::trainer::f64_or_nan")]
     pub mean_return: f64,
     /// Mean length, steps.
+    #[serde(deserialize_with = "crate::trainer::f64_or_nan")]
     pub mean_length: f64,
     /// Mean episode sum per reward term, per second of episode (legged_gym's logging).
+    #[serde(deserialize_with = "crate::trainer::terms_or_nan")]
     pub terms: Vec<(String, f64)>,
     /// Other per-episode means (tracking errors, terrain level, falls).
+    #[serde(deserialize_with = "crate::trainer::terms_or_nan")]
     pub extras: Vec<(String, f64)>,
+}
+
+impl EpisodeStats {
+    /// The statistics of several batches' episodes together: every mean weighted by its
+    /// batch's episode count (a batch with none adds nothing).
+    pub fn merge(parts: &[EpisodeStats]) -> EpisodeStats {
+        let count: usize = parts.iter().map(|p| p.count).sum();
+        let Some(first) = parts.iter().find(|p| p.count > 0) else {
+            return parts.first().cloned().unwrap_or_default();
+        };
+        let mean = |f: &dyn Fn(&EpisodeStats) -> f64| {
+            parts
+                .iter()
+                .filter(|p| p.count > 0)
+                .map(|p| f(p) * p.count as f64)
+                .sum::<f64>()
+                / count as f64
+        };
+        let named = |of: &dyn Fn(&EpisodeStats) -> &Vec<(String, f64)>| {
+            of(first)
+                .iter()
+                .enumerate()
+                .map(|(k, (name, _))| (name.clone(), mean(&|p| of(p)[k].1)))
+                .collect()
+        };
+        EpisodeStats {
+            count,
+            mean_return: mean(&|p| p.mean_return),
+            mean_length: mean(&|p| p.mean_length),
+            terms: named(&|p| &p.terms),
+            extras: named(&|p| &p.extras),
+        }
+    }
 }
 
 /// A batch of worlds.

@@ -8,6 +8,7 @@ use crate::export;
 use crate::point_mass::PointMassEnv;
 use crate::rollout::Rollout;
 use crate::trainer::{CurveRow, Trainer};
+use crate::worker::ProcessRollout;
 use dribble_skills::Manifest;
 use std::io::{IsTerminal, Write as _};
 use std::path::{Path, PathBuf};
@@ -88,22 +89,55 @@ pub fn load_config(options: &RunOptions) -> Result<(TrainConfig, String), RunErr
 
 /// Build the configured environment's worlds.
 pub fn build_locomotion(config: &TrainConfig) -> Result<LocomotionEnv, RunError> {
+    build_locomotion_slice(config, 0..config.run.worlds)
+}
+
+/// Build worlds `indices` of the configured environment (a rollout process's share).
+pub fn build_locomotion_slice(
+    config: &TrainConfig,
+    indices: std::ops::Range<usize>,
+) -> Result<LocomotionEnv, RunError> {
     let manifest = Manifest::load(&config.package.manifest)?;
     let contract = Contract::compile(&manifest)?;
-    Ok(LocomotionEnv::new(
+    Ok(LocomotionEnv::slice(
         contract,
         &config.env,
         &config.rewards,
-        config.run.worlds,
+        indices,
         thread_count(config.run.threads),
         config.run.seed,
     )?)
+}
+
+/// The overrides of `options` as command-line arguments (for the rollout processes).
+fn override_args(options: &RunOptions) -> Vec<String> {
+    let mut args = Vec::new();
+    if let Some(n) = options.threads {
+        args.extend(["--threads".to_string(), n.to_string()]);
+    }
+    if let Some(n) = options.worlds {
+        args.extend(["--worlds".to_string(), n.to_string()]);
+    }
+    args
 }
 
 /// Train per `options`; returns a closing summary.
 pub fn train(options: &RunOptions) -> Result<String, RunError> {
     let (config, text) = load_config(options)?;
     match config.env.kind {
+        EnvKind::Locomotion if config.run.processes > 1 => {
+            let skill = Manifest::load(&config.package.manifest)?.skill.name;
+            let exe = std::env::current_exe().map_err(io_at(&options.config))?;
+            let env = ProcessRollout::spawn(
+                &exe,
+                &options.config,
+                config.run.worlds,
+                config.run.processes,
+                &override_args(options),
+            )
+            .map_err(io_at(&exe))?;
+            run_loop(env, &config, &text, options, &skill)
+        }
         EnvKind::Locomotion => {
             let env = build_locomotion(&config)?;
             let skill = env.contract().manifest.skill.name.clone();
@@ -243,4 +277,20 @@ fn run_loop<R: Rollout>(
         last.mean_return,
         options.out.display()
     ))
+}
+
+/// `dribble-train --worker FIRST:COUNT`: serve worlds `FIRST..FIRST+COUNT` of `options.config`
+/// on stdin / stdout for a parent's [`ProcessRollout`].
+pub fn serve_worker(options: &RunOptions, share: &str) -> Result<(), RunError> {
+    let (config, _) = load_config(options)?;
+    let bad = || RunError::Io {
+        path: options.config.clone(),
+        source: std::io::Error::other(format!("--worker {share}: expected FIRST:COUNT")),
+    };
+    let (first, count) = share.split_once(':').ok_or_else(bad)?;
+    let first: usize = first.parse().map_err(|_| bad())?;
+    let count: usize = count.parse().map_err(|_| bad())?;
+    let env = build_locomotion_slice(&config, first..first + count)?;
+    let (mut input, mut output) = (std::io::stdin().lock(), std::io::stdout().lock());
+    crate::worker::serve(env, &mut input, &mut output).map_err(io_at(&options.config))
 }

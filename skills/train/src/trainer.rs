@@ -16,11 +16,11 @@ use std::path::Path;
 use std::time::Instant;
 
 /// JSON writes NaN (no episode finished) as null; read it back as NaN.
-fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+pub(crate) fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
-fn terms_or_nan<'de, D: Deserializer<'de>>(
+pub(crate) fn terms_or_nan<'de, D: Deserializer<'de>>(
     d: D,
 ) -> std::result::Result<Vec<(String, f64)>, D::Error> {
     let terms: Vec<(String, Option<f64>)> = Deserialize::deserialize(d)?;

@@ -7,6 +7,7 @@ use dribble_train::point_mass::PointMassEnv;
 use dribble_train::rollout::Rollout;
 use dribble_train::run::build_locomotion;
 use dribble_train::trainer::Trainer;
+use dribble_train::worker::ProcessRollout;
 
 fn weights<R: Rollout>(t: &Trainer<R>) -> Vec<f32> {
     t.model
@@ -61,4 +62,42 @@ fn locomotion_runs_repeat_exactly() {
     let (a, b) = (run(), run());
     assert!(a.2 >= 6 * 8 * 2 * 10, "physics steps {}", a.2);
     assert_eq!(a, b);
+}
+
+#[test]
+fn locomotion_on_two_rollout_processes_equals_one_process() {
+    let mut config = common::loco_fast(6, 8, 2);
+    // Episodes of 5 steps, so that some finish and the two processes' statistics are merged.
+    config.env.episode_s = 0.1;
+    let dir = dribble_test_support::scratch("train-processes");
+    let path = dir.join("loco_fast.toml");
+    std::fs::write(&path, toml::to_string(&config).unwrap()).unwrap();
+    let env = build_locomotion(&config).unwrap();
+    let mut one = Trainer::new(env, &config).unwrap();
+    let a = (returns(&mut one, 2), weights(&one));
+    let exe = std::path::Path::new(env!("CARGO_BIN_EXE_dribble-train"));
+    let env = ProcessRollout::spawn(exe, &path, 6, 2, &[]).unwrap();
+    let mut two = Trainer::new(env, &config).unwrap();
+    let b = (returns(&mut two, 2), weights(&two));
+    assert_eq!(
+        a, b,
+        "worlds 0..3 and 3..6 in two processes are the same six worlds"
+    );
+    // The episode statistics: merged from the two processes' weighted means, equal to the
+    // one process's means but for rounding.
+    let (x, y) = (one.curves.last().unwrap(), two.curves.last().unwrap());
+    assert!(
+        x.episodes > 0 && x.episodes == y.episodes,
+        "{} vs {}",
+        x.episodes,
+        y.episodes
+    );
+    assert!((x.mean_return - y.mean_return).abs() <= 1e-9 * x.mean_return.abs().max(1.0));
+    for ((name, a), (other, b)) in x.terms.iter().zip(&y.terms) {
+        assert_eq!(name, other);
+        assert!(
+            (a - b).abs() <= 1e-9 * a.abs().max(1.0),
+            "{name}: {a} vs {b}"
+        );
+    }
 }
