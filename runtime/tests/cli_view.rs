@@ -204,6 +204,12 @@ fn the_viewer_window_shows_the_robot_in_real_time() {
         "robot-coloured pixels at the left edge: {edge}"
     );
     let lit = count(&shot, window, |sum| sum >= 3 * 70);
+    eprintln!(
+        "screenshot {}: robot-coloured pixels {centre} of {centre_area} in the centre, {edge} at \
+         the edge; lit ground {lit} of {}; {duration_s} s run in {wall_s:.2} s",
+        dir.join("screenshot.png").display(),
+        w * h
+    );
     assert!(lit * 4 > w * h, "lit ground in the window: {lit} pixels");
 }
 
