@@ -66,6 +66,7 @@
 
 pub mod config;
 pub mod curves;
+pub mod dsfpo;
 pub mod env;
 pub mod export;
 pub mod model;
