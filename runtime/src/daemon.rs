@@ -1090,25 +1090,79 @@ pub fn run(
         crate::realtime::restore_signal_mask(mask);
     }
     let ground_truth = backend.plant.finish();
-    let (mut summary, tx) = outcome?;
-    let written = writer.finish(tx)?;
-    summary.telemetry_records_written = written;
-    summary.rta_table = table.to_string();
-    summary.schedulable = schedulable;
-    summary.startup_wcet = startup_wcet;
-    summary.ground_truth = ground_truth;
-    summary.virtual_time = backend.virtual_time;
-    summary.swaps = swap.finish();
-    summary.hygiene_warnings = hygiene_warnings;
-    summary.start_lateness = tasks
-        .iter()
-        .zip(&lateness.per_task)
-        .map(|(t, h)| TaskJitter {
-            task: t.name,
-            jitter: h.summary(),
-        })
-        .collect();
-    Ok(summary)
+    let (report, tx) = outcome?;
+    let world = simulated_world(config);
+    Ok(RunSummary {
+        robot: config.robot.spec().kind.name().to_string(),
+        hal: config.hal.name().to_string(),
+        terrain: world.as_ref().map(|(terrain, _)| terrain.clone()),
+        seed: world.map(|(_, seed)| seed),
+        virtual_time: backend.virtual_time,
+        simulated_s: report.simulated_s,
+        rta_table: table.to_string(),
+        schedulable,
+        startup_wcet,
+        transitions: report.transitions,
+        mode_at_stop: report.mode_at_stop,
+        final_mode: report.final_mode,
+        skill_usage: report.skill_usage,
+        skill_switches: report.skill_switches,
+        switch_log: report.switch_log,
+        step_errors: report.step_errors,
+        operator_refusals: report.operator_refusals,
+        deadline_misses: report.deadline_misses,
+        skipped_ticks: report.skipped_ticks,
+        loop_jitter: report.loop_jitter,
+        start_lateness: tasks
+            .iter()
+            .zip(&lateness.per_task)
+            .map(|(t, h)| TaskJitter {
+                task: t.name,
+                jitter: h.summary(),
+            })
+            .collect(),
+        max_execution_wall: report.max_execution_wall,
+        hygiene_warnings,
+        ground_truth,
+        swaps_activated: report.swaps_activated,
+        swaps: swap.finish(),
+        ball_detections: report.ball_detections,
+        ball_seen_fraction: report.ball_seen_fraction,
+        telemetry_path: config
+            .telemetry_path
+            .as_ref()
+            .map_or(String::new(), |p| p.display().to_string()),
+        telemetry_records_written: writer.finish(tx)?,
+        telemetry_records_dropped: report.telemetry_records_dropped,
+        link: report.link,
+        wall_s: report.wall_s,
+        real_time_factor: report.real_time_factor,
+    })
+}
+
+/// What the loop itself measured; [`run`] adds what the start-up and the shutdown know and
+/// builds the [`RunSummary`] once.
+struct LoopReport {
+    simulated_s: f64,
+    transitions: Vec<TransitionEntry>,
+    mode_at_stop: Mode,
+    final_mode: Mode,
+    skill_usage: Vec<SkillUsage>,
+    skill_switches: u64,
+    switch_log: Vec<SkillSwitch>,
+    step_errors: u64,
+    operator_refusals: u64,
+    deadline_misses: Vec<TaskMisses>,
+    skipped_ticks: u64,
+    loop_jitter: JitterSummary,
+    max_execution_wall: Vec<TaskTime>,
+    swaps_activated: u64,
+    ball_detections: u64,
+    ball_seen_fraction: f64,
+    telemetry_records_dropped: u64,
+    link: Option<crate::control::LinkCounts>,
+    wall_s: f64,
+    real_time_factor: f64,
 }
 
 /// The terrain and seed of the simulator behind the backend, if there is one.
@@ -1168,7 +1222,7 @@ fn run_loop(
     swap: &mut SwapPort,
     mut port: Option<&mut ControlPort>,
     mut control: RunControl<'_>,
-) -> Result<(RunSummary, TelemetrySender), DaemonError> {
+) -> Result<(LoopReport, TelemetrySender), DaemonError> {
     let spec: RobotSpec = plant.spec().clone();
     let mut sched = Scheduler::new(tasks, BASE_TICK_NS)?;
     let index = |name| sched.task_index(name).unwrap_or(0);
@@ -1682,17 +1736,8 @@ fn run_loop(
 
     let name = |i: usize| skills.low[i].name().to_string();
     let simulated_s = (last_tick_ns + BASE_TICK_NS) as f64 / 1e9;
-    let world = simulated_world(config);
-    let summary = RunSummary {
-        robot: spec.kind.name().to_string(),
-        hal: config.hal.name().to_string(),
-        terrain: world.as_ref().map(|(terrain, _)| terrain.clone()),
-        seed: world.map(|(_, seed)| seed),
-        virtual_time: true,
+    let report = LoopReport {
         simulated_s,
-        rta_table: String::new(),
-        schedulable: true,
-        startup_wcet: Vec::new(),
         transitions: sup
             .transitions()
             .iter()
@@ -1736,7 +1781,6 @@ fn run_loop(
             .collect(),
         skipped_ticks: sched.skipped_ticks(),
         loop_jitter: sched.jitter(),
-        start_lateness: Vec::new(),
         max_execution_wall: sched
             .tasks()
             .iter()
@@ -1746,27 +1790,19 @@ fn run_loop(
                 ns: wall_max[i],
             })
             .collect(),
-        hygiene_warnings: Vec::new(),
-        ground_truth: None,
         swaps_activated,
-        swaps: Vec::new(),
         ball_detections: detections,
         ball_seen_fraction: if estimates == 0 {
             0.0
         } else {
             seen as f64 / estimates as f64
         },
-        telemetry_path: config
-            .telemetry_path
-            .as_ref()
-            .map_or(String::new(), |p| p.display().to_string()),
-        telemetry_records_written: 0,
         telemetry_records_dropped: dropped,
         link: plant.link_counts(),
         wall_s,
         real_time_factor: simulated_s / wall_s.max(1e-9),
     };
-    Ok((summary, tx))
+    Ok((report, tx))
 }
 #[cfg(test)]
 mod tests {
