@@ -348,6 +348,9 @@ pub struct BenchSection {
     /// `unitree.robot = "emulated"`: the emulator stops publishing at this time, s after start
     /// (the watchdog bench).
     pub emulator_stops_at_s: Option<f64>,
+    /// The IO job panics at this time, s after start (the daemon's panic path: damping, then
+    /// Passive, then `DaemonError::Panicked`).
+    pub panic_at_s: Option<f64>,
 }
 
 /// `hal = "can"`.

@@ -110,6 +110,9 @@ use std::time::Instant;
 /// IO-period records buffered between two telemetry jobs: 50 per 100 ms period plus slack.
 const RECORD_RING: usize = 64;
 
+/// The IO job's records waiting for the telemetry job.
+type RecordRing = heapless::Deque<TelemetryRecord, RECORD_RING>;
+
 /// Un-timed calls before the timed ones when measuring execution times (caches, lazy init).
 const WARM_UP_CALLS: usize = 20;
 
@@ -1015,13 +1018,13 @@ pub fn run(
         run_description: config_json,
     };
     check_stop(stop)?;
-    let (tx, writer) = match &config.telemetry_path {
+    let (mut tx, writer) = match &config.telemetry_path {
         Some(path) => create_log(path, header, config.telemetry_capacity)?,
         None => spawn_writer(std::io::sink(), header, config.telemetry_capacity)?,
     };
     if !config.bench.swaps.is_empty() && !config.virtual_time() {
         return Err(DaemonError::Config {
-            field: "swaps".into(),
+            field: "bench.swaps".into(),
             message: "scheduled swaps need the virtual clock; on the wall clock swap through the control socket or the skills directory".into(),
         });
     }
@@ -1060,6 +1063,9 @@ pub fn run(
     let mut lateness = TaskLateness {
         per_task: (0..tasks.len()).map(|_| JitterHistogram::new()).collect(),
     };
+    // Owned here, not by the loop, so that the records of the last telemetry period still
+    // reach the log when the loop panics.
+    let mut ring = RecordRing::new();
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         run_loop(
             config,
@@ -1067,7 +1073,8 @@ pub fn run(
             &mut skills,
             backend.plant.as_mut(),
             backend.clock.as_mut(),
-            tx,
+            &mut tx,
+            &mut ring,
             &mut lateness,
             &mut swap,
             socket.as_mut().map(|(_, port)| port),
@@ -1090,7 +1097,17 @@ pub fn run(
         crate::realtime::restore_signal_mask(mask);
     }
     let ground_truth = backend.plant.finish();
-    let (report, tx) = outcome?;
+    while let Some(rec) = ring.pop_front() {
+        tx.record(rec);
+    }
+    let report = match outcome {
+        Ok(report) => report,
+        Err(e) => {
+            // The log is whole up to the failure: wait for the writer before reporting it.
+            let _ = writer.finish(tx);
+            return Err(e);
+        }
+    };
     let world = simulated_world(config);
     Ok(RunSummary {
         robot: config.robot.spec().kind.name().to_string(),
@@ -1217,12 +1234,13 @@ fn run_loop(
     skills: &mut SkillSet,
     plant: &mut dyn Plant,
     clock: &mut dyn Clock,
-    mut tx: TelemetrySender,
+    tx: &mut TelemetrySender,
+    ring: &mut RecordRing,
     lateness: &mut TaskLateness,
     swap: &mut SwapPort,
     mut port: Option<&mut ControlPort>,
     mut control: RunControl<'_>,
-) -> Result<(LoopReport, TelemetrySender), DaemonError> {
+) -> Result<LoopReport, DaemonError> {
     let spec: RobotSpec = plant.spec().clone();
     let mut sched = Scheduler::new(tasks, BASE_TICK_NS)?;
     let index = |name| sched.task_index(name).unwrap_or(0);
@@ -1286,7 +1304,6 @@ fn run_loop(
     let mut switches = 0u64;
     let mut switch_log: heapless::Vec<(u64, usize, usize), SWITCH_LOG_LEN> = heapless::Vec::new();
     let mut step_errors = 0u64;
-    let mut ring: heapless::Deque<TelemetryRecord, RECORD_RING> = heapless::Deque::new();
     let mut ring_overflow = 0u64;
     let mut wall_max = [0u64; MAX_TASKS];
     let mut detections = 0u64;
@@ -1415,6 +1432,12 @@ fn run_loop(
                 // The injected stall: time passes (the simulator keeps moving) inside the job.
                 clock.sleep_until(clock.now_ns() + stall_ns);
                 stall_pending = None;
+            }
+            if let Some(at_s) = config.bench.panic_at_s
+                && r.task == io_task
+                && (r.release_ns - origin) as f64 >= at_s * 1e9
+            {
+                panic!("bench: the panic injected at {at_s} s ([bench] panic_at_s)");
             }
             if r.task == io_task {
                 let state = plant.read_state().ok();
@@ -1802,7 +1825,7 @@ fn run_loop(
         wall_s,
         real_time_factor: simulated_s / wall_s.max(1e-9),
     };
-    Ok((report, tx))
+    Ok(report)
 }
 #[cfg(test)]
 mod tests {

@@ -24,7 +24,7 @@ use dribble_hal::{ImuSample, JOINT_COUNT};
 use dribble_runtime::config::TaskStall;
 use dribble_runtime::control::{OperatorRequest, StatusSnapshot, UserCommand};
 use dribble_runtime::daemon::{
-    DaemonConfig, RunControl, RunSummary, run, run_sim, run_sim_observed,
+    DaemonConfig, DaemonError, RunControl, RunSummary, run, run_sim, run_sim_observed,
 };
 use dribble_runtime::supervisor::{Cause, Mode, OperatorSource, SupervisorConfig};
 use dribble_runtime::telemetry::{TelemetryRecord, read_log_file};
@@ -459,4 +459,38 @@ fn an_estimated_torque_beyond_its_bound_damps_in_the_first_period_it_is_read() {
         &format!("fault: joint 11 torque estimate {read} N·m is beyond its bound"),
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_panic_in_the_loop_is_caught_reported_and_leaves_the_log_intact() {
+    let dir = fixtures::scratch("panic");
+    let mut config = fixtures::config(hold_packages(&dir), 2, 5.0, dir.join("panic.tlm"));
+    config.bench.panic_at_s = Some(3.0);
+    let err = run_sim(config.clone()).expect_err("the injected panic ends the run");
+    // The loop's panic is caught: the robot is damped, then left passive, and the caller gets
+    // the message (the process goes on: this test is still running).
+    assert!(
+        matches!(&err, DaemonError::Panicked(m) if m.contains("injected at 3 s")),
+        "{err}"
+    );
+    assert!(
+        err.to_string()
+            .contains("the robot was damped, then left passive"),
+        "{err}"
+    );
+    // The telemetry before the panic is whole: every period up to the one before 3 s (the
+    // records still waiting for the telemetry job included), readable by the log reader.
+    let records = records(&config);
+    let last = records.last().unwrap();
+    assert_eq!(
+        last.stamp_ns,
+        3_000_000_000 - IO_NS,
+        "the last period before the panic"
+    );
+    assert!(
+        records
+            .windows(2)
+            .all(|w| w[1].stamp_ns == w[0].stamp_ns + IO_NS)
+    );
+    assert_eq!(last.mode, RUNNING);
 }

@@ -127,6 +127,9 @@ pub fn daemon(c: &DaemonConfig) -> Result<(), Invalid> {
     if let Some(s) = c.bench.emulator_stops_at_s {
         range("bench.emulator_stops_at_s", s, 0.0, 864_000.0, " s")?;
     }
+    if let Some(s) = c.bench.panic_at_s {
+        range("bench.panic_at_s", s, 0.0, 864_000.0, " s")?;
+    }
     if let Some(stall) = &c.bench.stall {
         range("bench.stall.at_s", stall.at_s, 0.0, 864_000.0, " s")?;
         range("bench.stall.duration_s", stall.duration_s, 0.0, 10.0, " s")?;
