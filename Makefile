@@ -89,7 +89,8 @@ test: setup
 
 # The daemon on the simulated Go2 (runtime/config/demo.toml): check the packages, write a
 # second version of the active skill, then 30 s on the course with a live swap at 15 s
-# (out/course.gif is its clip, out/course.png its plot). Then
+# (out/course.gif is its clip, out/course.png its plot). Then the trained Go2 loco_fast
+# (skills/go2) walking at 0.8 m/s on flat ground for 10 s (out/go2.gif, out/go2.png). Then
 # DribbleBot's public Go1 policy dribbling on flat ground for 12 s (one skill, fixed command,
 # no high level): the last line says how far the robot and the ball went; out/go1.gif is the
 # clip of that run and out/go1.png its plot.
@@ -98,6 +99,10 @@ demo: build
 	./target/release/dribble-rt placeholders out/swap --version 1 --only loco_rough
 	./target/release/dribble-rt run --config runtime/config/demo.toml --record out/course.gif
 	./target/release/dribble-rt plot out/telemetry.log --out out/course.png
+	./target/release/dribble-rt check skills/go2
+	./target/release/dribble-rt run --skills skills/go2 --skill loco_fast --command 0.8,0.0,0.0 \
+	    --terrain flat --duration 10 --seed 1 --telemetry out/go2.log --record out/go2.gif | tail -n 1
+	./target/release/dribble-rt plot out/go2.log --out out/go2.png
 	./target/release/dribble-rt check skills/go1 --robot go1
 	./target/release/dribble-rt run --robot go1 --terrain flat --skills skills/go1 \
 	    --skill dribblebot --command 1.0,0.0 --duration 12 --seed 1 --telemetry out/go1.log \

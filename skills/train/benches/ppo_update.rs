@@ -24,6 +24,8 @@ const CRITIC_IN: usize = 72;
 const ACTIONS: usize = 12;
 const HIDDEN: [usize; 2] = [128, 64];
 const ROUNDS: usize = 5;
+/// Linear layers per network (the hidden ones and the output).
+const LAYERS: usize = HIDDEN.len() + 1;
 
 fn config() -> PpoConfig {
     PpoConfig {
@@ -114,11 +116,11 @@ impl BurnNet {
 
     fn mlp(&self, x: Tensor<Ad, 2>, first: usize) -> Tensor<Ad, 2> {
         let mut h = x;
-        for k in 0..4 {
+        for k in 0..LAYERS {
             let w = self.params[first + 2 * k].clone();
             let b = self.params[first + 2 * k + 1].clone();
             h = h.matmul(w) + b;
-            if k != 3 {
+            if k != LAYERS - 1 {
                 let negative = h.clone().clamp_max(0.0).exp() - 1.0;
                 h = h.clamp_min(0.0) + negative;
             }
@@ -128,7 +130,7 @@ impl BurnNet {
 
     fn step(&mut self, mb: &[Tensor<Ad, 2>; 6]) {
         let [obs, cobs, actions, old_logp, adv, ret] = mb.clone();
-        let log_std = self.params[16].clone();
+        let log_std = self.params[4 * LAYERS].clone();
         let mean = self.mlp(obs, 0);
         let z = (actions - mean) / log_std.clone().exp();
         let logp =
@@ -137,7 +139,7 @@ impl BurnNet {
         let surrogate = (ratio.clone() * adv.clone()).neg();
         let clipped = (ratio.clamp(0.8, 1.2) * adv).neg();
         let surrogate_loss = surrogate.max_pair(clipped).mean();
-        let value = self.mlp(cobs, 8);
+        let value = self.mlp(cobs, 2 * LAYERS);
         let value_loss = (value - ret).powf_scalar(2.0).mean();
         let entropy = (log_std + 1.419).sum();
         let loss = surrogate_loss + value_loss - entropy * 0.01;
