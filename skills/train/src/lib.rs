@@ -37,13 +37,18 @@
 //! update of the same network in candle (this crate's [`ppo::Ppo::update`]) and the same
 //! network, loss and Adam in burn 0.19 (ndarray + autodiff) side by side, behind the
 //! `burn-bench` feature so the default build never compiles burn
-//! (`cargo bench -p dribble-train --features burn-bench --bench ppo_update`). The burn side has
-//! not been measured yet: on this shared 2-core machine its build did not fit the first
-//! session, so the choice rests on candle's measured update time and compile cost so far.
-//! Measured: one candle update of 6,144 samples (256 worlds × 24 steps, actor 135-128-64-12,
-//! critic 68-128-64-1, 5 epochs × 4 minibatches) takes 1.4–4.5 s wall under a load average of
-//! 11–16 (the `learn_s` column of `curves.csv`). Compile cost: candle-core 0.10 pulls
-//! `tokenizers` (with the C libraries Oniguruma and esaxx, about 30 crates) into every build
+//! (`cargo bench -p dribble-train --features burn-bench --bench ppo_update`).
+//!
+//! Measured on this 2-core machine (loco_fast's network: actor 147-128-64-12, critic
+//! 72-128-64-1; 6,144 samples, 5 epochs × 4 minibatches; median of 5 alternating rounds, with a
+//! release build running beside it): **candle 1.176 s, burn 0.792 s, burn/candle 0.67**. Burn's
+//! update is 1.5× faster on this network. The crate stays on candle for now. Everything is
+//! written and tested against it: the finite-difference tests, the determinism tests,
+//! safetensors checkpoints, and the export whose tract parity is checked to 3.7e-9. The update
+//! is about 40 % of a loco_fast iteration (1.4 of 3.6 s), so moving to burn would cut an
+//! iteration by about an eighth. That is the next speed-up to take. Compile cost: candle-core
+//! 0.10 pulls `tokenizers` (with the C
+//! libraries Oniguruma and esaxx, about 30 crates) into every build
 //! unconditionally; 0.9 does not, so the crate pins 0.9 (same results in every test here).
 //!
 //! # Scaling out
