@@ -72,6 +72,26 @@ fn codec_fragmentation_and_reassembly_do_not_allocate() {
 
 #[test]
 fn lcm_hal_real_time_calls_do_not_allocate() {
+    drive_the_bridge_without_allocating(None);
+}
+
+#[test]
+fn recording_the_traffic_adds_no_allocation_to_the_real_time_calls() {
+    let dir = dribble_test_support::scratch("lcm-alloc-traffic");
+    let log = dir.join("traffic.lcmlog");
+    drive_the_bridge_without_allocating(Some(log.clone()));
+    // Every command of the 200 calls reached the file (the writer joins on drop).
+    let bytes = std::fs::read(&log).unwrap();
+    let mut reader = dribble_hal::lcm::LogReader::new(bytes.as_slice());
+    let mut commands = 0;
+    while let Some(event) = reader.next_event().unwrap() {
+        commands += usize::from(event.channel == "pd_plustau_targets");
+    }
+    assert_eq!(commands, 200);
+}
+
+/// 200 IO periods against the bridge emulator; the backend's real-time calls allocate nothing.
+fn drive_the_bridge_without_allocating(traffic_log: Option<std::path::PathBuf>) {
     let ports: Vec<u16> = (0..2)
         .map(|_| {
             UdpSocket::bind("127.0.0.1:0")
@@ -86,7 +106,11 @@ fn lcm_hal_real_time_calls_do_not_allocate() {
             .parse()
             .unwrap()
     };
-    let mut hal = LcmHal::connect(&GO2, LcmHalConfig::new(url(ports[1], ports[0]))).unwrap();
+    let config = LcmHalConfig {
+        traffic_log,
+        ..LcmHalConfig::new(url(ports[1], ports[0]))
+    };
+    let mut hal = LcmHal::connect(&GO2, config).unwrap();
     let bridge = BridgeEmulator::new(
         FirstOrderRobot::new(GO2.crouch_position_rad),
         &url(ports[0], ports[1]),

@@ -558,6 +558,12 @@ impl DaemonConfig {
         })
     }
 
+    /// Seconds from the start of a run to Running: the timed Passive (none when an operator
+    /// triggers the stand-up), then the stand-up. What the bench's trials count from.
+    pub fn running_from_s(&self) -> f64 {
+        self.stand_up().after_s().unwrap_or(0.0) + self.supervisor.stand_up_duration_ns as f64 / 1e9
+    }
+
     /// When this run leaves Passive: the configured trigger, or the backend's default (the
     /// simulator after [`Self::SIM_PASSIVE_S`], hardware on the operator's request).
     pub fn stand_up(&self) -> StandUpTrigger {

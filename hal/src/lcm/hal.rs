@@ -179,7 +179,7 @@ impl LcmHal {
         };
         let (traffic, mut received_tap) = match &config.traffic_log {
             Some(path) => {
-                let (log, sent, received) = TrafficLog::create(path, monotonic_ns)?;
+                let (log, sent, received) = TrafficLog::create(path)?;
                 (Some((log, sent)), Some(received))
             }
             None => (None, None),

@@ -9,10 +9,11 @@
 //! its queue is full is counted as dropped instead.
 
 use super::LcmError;
+use super::convert::monotonic_ns;
 use super::handoff::{QueueConsumer, QueueProducer, queue};
 use super::log::LogWriter;
 use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
@@ -92,7 +93,6 @@ pub struct TrafficCounts {
 
 /// The file and its writer thread; dropping it writes what is queued and closes the file.
 pub struct TrafficLog {
-    path: PathBuf,
     counts: Arc<Counts>,
     stop: Arc<AtomicBool>,
     writer: Option<JoinHandle<()>>,
@@ -100,12 +100,9 @@ pub struct TrafficLog {
 
 impl TrafficLog {
     /// Create `path` (replacing it) and start the writer; returns the log and the taps of the
-    /// publishing side and of the receive thread. `monotonic_ns` is the clock the taps' times
-    /// are on; the file gets microseconds since the Unix epoch, as LCM logs have.
-    pub fn create(
-        path: &Path,
-        monotonic_ns: fn() -> u64,
-    ) -> Result<(Self, TrafficTap, TrafficTap), LcmError> {
+    /// publishing side and of the receive thread. The taps' times are on the backend's
+    /// monotonic clock; the file gets microseconds since the Unix epoch, as LCM logs have.
+    pub fn create(path: &Path) -> Result<(Self, TrafficTap, TrafficTap), LcmError> {
         let file = std::fs::File::create(path).map_err(|e| LcmError::TrafficLog {
             path: path.display().to_string(),
             message: e.to_string(),
@@ -123,7 +120,6 @@ impl TrafficLog {
             queues: [sent_rx, received_rx],
             pending: Vec::with_capacity(2 * QUEUE_LEN),
             epoch_offset_us: epoch_us as i64 - (monotonic_ns() / 1000) as i64,
-            monotonic_ns,
             counts: Arc::clone(&counts),
             failed: false,
         };
@@ -138,7 +134,6 @@ impl TrafficLog {
         let (sent, received) = (tap(sent_tx), tap(received_tx));
         Ok((
             Self {
-                path: path.to_path_buf(),
                 counts,
                 stop,
                 writer: Some(thread),
@@ -146,11 +141,6 @@ impl TrafficLog {
             sent,
             received,
         ))
-    }
-
-    /// The file.
-    pub fn path(&self) -> &Path {
-        &self.path
     }
 
     /// Messages written and dropped so far.
@@ -178,7 +168,6 @@ struct Writer {
     queues: [QueueConsumer<Event, QUEUE_LEN>; 2],
     pending: Vec<Event>,
     epoch_offset_us: i64,
-    monotonic_ns: fn() -> u64,
     counts: Arc<Counts>,
     failed: bool,
 }
@@ -192,11 +181,12 @@ impl Writer {
                     self.pending.push(event);
                 }
             }
-            self.pending.sort_by_key(|e| e.at_ns);
+            // Unstable: no merge buffer; each queue is already in time order.
+            self.pending.sort_unstable_by_key(|e| e.at_ns);
             let horizon_ns = if last {
                 u64::MAX
             } else {
-                (self.monotonic_ns)().saturating_sub(HOLD_BACK_NS)
+                monotonic_ns().saturating_sub(HOLD_BACK_NS)
             };
             let due = self.pending.partition_point(|e| e.at_ns < horizon_ns);
             for k in 0..due {

@@ -127,8 +127,7 @@ fn record_trial(
         .ok_or_else(|| format!("results: unknown terrain {:?}", trial.terrain))?;
     let mut trial_config = config.daemon_config(terrain, trial.trial);
     // The trial's clock counts running time; Running starts after Passive and the stand-up.
-    let lead_in_s = trial_config.stand_up().after_s().unwrap_or(0.0)
-        + trial_config.supervisor.stand_up_duration_ns as f64 / 1e9;
+    let lead_in_s = trial_config.running_from_s();
     let duration_s = lead_in_s + trial.time_s + 0.5;
     trial_config.duration_s = Some(RunLength::Seconds(duration_s));
     let mut recording = Recording::new(&trial_config.sim_config(), duration_s)?;

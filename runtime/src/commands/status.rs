@@ -140,23 +140,23 @@ impl LiveStatus {
 fn print_loop(slot: &Mutex<Slot>, done: &AtomicBool, options: &StatusOptions) {
     let started = Instant::now();
     let mut next_line = started + Duration::from_secs(1);
-    // Once the robot has left Passive its state did arrive: the Passive at the end of the
-    // stop sequence is no reason to warn.
-    let mut warned = false;
+    // Warned once, or never to warn: once the robot has left Passive its state did arrive,
+    // and the Passive at the end of the stop sequence is no reason to warn.
+    let mut warning_settled = false;
     while !done.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(50));
         let (status, extras) = match slot.lock() {
             Ok(s) => (s.status, s.extras),
             Err(_) => return,
         };
-        warned |= status.is_some_and(|s| s.mode != Mode::Passive);
+        warning_settled |= status.is_some_and(|s| s.mode != Mode::Passive);
         if let Some((after, backend)) = &options.no_state_warning
-            && !warned
+            && !warning_settled
             && let Some(s) = status
             && s.time_ns >= after.as_nanos() as u64
             && s.mode == Mode::Passive
         {
-            warned = true;
+            warning_settled = true;
             eprintln!(
                 "dribble-rt: warning: no robot state from {backend} after {:.1} s: the daemon \
                  stays in Passive until the robot's state arrives (is the bridge running, and \

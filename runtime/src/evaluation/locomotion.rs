@@ -105,12 +105,6 @@ impl LocomotionProtocol {
         Ok(())
     }
 
-    /// Seconds from the start of a run to Running (Passive, then the stand-up).
-    fn lead_in_s(config: &DaemonConfig) -> f64 {
-        config.stand_up().after_s().unwrap_or(0.0)
-            + config.supervisor.stand_up_duration_ns as f64 / 1e9
-    }
-
     /// Trial `index`'s commands (one per command period) and the daemon configuration that
     /// runs it.
     pub fn trial_config(&self, index: usize) -> (Vec<[f64; 3]>, DaemonConfig) {
@@ -128,7 +122,7 @@ impl LocomotionProtocol {
             ..SimConfig::default()
         };
         let mut config = DaemonConfig::new(sim, self.skills_dir.clone(), None, 1.0);
-        let lead_in_s = Self::lead_in_s(&config);
+        let lead_in_s = config.running_from_s();
         let mut t = self.push_period_s;
         while self.push_force_n > 0.0 && t < self.running_s {
             let heading = rng.within([0.0, std::f64::consts::TAU]);
@@ -305,7 +299,7 @@ fn run_trial(
     index: usize,
 ) -> Result<(LocomotionTrial, Vec<TraceSample>), EvalError> {
     let (commands, config) = p.trial_config(index);
-    let lead_in_ns = (LocomotionProtocol::lead_in_s(&config) * 1e9).round() as u64;
+    let lead_in_ns = (config.running_from_s() * 1e9).round() as u64;
     let mut tracking = Tracking::default();
     let mut observe =
         |view: &PeriodView<'_>| tracking.observe(p, &commands, lead_in_ns, view, index == 0);

@@ -589,10 +589,7 @@ impl EvalConfig {
         // periods after the verdict.
         daemon.stop_damping_s = 0.0;
         daemon.duration_s = Some(RunLength::Seconds(
-            daemon.stand_up().after_s().unwrap_or(0.0)
-                + daemon.supervisor.stand_up_duration_ns as f64 / 1e9
-                + self.time_limit_s(terrain)
-                + SAMPLE_PERIOD_NS as f64 / 1e9,
+            daemon.running_from_s() + self.time_limit_s(terrain) + SAMPLE_PERIOD_NS as f64 / 1e9,
         ));
         daemon
     }

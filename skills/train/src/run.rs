@@ -109,14 +109,12 @@ pub fn build_locomotion_slice(
     )?)
 }
 
-/// The overrides of `options` as command-line arguments (for the rollout processes).
+/// The overrides of `options` a rollout process needs, as command-line arguments (its worlds
+/// come with `--worker`).
 fn override_args(options: &RunOptions) -> Vec<String> {
     let mut args = Vec::new();
     if let Some(n) = options.threads {
         args.extend(["--threads".to_string(), n.to_string()]);
-    }
-    if let Some(n) = options.worlds {
-        args.extend(["--worlds".to_string(), n.to_string()]);
     }
     args
 }
