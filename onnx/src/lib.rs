@@ -10,9 +10,11 @@
 pub mod allocation;
 pub mod author;
 mod model;
+mod weights;
 
 pub use allocation::{CountingAllocator, counting_active, live_heap_bytes, thread_allocations};
 pub use model::{
     DeclaredDim, LatencySummary, Model, ModelError, RunError, RunStats, TensorSpec,
     external_data_files,
 };
+pub use weights::{GemmLayer, gemm_layers};

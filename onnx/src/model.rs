@@ -100,6 +100,14 @@ pub enum ModelError {
         /// The protobuf decoder's message.
         reason: String,
     },
+    /// A layer's weights cannot be read back ([`crate::gemm_layers`]).
+    #[error("{path}: cannot read the weights: {reason}")]
+    Weights {
+        /// The model file.
+        path: PathBuf,
+        /// Which node or initializer, and what is wrong.
+        reason: String,
+    },
     /// The protobuf has no graph.
     #[error("{path}: the ONNX model has no graph")]
     NoGraph {

@@ -95,6 +95,11 @@ pub struct PackageConfig {
     pub manifest: PathBuf,
     /// The version written into the exported manifest.
     pub version: String,
+    /// A trained package with the same observation and action layout whose `policy.onnx`
+    /// initialises the actor (the critic and σ start fresh), e.g. a rough-terrain skill started
+    /// from the flat one. Relative paths are relative to the configuration file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm_start: Option<PathBuf>,
 }
 
 /// Which environment.
@@ -142,7 +147,7 @@ pub struct EnvConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TerrainCurriculum {
-    /// Terrain kinds the worlds are spread over (flat, rough, ramp_up, ramp_down, stairs_down).
+    /// Terrain kinds the worlds are spread over (flat, rough, ramp_up, ramp_down, stairs).
     pub kinds: Vec<String>,
     /// Number of difficulty levels; level l scales roughness, slope and step height by
     /// (l + 1) / levels.
@@ -245,6 +250,14 @@ impl TrainConfig {
         if config.package.manifest.is_relative() {
             let base = path.parent().unwrap_or(Path::new("."));
             config.package.manifest = base.join(&config.package.manifest);
+        }
+        if let Some(dir) = config
+            .package
+            .warm_start
+            .as_mut()
+            .filter(|d| d.is_relative())
+        {
+            *dir = path.parent().unwrap_or(Path::new(".")).join(&*dir);
         }
         Ok(config)
     }

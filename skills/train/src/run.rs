@@ -233,6 +233,9 @@ fn run_loop<R: Rollout>(
             "resumed at iteration {} ({} env steps, {:.0} s)",
             trainer.iteration, trainer.env_steps, trainer.wall_offset_s
         );
+    } else if let Some(dir) = &config.package.warm_start {
+        trainer.warm_start(dir).map_err(io_at(dir))?;
+        println!("actor initialised from {}", dir.display());
     }
     let terminal = std::io::stdout().is_terminal();
     let total = config.run.iterations;

@@ -306,6 +306,39 @@ impl<R: Rollout> Trainer<R> {
         std::fs::rename(dir.join("checkpoint.json.tmp"), dir.join("checkpoint.json"))
     }
 
+    /// Initialise the actor from the `policy.onnx` of the trained package `dir` (its layers must
+    /// have the actor's shapes); the critic, σ and the optimiser stay as they are.
+    pub fn warm_start(&mut self, dir: &Path) -> std::io::Result<()> {
+        let path = dir.join(crate::export::POLICY_FILE);
+        let layers = dribble_onnx::gemm_layers(&path).map_err(std::io::Error::other)?;
+        let shape_error =
+            |message: String| std::io::Error::other(format!("{}: {message}", path.display()));
+        if layers.len() != self.model.actor.layers.len() {
+            return Err(shape_error(format!(
+                "{} Gemm layers, the actor has {}",
+                layers.len(),
+                self.model.actor.layers.len()
+            )));
+        }
+        for (k, (layer, (w, b))) in layers.iter().zip(&self.model.actor.layers).enumerate() {
+            let (fan_in, fan_out) = w.as_tensor().dims2().map_err(std::io::Error::other)?;
+            if (layer.in_features, layer.out_features) != (fan_in, fan_out) {
+                return Err(shape_error(format!(
+                    "layer {k} is {} -> {}, the actor's is {fan_in} -> {fan_out}",
+                    layer.in_features, layer.out_features
+                )));
+            }
+            let weight = Tensor::from_vec(layer.weight.clone(), (fan_out, fan_in), &Device::Cpu)
+                .and_then(|t| t.t()?.contiguous())
+                .map_err(std::io::Error::other)?;
+            let bias = Tensor::from_vec(layer.bias.clone(), fan_out, &Device::Cpu)
+                .map_err(std::io::Error::other)?;
+            w.set(&weight).map_err(std::io::Error::other)?;
+            b.set(&bias).map_err(std::io::Error::other)?;
+        }
+        Ok(())
+    }
+
     /// Continue from `dir`'s checkpoint: weights, optimiser, counters and curves. The worlds
     /// start new episodes and the minibatch shuffle is reseeded from the iteration, so a
     /// resumed run is itself reproducible (not bit-identical to an uninterrupted one).
