@@ -425,3 +425,60 @@ fn locomotion_task_tracks_the_protocols_commands_and_reports_what_it_measured() 
     assert!(stdout.contains(&line), "{stdout}");
     assert_eq!(png_size(&out.join("locomotion.png")), (1200, 800));
 }
+
+#[test]
+fn crossing_task_counts_a_trial_crossed_where_the_base_is_five_metres_out() {
+    let out = scratch("eval-crossing");
+    // The trained flat skill, on flat: it walks, so the trials cross.
+    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/go2");
+    let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .args([
+            "eval",
+            "--task",
+            "crossing",
+            "--skill",
+            "loco_fast",
+            "--terrain",
+            "flat",
+        ])
+        .arg("--skills")
+        .arg(&packages)
+        .args(["--trials", "2", "--jobs", "2", "--seed", "5", "--out"])
+        .arg(&out)
+        .output()
+        .expect("dribble-rt runs");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("flat/locomotion.json")).unwrap())
+            .unwrap();
+    assert_eq!(r["protocol"]["tile_size_m"].as_f64(), Some(10.0));
+    let trials = r["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 2);
+    for t in trials {
+        let vx = t["commands"][0][0].as_f64().unwrap();
+        assert!((0.5..1.0).contains(&vx), "command {vx} m/s");
+        assert_eq!(t["commands"][0][1].as_f64(), Some(0.0));
+        let at_s = t["crossed_at_s"]
+            .as_f64()
+            .expect("a walking skill crosses flat ground");
+        // The trial ends at the crossing: the base is 5 m out (one 2 ms period past it at
+        // most), at about the commanded speed after the first second's acceleration.
+        let d = t["distance_m"].as_f64().unwrap();
+        assert!((5.0..5.01).contains(&d), "distance {d} m");
+        assert!((at_s - t["running_s"].as_f64().unwrap()).abs() < 0.01);
+        let speed = 5.0 / (at_s - 0.5);
+        assert!((speed - vx).abs() < 0.3, "{speed} m/s against {vx} m/s");
+    }
+    assert_eq!(r["crossed"].as_u64(), Some(2));
+    let table = std::fs::read_to_string(out.join("crossing.md")).unwrap();
+    assert!(
+        table.contains("| flat | 2 | 2 | 100.0 | 34.2–100.0 | 0 |"),
+        "{table}"
+    );
+    assert!(stdout.contains("| flat | 2 | 2 |"), "{stdout}");
+}

@@ -27,7 +27,9 @@ pub struct EvalArgs {
     pub action: Option<EvalAction>,
     /// `dribbling`: the paper's protocol (Table I, Fig. 4, Fig. 5). `locomotion`: velocity
     /// tracking of one locomotion skill (`--skill`, default loco_fast) under pushes.
-    #[arg(long, default_value = "dribbling", value_parser = ["dribbling", "locomotion"])]
+    /// `crossing`: one locomotion skill (`--skill`, default loco_rough) walking 5 m forward
+    /// across each terrain (default rough, ramp_up, ramp_down, stairs).
+    #[arg(long, default_value = "dribbling", value_parser = ["dribbling", "locomotion", "crossing"])]
     pub task: String,
     /// Directory of skill packages.
     #[arg(long, default_value = "skills/packages")]
@@ -39,7 +41,7 @@ pub struct EvalArgs {
     /// comma-separated list of them [default: all; locomotion: flat, one terrain].
     #[arg(long, value_parser = parse_terrains)]
     pub terrain: Option<TerrainList>,
-    /// Trials per single terrain [default: 100; locomotion: 50].
+    /// Trials per single terrain [default: 100; locomotion and crossing: 50].
     #[arg(long)]
     pub trials: Option<usize>,
     /// Locomotion: the push every 4 s, N (0: none).
@@ -208,8 +210,10 @@ pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    if args.task == "locomotion" {
-        return run_locomotion_task(&args, jobs);
+    match args.task.as_str() {
+        "locomotion" => return run_locomotion_task(&args, jobs),
+        "crossing" => return run_crossing_task(&args, jobs),
+        _ => {}
     }
     if args.skill.is_some() && args.command.is_none() {
         return Err(
@@ -275,6 +279,60 @@ pub fn run(args: EvalArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// A progress bar over `trials` on stderr.
+fn trial_bar(trials: usize) -> Result<ProgressBar, Box<dyn std::error::Error>> {
+    let bar = ProgressBar::with_draw_target(Some(trials as u64), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} trials, eta {eta}")?
+            .progress_chars("=> "),
+    );
+    Ok(bar)
+}
+
+/// `eval --task crossing`: one locomotion skill crossing 5 m of each terrain; per terrain the
+/// results, table and figure in `--out/<terrain>/`, and the table of all in `--out/crossing.md`.
+fn run_crossing_task(args: &EvalArgs, jobs: usize) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    let skill = args.skill.as_deref().unwrap_or("loco_rough");
+    let terrains = args.terrain.as_ref().map_or_else(
+        || {
+            vec![
+                TerrainKind::Rough,
+                TerrainKind::RampUp,
+                TerrainKind::RampDown,
+                TerrainKind::Stairs,
+            ]
+        },
+        |t| t.0.clone(),
+    );
+    let started = std::time::Instant::now();
+    let mut all = Vec::new();
+    for terrain in terrains {
+        let mut protocol =
+            LocomotionProtocol::crossing(args.skills.clone(), args.robot, skill, terrain);
+        protocol.jobs = jobs;
+        protocol.seed = args.seed;
+        if let Some(trials) = args.trials {
+            protocol.trials = trials;
+        }
+        let bar = trial_bar(protocol.trials)?;
+        let results = run_locomotion(&protocol, &|_| bar.inc(1))?;
+        bar.finish_and_clear();
+        locomotion::write_outputs(&args.out.join(terrain.name()), &results)?;
+        all.push(results);
+    }
+    let table = locomotion::crossing_table(&all);
+    let path = args.out.join("crossing.md");
+    std::fs::write(&path, &table).map_err(|e| format!("{}: {e}", path.display()))?;
+    print!("{table}");
+    println!(
+        "{} trials in {:.1} s on {jobs} workers; wrote {}",
+        all.iter().map(|r| r.trials.len()).sum::<usize>(),
+        started.elapsed().as_secs_f64(),
+        path.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
 /// `eval --task locomotion`: the velocity-tracking protocol of one locomotion skill.
 fn run_locomotion_task(
     args: &EvalArgs,
@@ -293,12 +351,7 @@ fn run_locomotion_task(
         Some([one]) => protocol.terrain = *one,
         Some(_) => return Err("--terrain: the locomotion task runs on one terrain".into()),
     }
-    let bar =
-        ProgressBar::with_draw_target(Some(protocol.trials as u64), ProgressDrawTarget::stderr());
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} trials, eta {eta}")?
-            .progress_chars("=> "),
-    );
+    let bar = trial_bar(protocol.trials)?;
     let started = std::time::Instant::now();
     let results = run_locomotion(&protocol, &|_| bar.inc(1))?;
     bar.finish_and_clear();

@@ -7,6 +7,11 @@
 //! in the body frame: the mean |commanded − measured| horizontal velocity and yaw rate after
 //! 1 s of settling per command, and falls (base below 0.12 m or tilt beyond 1 rad, or the
 //! supervisor leaving Running).
+//!
+//! The crossing protocol (`--task crossing`, [`LocomotionProtocol::crossing`]) is the rough
+//! skill's acceptance: one forward command drawn from vx ∈ [0.5, 1.0] m/s per trial, no pushes,
+//! on a 10 m tile (so the 5 m from the central platform to the edge are all terrain), and a
+//! trial succeeds when the base is 5 m from where Running started before any fall.
 
 use super::{EvalError, splitmix64, trial_seed};
 use crate::config::{DaemonConfig, RunLength};
@@ -15,7 +20,7 @@ use crate::fixed_skill::{FixedSkill, TimedCommand};
 use crate::supervisor::Mode;
 use dribble_hal::RobotKind;
 use dribble_hal::sim::faults::Push;
-use dribble_hal::sim::terrain::TerrainKind;
+use dribble_hal::sim::terrain::{TerrainKind, TerrainParams};
 use dribble_hal::sim::{BallPlacement, SimConfig, rotate_inverse};
 use serde::{Deserialize, Serialize};
 use std::ops::ControlFlow;
@@ -59,6 +64,12 @@ pub struct LocomotionProtocol {
     pub push_duration_s: f64,
     /// A push every this many seconds of running.
     pub push_period_s: f64,
+    /// Side of the terrain tile, m (the bench's is 5 m).
+    pub tile_size_m: f64,
+    /// Crossing protocol: the distance from the start that counts as crossed, m (the trial
+    /// ends there); `None` for velocity tracking.
+    #[serde(default)]
+    pub cross_m: Option<f64>,
     /// Worker threads.
     pub jobs: usize,
 }
@@ -80,7 +91,29 @@ impl LocomotionProtocol {
             push_force_n: 50.0,
             push_duration_s: 0.2,
             push_period_s: 4.0,
+            tile_size_m: TerrainParams::default().tile_size_m,
+            cross_m: None,
             jobs: 1,
+        }
+    }
+
+    /// The crossing protocol of `skill` on `terrain`: 50 trials of up to 15 s at one forward
+    /// command in [0.5, 1.0] m/s, no pushes, success at 5 m from the start on a 10 m tile.
+    pub fn crossing(
+        skills_dir: PathBuf,
+        robot: RobotKind,
+        skill: &str,
+        terrain: TerrainKind,
+    ) -> Self {
+        Self {
+            terrain,
+            running_s: 15.0,
+            ranges: [[0.5, 1.0], [0.0, 0.0], [0.0, 0.0]],
+            command_period_s: 15.0,
+            push_force_n: 0.0,
+            tile_size_m: 10.0,
+            cross_m: Some(5.0),
+            ..Self::new(skills_dir, robot, skill)
         }
     }
 
@@ -94,6 +127,8 @@ impl LocomotionProtocol {
             ("running_s", self.running_s),
             ("command_period_s", self.command_period_s),
             ("push_period_s", self.push_period_s),
+            ("tile_size_m", self.tile_size_m),
+            ("cross_m", self.cross_m.unwrap_or(1.0)),
         ] {
             if !positive(v) {
                 return bad(field, format!("must be finite and > 0, got {v}"));
@@ -119,6 +154,10 @@ impl LocomotionProtocol {
             ball_placement: BallPlacement::At([-25.0, 15.0]),
             seed: rng.next(),
             start_yaw_rad: rng.within([-std::f64::consts::PI, std::f64::consts::PI]),
+            terrain_params: TerrainParams {
+                tile_size_m: self.tile_size_m,
+                ..TerrainParams::default()
+            },
             ..SimConfig::default()
         };
         let mut config = DaemonConfig::new(sim, self.skills_dir.clone(), None, 1.0);
@@ -199,6 +238,10 @@ pub struct LocomotionTrial {
     pub running_s: f64,
     /// Distance from where Running started, m.
     pub distance_m: f64,
+    /// Crossing protocol: running time when the base was `cross_m` from the start (before
+    /// any fall), s.
+    #[serde(default)]
+    pub crossed_at_s: Option<f64>,
     /// The commands, one per command period.
     pub commands: Vec<[f64; 3]>,
 }
@@ -214,6 +257,7 @@ struct Tracking {
     last_ns: u64,
     start_xy: [f64; 2],
     end_xy: [f64; 2],
+    crossed_at_s: Option<f64>,
     trace: Vec<TraceSample>,
 }
 
@@ -254,6 +298,13 @@ impl Tracking {
             return ControlFlow::Break(());
         }
         let t_s = (view.now_ns - lead_in_ns) as f64 / 1e9;
+        if let Some(cross_m) = p.cross_m {
+            let [x0, y0] = self.start_xy;
+            if (base.position_m[0] - x0).hypot(base.position_m[1] - y0) >= cross_m {
+                self.crossed_at_s = Some(t_s);
+                return ControlFlow::Break(());
+            }
+        }
         let k = ((t_s / p.command_period_s) as usize).min(commands.len() - 1);
         let command = commands[k];
         let v = rotate_inverse(base.quaternion_wxyz, base.linear_velocity_m_s);
@@ -288,6 +339,9 @@ pub struct LocomotionResults {
     pub yaw_error_rad_s: f64,
     /// Trials that fell.
     pub falls: usize,
+    /// Crossing protocol: trials that crossed.
+    #[serde(default)]
+    pub crossed: usize,
     /// Every trial, in index order.
     pub trials: Vec<LocomotionTrial>,
     /// Trial 0, sampled over time (the figure).
@@ -328,6 +382,7 @@ fn run_trial(
             fell: tracking.fell || tracking.running_from_ns.is_none(),
             running_s,
             distance_m: (b[0] - a[0]).hypot(b[1] - a[1]),
+            crossed_at_s: tracking.crossed_at_s,
             commands,
         },
         tracking.trace,
@@ -393,6 +448,7 @@ pub fn run_locomotion(
         lin_error_m_s: trials.iter().map(|t| t.lin_error_m_s).sum::<f64>() / n,
         yaw_error_rad_s: trials.iter().map(|t| t.yaw_error_rad_s).sum::<f64>() / n,
         falls: trials.iter().filter(|t| t.fell).count(),
+        crossed: trials.iter().filter(|t| t.crossed_at_s.is_some()).count(),
         trials,
         trace,
     })
@@ -451,6 +507,54 @@ pub fn table_markdown(r: &LocomotionResults) -> String {
         r.falls,
         r.trials.iter().map(|t| t.distance_m).sum::<f64>() / r.trials.len().max(1) as f64,
     )
+}
+
+/// The crossing protocol's table over `results` (one per terrain): crossed, the rate with its
+/// Wilson 95 % interval, falls and the mean time to cross.
+pub fn crossing_table(results: &[LocomotionResults]) -> String {
+    let Some(first) = results.first() else {
+        return String::new();
+    };
+    let p = &first.protocol;
+    let mut md = format!(
+        "# Crossing: {} ({})\n\n\
+         {} trials per terrain, seed {}: one forward command from vx {:?} m/s, no pushes, on a \
+         {} m tile; crossed = the base {} m from where Running started before any fall, within \
+         {} s. Simulator ground truth.\n\n\
+         | terrain | trials | crossed | rate (%) | 95 % interval (%) | falls | mean time to cross (s) |\n\
+         |---|---|---|---|---|---|---|\n",
+        p.skill,
+        p.robot.name(),
+        p.trials,
+        p.seed,
+        p.ranges[0],
+        p.tile_size_m,
+        p.cross_m.unwrap_or(f64::NAN),
+        p.running_s,
+    );
+    for r in results {
+        let n = r.trials.len();
+        let (low, high) = super::wilson_interval(r.crossed, n, super::Z_95);
+        let times: Vec<f64> = r.trials.iter().filter_map(|t| t.crossed_at_s).collect();
+        let mean_time = times.iter().sum::<f64>() / times.len().max(1) as f64;
+        md.push_str(&format!(
+            "| {} | {n} | {} | {:.1} | {:.1}–{:.1} | {} | {:.1} |\n",
+            r.protocol.terrain.name(),
+            r.crossed,
+            100.0 * r.crossed as f64 / n.max(1) as f64,
+            100.0 * low,
+            100.0 * high,
+            r.falls,
+            mean_time
+        ));
+    }
+    if results.iter().any(|r| r.placeholder) {
+        md.push_str(&format!(
+            "\n**{} is a placeholder (untrained weights)**: these numbers say nothing about a trained skill.\n",
+            p.skill
+        ));
+    }
+    md
 }
 
 /// Write the results, the table and the figure into `dir`.
