@@ -40,7 +40,7 @@ fn floats(tensor: &pb::TensorProto) -> Result<Vec<f32>, String> {
     if !tensor.float_data.is_empty() {
         return Ok(tensor.float_data.clone());
     }
-    if tensor.raw_data.len() % 4 != 0 {
+    if !tensor.raw_data.len().is_multiple_of(4) {
         return Err(format!(
             "initializer '{}' has {} raw bytes, not a whole number of float32",
             tensor.name,

@@ -252,8 +252,14 @@ pub struct UnitreeSection {
     pub interface: Option<std::net::IpAddr>,
     /// Raw `foot_force` above which a foot counts as in contact.
     pub contact_force_threshold: i16,
-    /// How long to listen for a running motion service before taking control, s.
+    /// How long to listen for another `rt/lowcmd` writer before taking control, s.
     pub discovery_wait_s: f64,
+    /// Release the robot's active motion service (sport mode) through its motion switcher at
+    /// start-up (the robot goes limp: lay it down first); `false`: refuse to start while one
+    /// is active.
+    pub release_motion_service: bool,
+    /// How long to wait for each motion-switcher answer, s.
+    pub motion_switcher_timeout_s: f64,
     /// The body state estimator (base velocity and height for the skills and the ball filter).
     pub body_estimator: BodyEstimatorConfig,
 }
@@ -267,6 +273,8 @@ impl Default for UnitreeSection {
             interface: hal.dds.interface,
             contact_force_threshold: hal.contact_force_threshold,
             discovery_wait_s: hal.discovery_wait_s,
+            release_motion_service: hal.release_motion_service,
+            motion_switcher_timeout_s: hal.motion_switcher_timeout_s,
             body_estimator: BodyEstimatorConfig::default(),
         }
     }
@@ -286,6 +294,8 @@ impl UnitreeSection {
             },
             contact_force_threshold: self.contact_force_threshold,
             discovery_wait_s: self.discovery_wait_s,
+            release_motion_service: self.release_motion_service,
+            motion_switcher_timeout_s: self.motion_switcher_timeout_s,
         }
     }
 }

@@ -88,8 +88,34 @@ pub fn reader_qos() -> QosPolicies {
         })
 }
 
-/// Create the keyless topic `name` of message type `M`.
-pub fn topic<M: Message>(
+/// A type carried over DDS by [`UnitreeAdapter`]: its DDS type name and its payload in a given
+/// encoding. The fixed-size motor messages ([`Message`]) encode on the stack; the API service's
+/// requests and responses ([`crate::motion_switcher`]) carry strings.
+pub trait Payload: Sized + 'static {
+    /// The DDS type name.
+    const TYPE_NAME: &'static str;
+    /// Read a payload.
+    fn decode_payload(bytes: &[u8], encoding: Encoding) -> Result<Self, WireError>;
+    /// The payload as XCDR1 little-endian.
+    fn encode_payload(&self) -> Result<Bytes, WireError>;
+}
+
+impl<M: Message + 'static> Payload for M {
+    const TYPE_NAME: &'static str = M::TYPE_NAME;
+
+    fn decode_payload(bytes: &[u8], encoding: Encoding) -> Result<Self, WireError> {
+        M::decode(bytes, encoding)
+    }
+
+    fn encode_payload(&self) -> Result<Bytes, WireError> {
+        let mut buf = [0u8; LowState::C_LEN_MAX];
+        let n = self.encode(&mut buf, Encoding::XCDR1_LE)?;
+        Ok(Bytes::copy_from_slice(&buf[..n]))
+    }
+}
+
+/// Create the keyless topic `name` of type `M`.
+pub fn topic<M: Payload>(
     participant: &DomainParticipant,
     name: &str,
 ) -> Result<rustdds::Topic, rustdds::dds::CreateError> {
@@ -101,12 +127,20 @@ pub fn topic<M: Message>(
     )
 }
 
-/// The rustdds adapter of a Unitree message: XCDR1 LE out, XCDR1/XCDR2 in.
+/// The rustdds adapter of a Unitree type: XCDR1 LE out, XCDR1/XCDR2 in.
 pub struct UnitreeAdapter<M>(PhantomData<M>);
 
 /// The decoder object of [`UnitreeAdapter`].
-#[derive(Clone, Copy)]
 pub struct UnitreeDecoder<M>(PhantomData<M>);
+
+// By hand: a derive would ask `M: Clone`, and the API messages are not `Copy`.
+impl<M> Clone for UnitreeDecoder<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<M> Copy for UnitreeDecoder<M> {}
 
 const SUPPORTED: [RepresentationIdentifier; 4] = [
     RepresentationIdentifier::CDR_LE,
@@ -115,7 +149,7 @@ const SUPPORTED: [RepresentationIdentifier; 4] = [
     RepresentationIdentifier::XCDR2_BE,
 ];
 
-impl<M: Message> DeserializerAdapter<M> for UnitreeAdapter<M> {
+impl<M: Payload> DeserializerAdapter<M> for UnitreeAdapter<M> {
     type Error = WireError;
     type Decoded = M;
 
@@ -128,12 +162,12 @@ impl<M: Message> DeserializerAdapter<M> for UnitreeAdapter<M> {
     }
 }
 
-impl<M: Message> DefaultDecoder<M> for UnitreeAdapter<M> {
+impl<M: Payload> DefaultDecoder<M> for UnitreeAdapter<M> {
     type Decoder = UnitreeDecoder<M>;
     const DECODER: Self::Decoder = UnitreeDecoder(PhantomData);
 }
 
-impl<'de, M: Message> Decode<'de, M> for UnitreeDecoder<M> {
+impl<'de, M: Payload> Decode<'de, M> for UnitreeDecoder<M> {
     type Error = WireError;
 
     fn decode_bytes(
@@ -142,11 +176,11 @@ impl<'de, M: Message> Decode<'de, M> for UnitreeDecoder<M> {
         encoding: RepresentationIdentifier,
     ) -> Result<M, WireError> {
         let id = u16::from_be_bytes(encoding.to_bytes());
-        M::decode(input_bytes, Encoding::from_identifier(M::TYPE_NAME, id)?)
+        M::decode_payload(input_bytes, Encoding::from_identifier(M::TYPE_NAME, id)?)
     }
 }
 
-impl<M: Message> SerializerAdapter<M> for UnitreeAdapter<M> {
+impl<M: Payload> SerializerAdapter<M> for UnitreeAdapter<M> {
     type Error = WireError;
 
     fn output_encoding() -> RepresentationIdentifier {
@@ -154,9 +188,7 @@ impl<M: Message> SerializerAdapter<M> for UnitreeAdapter<M> {
     }
 
     fn to_bytes(value: &M) -> Result<Bytes, WireError> {
-        let mut buf = [0u8; LowState::C_LEN_MAX];
-        let n = value.encode(&mut buf, Encoding::XCDR1_LE)?;
-        Ok(Bytes::copy_from_slice(&buf[..n]))
+        value.encode_payload()
     }
 }
 

@@ -10,6 +10,10 @@
 //! from the model's initial state however long DDS discovery and the daemon's start-up took, as
 //! the in-process simulator's does. Foot contacts are published as a raw
 //! `foot_force` of [`CONTACT_FOOT_FORCE`] (0 otherwise), the remote as its 40-byte block.
+//!
+//! It also serves the motion switcher ([`MotionSwitcherService`]). While a motion service is
+//! active ([`Emulator::select_motion_service`]) the robot's own controller owns the motors, so
+//! `LowCmd_` samples are counted and not applied.
 
 use crate::convert::{lowcmd_to_command, remote_to_block, state_to_lowstate};
 use crate::dds::{
@@ -18,6 +22,7 @@ use crate::dds::{
 };
 use crate::hal::UnitreeError;
 use crate::messages::{LowCmd, LowState as RawState, Message, REMOTE_LEN};
+use crate::motion_switcher::MotionSwitcherService;
 use dribble_hal::SimulatedRobot;
 use dribble_hal::emulation::{EmulatorThread, RobotSideEmulator};
 use dribble_hal::{LowCommand, RemoteInput};
@@ -37,6 +42,8 @@ pub struct EmulatorStats {
     pub crc_errors: u64,
     /// Samples that did not decode.
     pub malformed: u64,
+    /// Commands received while a motion service owned the motors (not applied).
+    pub while_service_active: u64,
 }
 
 /// The emulated robot side.
@@ -50,6 +57,7 @@ pub struct Emulator<R> {
     remote: [u8; REMOTE_LEN],
     last_command: Option<LowCmd>,
     stats: EmulatorStats,
+    service: MotionSwitcherService,
     _participant: DomainParticipant,
 }
 
@@ -77,6 +85,7 @@ impl<R: SimulatedRobot> Emulator<R> {
                 p.create_datawriter_no_key::<RawState, UnitreeAdapter<RawState>>(&state_topic, None)
             })
             .map_err(dds_error("LowState_ writer"))?;
+        let service = MotionSwitcherService::new(&participant, None)?;
         Ok(Self {
             robot,
             reader,
@@ -86,6 +95,7 @@ impl<R: SimulatedRobot> Emulator<R> {
             remote: [0; REMOTE_LEN],
             last_command: None,
             stats: EmulatorStats::default(),
+            service,
             _participant: participant,
         })
     }
@@ -105,6 +115,28 @@ impl<R: SimulatedRobot> Emulator<R> {
         self.last_command
     }
 
+    /// Start motion service `name` (as the robot boots into sport mode "normal"), or none.
+    pub fn select_motion_service(&mut self, name: Option<&str>) {
+        let parameter = name.map_or(String::new(), |n| {
+            serde_json::json!({"name": n}).to_string()
+        });
+        let api_id = if name.is_some() {
+            crate::motion_switcher::API_SELECT_MODE
+        } else {
+            crate::motion_switcher::API_RELEASE_MODE
+        };
+        self.service.answer(&crate::motion_switcher::ApiRequest {
+            api_id,
+            parameter,
+            ..Default::default()
+        });
+    }
+
+    /// The active motion service.
+    pub fn motion_service(&self) -> Option<&str> {
+        self.service.active()
+    }
+
     /// Set the remote-controller input published in `wireless_remote`.
     pub fn set_remote(&mut self, remote: &RemoteInput) {
         self.remote = remote_to_block(remote);
@@ -113,6 +145,7 @@ impl<R: SimulatedRobot> Emulator<R> {
     /// One tick at emulator time `t_ns`: take the newest valid command, apply it and advance the
     /// model (which starts with the first command), and publish the state when `publish` is set.
     pub fn tick(&mut self, t_ns: u64, publish: bool) {
+        self.service.serve();
         self.drain_commands();
         if let Some(command) = self.command {
             let start_ns = *self.model_start_ns.get_or_insert(t_ns);
@@ -135,7 +168,9 @@ impl<R: SimulatedRobot> Emulator<R> {
             match self.reader.take_next_sample() {
                 Ok(Some(sample)) => {
                     let cmd = sample.into_value();
-                    if cmd.crc_ok() {
+                    if self.service.active().is_some() {
+                        self.stats.while_service_active += 1;
+                    } else if cmd.crc_ok() {
                         self.command = Some(lowcmd_to_command(&cmd));
                         self.last_command = Some(cmd);
                         self.stats.commands += 1;

@@ -15,12 +15,15 @@
 //!
 //! # Taking control
 //!
-//! Before it returns, [`UnitreeHal::connect`] listens to DDS discovery for
-//! [`UnitreeHalConfig::discovery_wait_s`] and refuses to run when another participant writes
-//! one of [`MOTION_SERVICE_TOPICS`]: the sport service's `rt/sportmodestate`, or anyone else's
-//! `rt/lowcmd` (two writers of motor commands fight). The robot's sport mode must be released
-//! first (unitree_sdk2's `MotionSwitcherClient::ReleaseMode`, until `CheckMode` names no
-//! service, or the app); see the README's "On the real Go2".
+//! Before it returns, [`UnitreeHal::connect`] asks the robot's motion switcher
+//! ([`crate::motion_switcher`]) which motion service is active and, with
+//! [`UnitreeHalConfig::release_motion_service`], releases it (`ReleaseMode` until `CheckMode`
+//! names none, as unitree_sdk2's low-level examples do); without it an active service is a
+//! refusal. It then listens to DDS discovery for [`UnitreeHalConfig::discovery_wait_s`] and
+//! refuses to run when another participant writes `rt/lowcmd` (two writers of motor commands
+//! fight), or, when no motion switcher answered (older firmware, another simulator), the sport
+//! service's `rt/sportmodestate` ([`MOTION_SERVICE_TOPICS`]). See the README's "On the real
+//! Go2".
 
 use crate::convert::{command_to_lowcmd, lowstate_to_state, remote_from_block};
 use crate::dds::{
@@ -28,6 +31,7 @@ use crate::dds::{
     UnitreeAdapter, participant, reader_qos, topic, writer_qos,
 };
 use crate::messages::{LowCmd, LowState as RawState, Message};
+use crate::motion_switcher::{MotionSwitcherClient, SwitcherError};
 use dribble_hal::lcm::handoff::{LatestReader, LatestWriter, latest};
 use dribble_hal::lcm::monotonic_ns;
 use dribble_hal::{BallDetection, Hal, HalError, LowCommand, LowState, RemoteInput, RobotSpec};
@@ -47,8 +51,14 @@ pub struct UnitreeHalConfig {
     /// A foot is in contact when its raw `foot_force` exceeds this. The Go2's sensor scale is
     /// not documented: calibrate by reading `foot_force` with the feet in the air and standing.
     pub contact_force_threshold: i16,
-    /// How long to listen to discovery for a motion service before taking control, s.
+    /// How long to listen to discovery for another commander before taking control, s.
     pub discovery_wait_s: f64,
+    /// Release the robot's active motion service (sport mode) through the motion switcher
+    /// before taking control. The robot goes limp when it is released: lay it down first.
+    /// `false`: refuse to run while one is active.
+    pub release_motion_service: bool,
+    /// How long to wait for each motion-switcher answer, s.
+    pub motion_switcher_timeout_s: f64,
 }
 
 impl Default for UnitreeHalConfig {
@@ -57,6 +67,8 @@ impl Default for UnitreeHalConfig {
             dds: DdsConfig::default(),
             contact_force_threshold: 20,
             discovery_wait_s: 1.0,
+            release_motion_service: true,
+            motion_switcher_timeout_s: 1.0,
         }
     }
 }
@@ -67,10 +79,11 @@ pub enum UnitreeError {
     /// rustdds refused to create an entity.
     #[error("DDS: {0}")]
     Dds(String),
-    /// A motion service still commands the robot.
+    /// Another participant commands the robot (or, with no motion switcher, the sport service
+    /// runs).
     #[error(
-        "a motion service is active: participant {participant} writes `{topic}` ({type_name}); \
-         release sport mode (MotionSwitcherClient::ReleaseMode) before taking low-level control"
+        "another controller is active: participant {participant} writes `{topic}` ({type_name}); \
+         stop it (or release sport mode) before taking low-level control"
     )]
     MotionServiceActive {
         /// The topic.
@@ -80,6 +93,18 @@ pub enum UnitreeError {
         /// The writer's participant GUID prefix.
         participant: String,
     },
+    /// The motion switcher names an active service and releasing it is not allowed.
+    #[error(
+        "motion service \"{name}\" is active and release_motion_service = false; release it \
+         (app, remote, or release_motion_service = true with the robot lying down)"
+    )]
+    ServiceActive {
+        /// The active service.
+        name: String,
+    },
+    /// Releasing the active service failed.
+    #[error("{0}")]
+    Switcher(#[from] SwitcherError),
     /// A thread or poller could not be created.
     #[error("unitree backend I/O: {0}")]
     Io(#[from] std::io::Error),
@@ -87,6 +112,39 @@ pub enum UnitreeError {
 
 fn dds_error(what: &'static str) -> impl Fn(rustdds::dds::CreateError) -> UnitreeError {
     move |e| UnitreeError::Dds(format!("{what}: {e}"))
+}
+
+/// What the motion switcher said when the backend connected.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum MotionSwitch {
+    /// No motion switcher answered (the sport service's state topic was checked instead).
+    NoSwitcher,
+    /// No motion service was active.
+    NoneActive,
+    /// This service was active and was released.
+    Released(String),
+}
+
+/// Ask the motion switcher and release the active service per `config`.
+fn take_over_motors(
+    participant: &DomainParticipant,
+    config: &UnitreeHalConfig,
+) -> Result<MotionSwitch, UnitreeError> {
+    let timeout = Duration::from_secs_f64(config.motion_switcher_timeout_s.max(0.0));
+    let mut client = MotionSwitcherClient::new(participant)?;
+    let active = match client.check_mode(timeout) {
+        Ok(mode) if mode.name.is_empty() => return Ok(MotionSwitch::NoneActive),
+        Ok(mode) => mode.name,
+        Err(SwitcherError::NoAnswer { .. }) => return Ok(MotionSwitch::NoSwitcher),
+        Err(e) => return Err(e.into()),
+    };
+    if !config.release_motion_service {
+        return Err(UnitreeError::ServiceActive { name: active });
+    }
+    match client.release_active(timeout, 5, Duration::from_millis(500))? {
+        Some(name) => Ok(MotionSwitch::Released(name)),
+        None => Ok(MotionSwitch::NoneActive),
+    }
 }
 
 /// Counters of both threads.
@@ -127,11 +185,13 @@ pub struct UnitreeHal {
     counters: Arc<Counters>,
     stop: Arc<AtomicBool>,
     threads: Vec<JoinHandle<()>>,
+    motion_switch: MotionSwitch,
     participant: DomainParticipant,
 }
 
 impl UnitreeHal {
-    /// Join the domain, refuse if a motion service is active, and start both threads.
+    /// Join the domain, release (or refuse) an active motion service, refuse beside another
+    /// commander, and start both threads.
     pub fn connect(
         spec: &'static RobotSpec,
         config: &UnitreeHalConfig,
@@ -153,7 +213,13 @@ impl UnitreeHal {
                 s.create_datareader_no_key::<RawState, UnitreeAdapter<RawState>>(&state_topic, None)
             })
             .map_err(dds_error("LowState_ reader"))?;
-        refuse_motion_service(&participant, config.discovery_wait_s)?;
+        let motion_switch = take_over_motors(&participant, config)?;
+        let topics: &[&str] = if motion_switch == MotionSwitch::NoSwitcher {
+            &MOTION_SERVICE_TOPICS
+        } else {
+            &[LOWCMD_TOPIC]
+        };
+        refuse_motion_service(&participant, config.discovery_wait_s, topics)?;
 
         let (state_w, state) = latest(None);
         let (remote_w, remote) = latest(None);
@@ -184,6 +250,7 @@ impl UnitreeHal {
             counters,
             stop,
             threads: vec![rx, tx],
+            motion_switch,
             participant,
         })
     }
@@ -202,6 +269,11 @@ impl UnitreeHal {
         }
     }
 
+    /// What the motion switcher said when the backend connected.
+    pub fn motion_switch(&self) -> &MotionSwitch {
+        &self.motion_switch
+    }
+
     /// The DDS participant (its GUID, discovered peers).
     pub fn participant(&self) -> &DomainParticipant {
         &self.participant
@@ -218,14 +290,17 @@ impl Drop for UnitreeHal {
     }
 }
 
-/// Wait `wait_s` for discovery, then fail if a remote participant writes a motion-service
-/// topic.
-fn refuse_motion_service(participant: &DomainParticipant, wait_s: f64) -> Result<(), UnitreeError> {
+/// Wait `wait_s` for discovery, then fail if a remote participant writes one of `topics`.
+fn refuse_motion_service(
+    participant: &DomainParticipant,
+    wait_s: f64,
+    topics: &[&str],
+) -> Result<(), UnitreeError> {
     std::thread::sleep(Duration::from_secs_f64(wait_s.max(0.0)));
     let own = participant.guid().prefix;
     let foreign = participant.discovered_writers().into_iter().find(|w| {
         w.writer_proxy.remote_writer_guid.prefix != own
-            && MOTION_SERVICE_TOPICS.contains(&w.publication_topic_data.topic_name.as_str())
+            && topics.contains(&w.publication_topic_data.topic_name.as_str())
     });
     match foreign {
         Some(w) => Err(UnitreeError::MotionServiceActive {

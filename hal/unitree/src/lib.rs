@@ -8,8 +8,10 @@
 //!   IMU, foot forces as contacts, the wireless remote as [`dribble_hal::RemoteInput`]);
 //! * [`dds`]: the rustdds participant, topics, QoS and adapters, set up to meet Cyclone DDS (the
 //!   robot's middleware);
+//! * [`motion_switcher`]: the robot's motion-switcher service (`Request_` / `Response_` of
+//!   unitree_api), its client (releasing sport mode) and its emulated side;
 //! * [`UnitreeHal`]: the backend, with its receive and send threads, CRC and validity checks,
-//!   the staleness stamp and the refusal to run beside a motion service;
+//!   the staleness stamp, releasing the motion service and refusing to run beside another;
 //! * [`Emulator`]: the robot side over the same topics, for any
 //!   [`dribble_hal::SimulatedRobot`] (the bench puts the MuJoCo robot behind it).
 //!
@@ -27,9 +29,10 @@ pub mod dds;
 mod emulator;
 mod hal;
 pub mod messages;
+pub mod motion_switcher;
 pub mod wire;
 
 pub use dds::{DdsConfig, LOWCMD_TOPIC, LOWSTATE_TOPIC, MOTION_SERVICE_TOPICS};
 pub use emulator::{CONTACT_FOOT_FORCE, EMULATOR_RATE_HZ, Emulator, EmulatorHandle, EmulatorStats};
-pub use hal::{UnitreeError, UnitreeHal, UnitreeHalConfig, UnitreeStats};
+pub use hal::{MotionSwitch, UnitreeError, UnitreeHal, UnitreeHalConfig, UnitreeStats};
 pub use messages::{LowCmd, LowState, Message};

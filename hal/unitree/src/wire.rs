@@ -14,7 +14,12 @@
 //!   at 4 and a 4-byte DHEADER (the array's byte length) before each array of structs. Read only:
 //!   this backend writes XCDR1, which every Cyclone DDS version reads.
 //!
-//! Errors name the type, the field and the byte offset. Nothing here allocates.
+//! Strings and `sequence<octet>` (the request/response types of Unitree's API services,
+//! [`crate::motion_switcher`]) are the same in XCDR1 and XCDR2: a `u32` length, then the bytes.
+//!
+//! Errors name the type, the field and the byte offset. Nothing here allocates, except reading a
+//! string or a sequence (into the caller's `String` / `Vec`), which the real-time messages have
+//! none of.
 
 /// What is wrong with a message's bytes.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -50,6 +55,18 @@ pub enum WireError {
         type_name: &'static str,
         /// The representation identifier.
         id: u16,
+    },
+    /// A CDR string without its terminating NUL, or not UTF-8.
+    #[error("{type_name}: string `{field}` at byte {offset} is {reason}")]
+    String {
+        /// The DDS type.
+        type_name: &'static str,
+        /// The field.
+        field: &'static str,
+        /// Where its bytes start.
+        offset: usize,
+        /// What is wrong.
+        reason: &'static str,
     },
     /// An XCDR2 array header that does not match the fixed array.
     #[error("{type_name}: DHEADER of `{field}` at byte {offset} is {found}, expected {expected}")]
@@ -237,6 +254,59 @@ impl<'a> Cursor<'a> {
     primitive!(u32, u32);
     primitive!(i32, i32);
     primitive!(f32, f32);
+    primitive!(i64, i64);
+
+    /// Read or write one `boolean` (one byte, 0 or 1).
+    pub fn bool(&mut self, field: &'static str, value: &mut bool) -> Result<(), WireError> {
+        let mut byte = u8::from(*value);
+        self.u8(field, &mut byte)?;
+        *value = byte != 0;
+        Ok(())
+    }
+
+    /// Read or write a `sequence<octet>`: its `u32` count, then the bytes.
+    pub fn octets(&mut self, field: &'static str, value: &mut Vec<u8>) -> Result<(), WireError> {
+        let mut count = value.len() as u32;
+        self.u32(field, &mut count)?;
+        match self.slot(field, count as usize)? {
+            Slot::Read(b) => {
+                value.clear();
+                value.extend_from_slice(b);
+            }
+            Slot::Write(b) => b.copy_from_slice(value),
+        }
+        Ok(())
+    }
+
+    /// Read or write a `string`: its `u32` length counting the terminating NUL, the UTF-8
+    /// bytes, the NUL.
+    pub fn string(&mut self, field: &'static str, value: &mut String) -> Result<(), WireError> {
+        let mut length = value.len() as u32 + 1;
+        self.u32(field, &mut length)?;
+        let (type_name, offset) = (self.type_name, self.pos);
+        let bad = |reason| WireError::String {
+            type_name,
+            field,
+            offset,
+            reason,
+        };
+        match self.slot(field, length as usize)? {
+            Slot::Read(b) => {
+                let Some((&0, text)) = b.split_last() else {
+                    return Err(bad("not NUL-terminated"));
+                };
+                *value = std::str::from_utf8(text)
+                    .map_err(|_| bad("not UTF-8"))?
+                    .to_string();
+            }
+            Slot::Write(b) => {
+                let (nul, text) = b.split_last_mut().ok_or(bad("empty"))?;
+                text.copy_from_slice(value.as_bytes());
+                *nul = 0;
+            }
+        }
+        Ok(())
+    }
 
     /// A nested struct whose largest member has `align` bytes starts (C: aligned to it).
     pub fn open(&mut self, field: &'static str, align: usize) -> Result<(), WireError> {

@@ -3,10 +3,15 @@
 //! layout and CRC) on the loopback interface with multicast off. The peer reads the LowCmd_
 //! the backend writes (fields and CRC checked on its side) and publishes LowState_ samples the
 //! backend must decode exactly; one with a wrong CRC and one with a NaN are counted and ignored.
+//! The motion switcher both ways: our client releases sport mode on a Cyclone service, and a
+//! Cyclone client releases the emulated one (`tests/peer/switcher_peer.py`).
 
 use dribble_hal::robot::GO2;
 use dribble_hal::types::button;
 use dribble_hal::{Hal, LowCommand, LowState};
+use dribble_hal_unitree::motion_switcher::{
+    API_CHECK_MODE, API_RELEASE_MODE, MotionSwitcherClient, MotionSwitcherService,
+};
 use dribble_hal_unitree::{DdsConfig, UnitreeHal, UnitreeHalConfig};
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader, Write};
@@ -172,4 +177,115 @@ fn cyclone_peer_reads_our_lowcmd_and_we_decode_its_lowstate() {
     let remote = remote.expect("the wireless remote");
     assert_eq!(remote.buttons, button::L2 | button::A);
     assert_eq!(remote.left_stick, [0.25, -0.5]);
+}
+
+/// Start `tests/peer/switcher_peer.py` as `role` in `domain`, with `stdin` written to it; its
+/// output lines after the ready line.
+fn switcher_peer(
+    domain: u16,
+    role: &str,
+    stdin: &Value,
+) -> (
+    std::process::Child,
+    std::io::Lines<BufReader<std::process::ChildStdout>>,
+) {
+    let peer_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peer");
+    let mut peer = Command::new(python())
+        .arg(format!("{peer_dir}/switcher_peer.py"))
+        .args([domain.to_string(), role.to_string()])
+        .env("CYCLONEDDS_URI", CYCLONE_LOOPBACK)
+        .env("PYTHONPATH", peer_dir)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start the Cyclone DDS peer");
+    peer.stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.to_string().as_bytes())
+        .unwrap();
+    let mut lines = BufReader::new(peer.stdout.take().unwrap()).lines();
+    let ready: Value = serde_json::from_str(&lines.next().unwrap().unwrap()).unwrap();
+    assert_eq!(ready["ready"], true);
+    (peer, lines)
+}
+
+fn loopback(domain_id: u16) -> DdsConfig {
+    DdsConfig {
+        domain_id,
+        interface: Some(IpAddr::V4(Ipv4Addr::LOCALHOST)),
+    }
+}
+
+#[test]
+fn our_client_releases_sport_mode_on_a_cyclone_motion_switcher() {
+    let domain = 93;
+    let (mut peer, mut lines) = switcher_peer(
+        domain,
+        "service",
+        &json!({"active": "normal", "requests": 3}),
+    );
+    let participant = dribble_hal_unitree::dds::participant(&loopback(domain)).unwrap();
+    let mut client = MotionSwitcherClient::new(&participant).unwrap();
+    let released = client
+        .release_active(Duration::from_secs(10), 3, Duration::from_millis(100))
+        .expect("the Cyclone service answers");
+    assert_eq!(released.as_deref(), Some("normal"));
+    let result: Value = serde_json::from_str(&lines.next().expect("peer result").unwrap()).unwrap();
+    assert!(peer.wait().unwrap().success());
+    // What Cyclone decoded from our requests: CheckMode, ReleaseMode, CheckMode, each field.
+    let requests = result["requests"].as_array().unwrap();
+    let api_ids: Vec<i64> = requests
+        .iter()
+        .map(|r| r["api_id"].as_i64().unwrap())
+        .collect();
+    assert_eq!(api_ids, [API_CHECK_MODE, API_RELEASE_MODE, API_CHECK_MODE]);
+    let ids: Vec<i64> = requests.iter().map(|r| r["id"].as_i64().unwrap()).collect();
+    assert!(ids.windows(2).all(|w| w[1] == w[0] + 1), "{ids:?}");
+    for r in requests {
+        assert_eq!(r["lease_id"], 0, "{r}");
+        assert_eq!(r["priority"], 0, "{r}");
+        assert_eq!(r["noreply"], false, "{r}");
+        assert_eq!(r["parameter"], "", "{r}");
+        assert_eq!(r["binary"], json!([]), "{r}");
+    }
+}
+
+#[test]
+fn a_cyclone_client_releases_the_emulated_motion_switcher() {
+    let domain = 99;
+    let robot = dribble_hal_unitree::dds::participant(&loopback(domain)).unwrap();
+    let mut service = MotionSwitcherService::new(&robot, Some("normal".to_string())).unwrap();
+    let (mut peer, mut lines) = switcher_peer(domain, "client", &json!({}));
+    let start = Instant::now();
+    let mut result = None;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(lines.next().map(|l| l.unwrap()));
+    });
+    while start.elapsed() < Duration::from_secs(20) {
+        service.serve();
+        if let Ok(line) = rx.try_recv() {
+            result = line;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(peer.wait().unwrap().success());
+    let result: Value = serde_json::from_str(&result.expect("peer result")).unwrap();
+    // What Cyclone decoded from our responses: the identities echoed, the codes, the JSON.
+    let responses = result["responses"].as_array().unwrap();
+    let expect = [
+        (1001, r#"{"form":"0","name":"normal"}"#),
+        (1003, ""),
+        (1001, r#"{"form":"0","name":""}"#),
+    ];
+    for (k, (r, (api_id, data))) in responses.iter().zip(expect).enumerate() {
+        assert_eq!(r["id"].as_i64(), Some((1i64 << 40) + k as i64 + 1), "{r}");
+        assert_eq!(r["api_id"].as_i64(), Some(api_id), "{r}");
+        assert_eq!(r["code"], 0, "{r}");
+        assert_eq!(r["data"], data, "{r}");
+        assert_eq!(r["binary"], json!([]), "{r}");
+    }
+    assert_eq!(service.active(), None);
 }

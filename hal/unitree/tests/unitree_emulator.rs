@@ -2,7 +2,8 @@
 //! robot stands up on the backend's commands, the decoded state follows the simulator's, a
 //! silent emulator freezes the state's stamp; and garbage on the DDS ports (random datagrams,
 //! truncated RTPS messages, wrong-CRC and NaN LowState_ samples from a rogue writer) panics
-//! nothing, is counted, and never becomes the state.
+//! nothing, is counted, and never becomes the state. The emulated motion switcher's sport
+//! mode is released before the backend takes the motors, or refuses it.
 
 use dribble_hal::robot::GO2;
 use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot};
@@ -10,7 +11,10 @@ use dribble_hal::{Hal, LowCommand, LowState, SimulatedRobot};
 use dribble_hal_unitree::convert::state_to_lowstate;
 use dribble_hal_unitree::dds::{LOWSTATE_TOPIC, UnitreeAdapter, participant, topic, writer_qos};
 use dribble_hal_unitree::messages::LowState as RawState;
-use dribble_hal_unitree::{DdsConfig, Emulator, UnitreeError, UnitreeHal, UnitreeHalConfig};
+use dribble_hal_unitree::motion_switcher::MotionSwitcherClient;
+use dribble_hal_unitree::{
+    DdsConfig, Emulator, MotionSwitch, UnitreeError, UnitreeHal, UnitreeHalConfig,
+};
 use std::net::{IpAddr, Ipv4Addr, UdpSocket};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -223,4 +227,61 @@ fn a_foreign_lowcmd_writer_means_a_motion_service_and_is_refused() {
         "{err}"
     );
     assert!(err.to_string().contains("rt/lowcmd"), "{err}");
+}
+
+#[test]
+fn sport_mode_is_released_through_the_motion_switcher_before_the_backend_drives_the_motors() {
+    let domain = 95;
+    let mut emulator = Emulator::new(sim(), &dds(domain)).unwrap();
+    emulator.select_motion_service(Some("normal"));
+    let emulator = emulator.spawn().unwrap();
+    // Not allowed to release: refused, naming the service, which stays active.
+    let keep = UnitreeHalConfig {
+        release_motion_service: false,
+        ..config(domain)
+    };
+    match UnitreeHal::connect(&GO2, &keep) {
+        Err(UnitreeError::ServiceActive { name }) => assert_eq!(name, "normal"),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("took the motors from an active motion service"),
+    }
+    // Allowed: released first, then the robot stands on the backend's commands.
+    let mut hal = UnitreeHal::connect(&GO2, &config(domain)).unwrap();
+    assert_eq!(
+        hal.motion_switch(),
+        &MotionSwitch::Released("normal".to_string())
+    );
+    stand(&mut hal, 2.0).expect("states from the emulator");
+    let emulator = emulator.stop().expect("emulator thread");
+    assert_eq!(emulator.motion_service(), None);
+    assert_eq!(emulator.stats().while_service_active, 0);
+    assert!(emulator.stats().commands > 300, "{:?}", emulator.stats());
+    assert!(emulator.robot().base_height_m() > 0.22);
+}
+
+#[test]
+fn while_a_motion_service_owns_the_motors_the_emulator_applies_no_lowcmd() {
+    let domain = 96;
+    let emulator = Emulator::new(sim(), &dds(domain)).unwrap().spawn().unwrap();
+    let mut hal = UnitreeHal::connect(&GO2, &config(domain)).unwrap();
+    assert_eq!(hal.motion_switch(), &MotionSwitch::NoneActive);
+    // Someone starts sport mode again (the app, a second client): our commands stop counting.
+    let other = participant(&dds(domain)).unwrap();
+    let mut client = MotionSwitcherClient::new(&other).unwrap();
+    client
+        .call(
+            dribble_hal_unitree::motion_switcher::API_SELECT_MODE,
+            r#"{"name": "ai"}"#,
+            Duration::from_secs(5),
+        )
+        .unwrap();
+    let mode = client.check_mode(Duration::from_secs(5)).unwrap();
+    assert_eq!(mode.name, "ai");
+    stand(&mut hal, 0.5).expect("states from the emulator");
+    let emulator = emulator.stop().expect("emulator thread");
+    let stats = emulator.stats();
+    assert_eq!(stats.commands, 0, "{stats:?}");
+    assert!(stats.while_service_active > 50, "{stats:?}");
+    // The model never started: not one physics step.
+    assert_eq!(emulator.robot().stats().physics_steps, 0);
 }

@@ -116,11 +116,19 @@ pub fn daemon(c: &DaemonConfig) -> Result<(), Invalid> {
         231,
         "",
     )?;
-    // Discovery of a running motion service takes well under a second on a LAN.
+    // Discovery of another rt/lowcmd writer takes well under a second on a LAN.
     range(
         "unitree.discovery_wait_s",
         c.unitree.discovery_wait_s,
         0.0,
+        30.0,
+        " s",
+    )?;
+    // The robot answers in milliseconds; a second per call is generous, 0 would never wait.
+    range(
+        "unitree.motion_switcher_timeout_s",
+        c.unitree.motion_switcher_timeout_s,
+        0.01,
         30.0,
         " s",
     )?;

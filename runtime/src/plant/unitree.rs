@@ -6,7 +6,7 @@ use crate::config::{DaemonConfig, UnitreeRobot};
 use crate::schedule::MonotonicClock;
 use dribble_estimators::BodyEstimator;
 use dribble_hal::{BallDetection, Hal, HalError, LowCommand, LowState, RemoteInput, RobotSpec};
-use dribble_hal_unitree::{UnitreeError, UnitreeHal};
+use dribble_hal_unitree::{MotionSwitch, UnitreeError, UnitreeHal};
 use std::ops::ControlFlow;
 
 impl From<UnitreeError> for BackendError {
@@ -39,6 +39,15 @@ pub(super) fn build_unitree<'o>(config: &DaemonConfig) -> Result<Backend<'o>, Ba
         UnitreeRobot::Emulated => return Err(super::needs_simulator("unitree.robot", "emulated")),
     };
     let hal = UnitreeHal::connect(spec, &hal_config)?;
+    match hal.motion_switch() {
+        MotionSwitch::Released(name) => {
+            eprintln!("dribble-rt: unitree: released the robot's motion service \"{name}\"");
+        }
+        MotionSwitch::NoSwitcher => eprintln!(
+            "dribble-rt: unitree: no motion switcher answered; no rt/sportmodestate writer seen"
+        ),
+        MotionSwitch::NoneActive => {}
+    }
     Ok(Backend {
         plant: Box::new(UnitreePlant {
             hal,

@@ -1,6 +1,7 @@
 //! The exported package, loaded by the skills crate (manifest, sha256, tract) and stepped on
 //! the same signals, gives the training side's actions within 1e-5; the manifest says
-//! `placeholder = false` and the provenance file is complete.
+//! `placeholder = false` and the provenance file is complete; a run warm-started from it has
+//! the same actor.
 
 mod common;
 
@@ -80,5 +81,25 @@ fn exported_package_reproduces_training_actions() {
     }
     println!("largest action difference tract vs training: {worst:e}");
     assert!(worst <= 1e-5, "largest difference {worst}");
+
+    // A new run warm-started from the package has the same actor, bit for bit (the weights go
+    // through ONNX as f32); its critic is its own.
+    let mut other = config.clone();
+    other.run.seed = 99;
+    let mut warm = Trainer::new(build_locomotion(&other).unwrap(), &other).unwrap();
+    let before = warm.act_mean(plan.history()).unwrap();
+    warm.warm_start(&package).unwrap();
+    let after = warm.act_mean(plan.history()).unwrap();
+    assert_eq!(after, trainer.act_mean(plan.history()).unwrap());
+    assert_ne!(before, after);
+    // A package of another shape is refused, naming the layer.
+    other.network.actor_hidden = vec![16, 16];
+    let mut narrow = Trainer::new(build_locomotion(&other).unwrap(), &other).unwrap();
+    let err = narrow.warm_start(&package).unwrap_err().to_string();
+    assert!(
+        err.contains("layer 0 is 147 -> 32, the actor's is 147 -> 16"),
+        "{err}"
+    );
+    assert!(err.contains(POLICY_FILE), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
