@@ -61,10 +61,10 @@ impl Default for BodyEstimatorConfig {
     fn default() -> Self {
         Self {
             process_position_m: 0.02,
-            process_velocity_m_s: 0.1,
+            process_velocity_m_s: 0.02,
             process_foot_m: 0.01,
             kinematic_position_m: 0.005,
-            kinematic_velocity_m_s: 0.1,
+            kinematic_velocity_m_s: 0.2,
             foot_height_m: 0.01,
             swing_inflation: 1e3,
             slip_gate_probability: 0.999,
