@@ -69,25 +69,25 @@ pub use crate::plant::GroundTruth;
 #[cfg(feature = "sim")]
 pub use crate::plant::{Observer, PeriodView};
 
-use crate::config::RunLength;
+mod tasks;
+
 use crate::control::{
     ControlHandlers, ControlPort, ControlServer, NATIVE_SKILL_INDEX as NATIVE_SKILL,
-    OperatorRequest, StatusSnapshot, UserCommand,
+    OperatorRequest, StatusSnapshot,
 };
 use crate::fixed_skill::FixedDecisions;
 use crate::pd::Gains;
 use crate::plant::{BackendError, LoopView, Plant, build_backend};
-use crate::remote::RemoteOperator;
 use crate::schedule::{
-    BASE_TICK_NS, Clock, JitterHistogram, JitterSummary, JobOutcome, LetCell, MAX_TASKS, RtaTable,
+    BASE_TICK_NS, Clock, JitterHistogram, JitterSummary, MAX_TASKS, Release, RtaTable,
     ScheduleError, Scheduler, TaskSpec, dribble_tasks, response_time_analysis,
 };
 use crate::supervisor::{
     Cause, CycleInput, MissStreak, Mode, OperatorSource, SkillOutput as Target, Supervisor,
 };
 use crate::telemetry::{
-    EstimateRecord, LogHeader, OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryError,
-    TelemetryRecord, TelemetrySender, create_log, spawn_writer,
+    EstimateRecord, LogHeader, OBSERVATION_SUMMARY_LEN, TelemetryError, TelemetryRecord,
+    TelemetrySender, create_log, spawn_writer,
 };
 use dribble_estimators::{BallEstimate, BallEstimator, ConfigError, RobotMotion};
 use dribble_hal::camera::ideal_detection;
@@ -97,8 +97,7 @@ use dribble_skills::staging::{
     SwapHistory, SwapRecord, SwapRequest, SwapRequester, SwapState, WATCH_PERIOD,
 };
 use dribble_skills::{
-    HighLevelDecision, MAX_SKILLS, Registry, RegistryError, Signals, Skill, SkillKind, SkillOutput,
-    StepError,
+    HighLevelDecision, MAX_SKILLS, Registry, RegistryError, Signals, Skill, SkillKind, StepError,
 };
 use serde::Serialize;
 use std::path::PathBuf;
@@ -106,6 +105,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use std::time::Instant;
+use tasks::{
+    Counters, EstimatorTask, HighLevelTask, IoTask, JobContext, OperatorInputs, Period, Ports,
+    SkillTask, Task, TelemetryTask,
+};
 
 /// IO-period records buffered between two telemetry jobs: 50 per 100 ms period plus slack.
 const RECORD_RING: usize = 64;
@@ -1238,594 +1241,362 @@ fn run_loop(
     ring: &mut RecordRing,
     lateness: &mut TaskLateness,
     swap: &mut SwapPort,
-    mut port: Option<&mut ControlPort>,
-    mut control: RunControl<'_>,
+    port: Option<&mut ControlPort>,
+    control: RunControl<'_>,
 ) -> Result<LoopReport, DaemonError> {
-    let spec: RobotSpec = plant.spec().clone();
-    let mut sched = Scheduler::new(tasks, BASE_TICK_NS)?;
-    let index = |name| sched.task_index(name).unwrap_or(0);
-    let (io_task, est_task, skill_task, hl_task, tel_task) = (
-        index("io"),
-        index("estimator"),
-        index("skill"),
-        index("high_level"),
-        index("telemetry"),
-    );
-    // The stand-up ends at the first skill's default pose, so Running starts without a jump
-    // from the robot's built-in pose to the policy's home pose.
-    let stand_spec = RobotSpec {
-        default_position_rad: skills.low[0]
-            .default_position_sdk()
-            .copied()
-            .unwrap_or(spec.default_position_rad),
-        ..spec.clone()
-    };
-    let mut sup = Supervisor::new(&stand_spec, config.supervisor);
-    let mut estimator = BallEstimator::new(config.ball_estimator)?;
-
-    let skill_count = skills.low.len();
-    let initial_gains = skills.low[0]
-        .manifest()
-        .action
-        .as_ref()
-        .map_or(Gains::ZERO, |a| Gains {
-            kp_nm_rad: a.kp,
-            kd_nm_s_rad: a.kd,
-        });
-    let mut io_cell: LetCell<Option<IoSnapshot>> = LetCell::new(None);
-    let mut ball_cell = LetCell::new(BallEstimate {
-        stamp_ns: 0,
-        position_base_m: [0.0; 3],
-        velocity_base_m_s: [0.0; 3],
-        position_covariance_base_m2: [[0.0; 3]; 3],
-        ball_seen: false,
-    });
-    let mut skill_cell = LetCell::new(SkillPublication {
-        target: Target {
-            position_rad: spec.default_position_rad,
-            gains: initial_gains,
+    let sched = Scheduler::new(tasks, BASE_TICK_NS)?;
+    let wants_status = port.is_some() || control.status.is_some();
+    let components = Components::new(config, &sched, skills, plant.spec(), wants_status)?;
+    let mut l = DaemonLoop {
+        config,
+        ports: Ports::new(plant.spec(), skills, ring),
+        sched,
+        skills,
+        plant,
+        clock,
+        tx,
+        lateness,
+        swap,
+        port,
+        control,
+        tasks: components,
+        operator: OperatorInputs::new(config),
+        counters: Counters {
+            swap_slot: crate::telemetry::NO_SWAP,
+            ..Counters::default()
         },
-        skill: NATIVE_SKILL,
-        observation: [0.0; OBSERVATION_SUMMARY_LEN],
-        observation_len: 0,
-    });
-    let mut action_cell = LetCell::new(ActionPair {
-        last: [0.0; JOINT_COUNT],
-        previous: [0.0; JOINT_COUNT],
-    });
-    let mut hl_cell: LetCell<Option<HighLevelDecision>> = LetCell::new(None);
-
-    let mut skill_signals = Signals::ZERO;
-    let mut hl_signals = Signals::ZERO;
-    let mut user_command = config.user_command;
-    let mut active = 0usize;
-    let mut skill_was_running = false;
-    let mut usage = [0u64; MAX_SKILLS];
-    let mut switches = 0u64;
-    let mut switch_log: heapless::Vec<(u64, usize, usize), SWITCH_LOG_LEN> = heapless::Vec::new();
-    let mut step_errors = 0u64;
-    let mut ring_overflow = 0u64;
-    let mut wall_max = [0u64; MAX_TASKS];
-    let mut detections = 0u64;
-    let (mut estimates, mut seen) = (0u64, 0u64);
-    let mut stand_up_requested = false;
-    let mut operator_refusals = 0u64;
-    // When the stop sequence's damping ends, and who asked for the stop.
-    let mut stop: Option<(u64, OperatorSource)> = None;
-    let mut mode_at_stop: Option<Mode> = None;
-    let mut swaps_activated = 0u64;
-    let mut swap_slot = crate::telemetry::NO_SWAP;
-    let mut next_scheduled = 0usize;
-    let stall_task = config
-        .bench
-        .stall
-        .as_ref()
-        .and_then(|s| sched.task_index(&s.task).map(|t| (t, s)));
-    let mut stall_pending = stall_task.map(|(t, s)| {
-        (
-            t,
-            (s.at_s * 1e9).round() as u64,
-            (s.duration_s * 1e9).round() as u64,
-        )
-    });
-
-    let passive_ns = config
-        .stand_up()
-        .after_s()
-        .map(|s| (s * 1e9).round() as u64);
-    let total_ticks = match config.run_length() {
-        RunLength::Seconds(d) => Some(((d * 1e9).round() as u64).div_ceil(BASE_TICK_NS)),
-        RunLength::UntilStopped => None,
+        bench: BenchFaults::new(config),
+        wall_max: [0; MAX_TASKS],
     };
-    let stop_damping_ns = (config.stop_damping_s * 1e9).round() as u64;
-    let mut remote = RemoteOperator::default();
     let started = Instant::now();
     let mut origin_ns: Option<u64> = None;
     let mut last_tick_ns;
     loop {
-        let tick = sched.next_tick(clock);
+        let tick = l.sched.next_tick(l.clock);
         let origin = *origin_ns.get_or_insert(tick.tick_ns);
-        let now_ns = tick.tick_ns;
-        let elapsed_ns = now_ns - origin;
-        swap.now_ns.store(elapsed_ns, Ordering::Relaxed);
-        // The stop sequence (a signal, or the duration ran out): Damping for
-        // `stop_damping_s`, then Passive for this one last IO period, then the loop ends.
-        if stop.is_none() {
-            let source = if control.stop_requested.is_some_and(|stop| stop()) {
-                Some(OperatorSource::Signal)
-            } else if total_ticks.is_some_and(|n| tick.index >= n) {
-                Some(OperatorSource::Duration)
-            } else {
-                None
-            };
-            if let Some(source) = source {
-                mode_at_stop = Some(sup.mode());
-                let _ = sup.request(now_ns, Mode::Damping, source);
-                stop = Some((now_ns + stop_damping_ns, source));
-            }
-        }
-        if let Some((at, source)) = stop
-            && now_ns >= at
-        {
-            let _ = sup.request(now_ns, Mode::Passive, source);
-        }
-        if control.rescan_requested.is_some_and(|rescan| rescan()) {
-            swap.rescan();
-        }
-        while let Some(request) = control.operator.as_mut().and_then(|next| next()) {
-            if stop.is_some()
-                || apply_operator(&mut sup, now_ns, request, &mut user_command).is_err()
-            {
-                operator_refusals += 1;
-            }
-        }
-        if stop.is_none()
-            && let Some(mode) = plant.poll_remote().and_then(|input| remote.request(&input))
-            && sup
-                .request(now_ns, mode, OperatorSource::RemoteController)
-                .is_err()
-        {
-            operator_refusals += 1;
-        }
-        if let Some(port) = port.as_deref_mut() {
-            while let Some(request) = port.try_request() {
-                let verdict = match (request, stop) {
-                    // Stopping: Damping (an e-stop) is where the run already is.
-                    (OperatorRequest::Mode(to), Some(_)) if to != Mode::Damping => {
-                        Err(crate::supervisor::TransitionRefused {
-                            from: sup.mode(),
-                            to,
-                            reason: ": the daemon is stopping",
-                        })
-                    }
-                    _ => apply_operator(&mut sup, now_ns, request, &mut user_command),
-                };
-                if verdict.is_err() {
-                    operator_refusals += 1;
-                }
-                if matches!(request, OperatorRequest::Mode(_)) {
-                    port.report_mode_result(verdict);
-                }
-            }
-        }
-        if !stand_up_requested
-            && stop.is_none()
-            && passive_ns.is_some_and(|p| elapsed_ns >= p)
-            && sup.mode() == Mode::Passive
-        {
-            // Refused only before the first state; asked again next tick then.
-            stand_up_requested = sup
-                .request(now_ns, Mode::StandUp, OperatorSource::Runtime)
-                .is_ok();
-        }
-        if sup.mode() == Mode::StandUp && sup.stand_up_complete(now_ns) {
-            let _ = sup.request(now_ns, Mode::Running, OperatorSource::Runtime);
-        }
-        for r in &tick.releases {
-            let mut wall = Instant::now();
-            let job_start_ns = clock.now_ns();
-            lateness.per_task[r.task].record(job_start_ns.saturating_sub(r.release_ns));
-            if let Some((task, at_ns, stall_ns)) = stall_pending
-                && task == r.task
-                && r.release_ns - origin >= at_ns
-            {
-                // The injected stall: time passes (the simulator keeps moving) inside the job.
-                clock.sleep_until(clock.now_ns() + stall_ns);
-                stall_pending = None;
-            }
-            if let Some(at_s) = config.bench.panic_at_s
-                && r.task == io_task
-                && (r.release_ns - origin) as f64 >= at_s * 1e9
-            {
-                panic!("bench: the panic injected at {at_s} s ([bench] panic_at_s)");
-            }
-            if r.task == io_task {
-                let state = plant.read_state().ok();
-                let motion = plant.body_motion();
-                let visible = skill_cell.read(r.release_ns);
-                // The longest current miss streak, named by its task (IO first on a tie).
-                let misses = [io_task, est_task, skill_task]
-                    .iter()
-                    .map(|&t| {
-                        MissStreak::of(sched.tasks()[t].name, sched.stats(t).consecutive_misses)
-                    })
-                    .reduce(|a, b| if b.consecutive > a.consecutive { b } else { a })
-                    .unwrap_or(MissStreak::NONE);
-                let command = sup.step(&CycleInput {
-                    now_ns: r.release_ns,
-                    state: state.as_ref(),
-                    skill: &visible.target,
-                    misses,
-                });
-                // A failed write is a stale command on the robot, which its own watchdog and
-                // the next period handle; the supervisor sees the link through the state.
-                let _ = plant.write_command(&command);
-                let mode = sup.mode();
-                let io_end_ns = clock.now_ns();
-                if sched.complete(r, job_start_ns, io_end_ns) == JobOutcome::Published
-                    && let Some(state) = state
-                {
-                    io_cell.publish(
-                        r,
-                        Some(IoSnapshot {
-                            state,
-                            mode,
-                            motion,
-                        }),
-                    );
-                }
-                let running = mode == Mode::Running;
-                let misses: u64 = (0..sched.tasks().len())
-                    .map(|t| sched.stats(t).misses)
-                    .sum();
-                let link = plant.link_counts();
-                let record = TelemetryRecord {
-                    tick: tick.index,
-                    stamp_ns: elapsed_ns,
-                    mode: mode as u8,
-                    fault: sup.last_fault().map_or(0, |f| f.code()),
-                    skill: if running { visible.skill } else { NATIVE_SKILL },
-                    observation_len: if running { visible.observation_len } else { 0 },
-                    swap_slot,
-                    swaps: swaps_activated.min(u64::from(u16::MAX)) as u16,
-                    drops_before: 0,
-                    state: state.unwrap_or(LowState::zeroed(0)),
-                    observation: if running {
-                        visible.observation
-                    } else {
-                        [0.0; OBSERVATION_SUMMARY_LEN]
-                    },
-                    command,
-                    timing: RecordTiming {
-                        wake_lateness_ns: tick.woke_ns - tick.tick_ns,
-                        io_execution_ns: io_end_ns - job_start_ns,
-                        deadline_misses: misses as u32,
-                        skipped_ticks: sched.skipped_ticks() as u32,
-                    },
-                    estimate: estimate_record(
-                        &ball_cell.read(r.release_ns),
-                        hl_cell.read(r.release_ns).as_ref(),
-                    ),
-                    truth: plant.truth(),
-                    link: link.unwrap_or_default(),
-                };
-                if ring.is_full() {
-                    ring.pop_front();
-                    ring_overflow += 1;
-                }
-                let _ = ring.push_back(record);
-                // The status is built only when someone takes it.
-                if port.is_some() || control.status.is_some() {
-                    let mut status = StatusSnapshot {
-                        time_ns: elapsed_ns,
-                        mode,
-                        last_fault_code: record.fault,
-                        active_skill: record.skill,
-                        user_command: UserCommand::from_array(user_command),
-                        skill_switches: switches,
-                        telemetry_dropped: tx.dropped() + ring_overflow,
-                        link,
-                        ..StatusSnapshot::EMPTY
-                    };
-                    status.set_tasks(&sched);
-                    if let Some(port) = port.as_deref_mut() {
-                        port.publish_status(&status);
-                    }
-                    if let Some(consume) = control.status.as_mut() {
-                        consume(&status);
-                    }
-                }
-            } else if r.task == est_task {
-                let snapshot = io_cell.read(r.release_ns);
-                while let Some(d) = plant.poll_detection() {
-                    estimator.push_detection(&d);
-                    detections += 1;
-                }
-                let estimate = snapshot.map(|io| {
-                    let motion = RobotMotion::from_imu(
-                        io.state.imu,
-                        io.motion.velocity_heading_m_s,
-                        io.motion.base_height_m,
-                    );
-                    estimator.step(r.release_ns, &motion)
-                });
-                if sched.complete(r, job_start_ns, clock.now_ns()) == JobOutcome::Published
-                    && let Some(estimate) = estimate
-                {
-                    estimates += 1;
-                    seen += u64::from(estimate.ball_seen);
-                    ball_cell.publish(r, estimate);
-                }
-            } else if r.task == skill_task {
-                // Swaps take effect here, at a skill-period boundary, before arbitration.
-                if let Some(due) = config.bench.swaps.get(next_scheduled)
-                    && r.release_ns - origin >= (due.at_s * 1e9).round() as u64
-                {
-                    next_scheduled += 1;
-                    let waited = Instant::now();
-                    // Virtual time only (checked at start-up): the bench path may allocate and
-                    // block; it waits for the verdict so the run stays deterministic.
-                    if let Some((ticket, staged)) = scheduled_swap(swap, due, r.release_ns - origin)
-                        && let Some(slot) =
-                            activate(skills, staged, &mut swap.handle, r.release_ns - origin)
-                    {
-                        swaps_activated += 1;
-                        swap_slot = slot as u8;
-                        // ... and for the reaper to drop the replaced version, so memory and
-                        // the history are settled at the same point of every run.
-                        swap.wait_recorded(ticket);
-                    }
-                    // The wait for the stager is the bench's, not the skill task's time.
-                    wall += waited.elapsed();
-                }
-                while let Some(staged) = swap.handle.take_ready() {
-                    if let Some(slot) =
-                        activate(skills, staged, &mut swap.handle, r.release_ns - origin)
-                    {
-                        swaps_activated += 1;
-                        swap_slot = slot as u8;
-                    }
-                }
-                let snapshot = io_cell.read(r.release_ns);
-                let ball = ball_cell.read(r.release_ns);
-                let decision = hl_cell.read(r.release_ns);
-                // Once the stop sequence has begun no skill output can be used: no job runs.
-                let publication = match snapshot {
-                    Some(io) if io.mode == Mode::Running && stop.is_none() => {
-                        let choice = arbitrate(
-                            active,
-                            decision.map(|d| d.skill_index),
-                            skill_count,
-                            skill_was_running,
-                        );
-                        match choice {
-                            Arbitration::Enter(i) => {
-                                skill_signals.last_action = [0.0; JOINT_COUNT];
-                                skill_signals.previous_action = [0.0; JOINT_COUNT];
-                                skills.low[i].reset();
-                            }
-                            Arbitration::Switch { from, to } => {
-                                if switch_log.len() < SWITCH_LOG_LEN {
-                                    let _ = switch_log.push((r.release_ns - origin, from, to));
-                                }
-                                switches += 1;
-                                // No reset: inactive skills observe every period (below), so the
-                                // new skill's history is current and the switch is bumpless.
-                            }
-                            Arbitration::Keep(_) => {}
-                        }
-                        active = choice.active();
-                        skill_was_running = true;
-                        fill_signals(
-                            &mut skill_signals,
-                            &io,
-                            &ball,
-                            user_command,
-                            spec.imu_position_m,
-                        );
-                        skill_signals.high_level_command =
-                            decision.map_or([0.0; dribble_skills::COMMAND_DIMS], |d| d.command);
-                        let skill = &mut skills.low[active];
-                        let action = match skill.step(&skill_signals) {
-                            Ok(SkillOutput::Action(a)) => Some(*a),
-                            Ok(_) | Err(_) => None,
-                        };
-                        usage[active] += 1;
-                        let (observation, observation_len) = observation_summary(skill);
-                        for (i, other) in skills.low.iter_mut().enumerate() {
-                            if i != active {
-                                other.observe(&skill_signals);
-                            }
-                        }
-                        let target = match action {
-                            Some(a) => {
-                                skill_signals.push_action(&a.raw_sdk);
-                                Target {
-                                    position_rad: a.position_rad,
-                                    gains: Gains {
-                                        kp_nm_rad: a.kp_nm_rad[0],
-                                        kd_nm_s_rad: a.kd_nm_s_rad[0],
-                                    },
-                                }
-                            }
-                            None => {
-                                // A failed step publishes non-finite targets: the supervisor
-                                // holds the last finite ones and goes to Damping
-                                // (ARCHITECTURE.md §5).
-                                step_errors += 1;
-                                Target {
-                                    position_rad: [f64::NAN; JOINT_COUNT],
-                                    gains: skill_cell.read(r.release_ns).target.gains,
-                                }
-                            }
-                        };
-                        Some(SkillPublication {
-                            target,
-                            skill: active as u8,
-                            observation,
-                            observation_len,
-                        })
-                    }
-                    _ => {
-                        skill_was_running = false;
-                        None
-                    }
-                };
-                if sched.complete(r, job_start_ns, clock.now_ns()) == JobOutcome::Published
-                    && let Some(p) = publication
-                {
-                    let offset_ns = skills.output_offset_ns[usize::from(p.skill)];
-                    skill_cell.publish_at(r, r.release_ns + offset_ns, p);
-                    action_cell.publish(
-                        r,
-                        ActionPair {
-                            last: skill_signals.last_action,
-                            previous: skill_signals.previous_action,
-                        },
-                    );
-                }
-            } else if r.task == hl_task {
-                let snapshot = io_cell.read(r.release_ns);
-                let ball = ball_cell.read(r.release_ns);
-                let actions = action_cell.read(r.release_ns);
-                let decision = match snapshot {
-                    Some(io)
-                        if matches!(io.mode, Mode::StandUp | Mode::Running) && stop.is_none() =>
-                    {
-                        fill_signals(
-                            &mut hl_signals,
-                            &io,
-                            &ball,
-                            user_command,
-                            spec.imu_position_m,
-                        );
-                        hl_signals.last_action = actions.last;
-                        hl_signals.previous_action = actions.previous;
-                        match &mut skills.high_level {
-                            HighLevelSource::Fixed(d) => Some(*d.at(r.release_ns)),
-                            HighLevelSource::Actor(actor) => match actor.step(&hl_signals) {
-                                Ok(SkillOutput::HighLevel(d)) => Some(*d),
-                                Ok(_) | Err(_) => {
-                                    // Hold the last decision.
-                                    step_errors += 1;
-                                    None
-                                }
-                            },
-                        }
-                    }
-                    _ => None,
-                };
-                if sched.complete(r, job_start_ns, clock.now_ns()) == JobOutcome::Published
-                    && let Some(d) = decision
-                {
-                    hl_cell.publish(r, Some(d));
-                }
-            } else if r.task == tel_task {
-                // Records of IO jobs whose output is visible at this release (LET).
-                while ring
-                    .front()
-                    .is_some_and(|rec| rec.stamp_ns < r.release_ns - origin)
-                {
-                    if let Some(rec) = ring.pop_front() {
-                        tx.record(rec);
-                    }
-                }
-                sched.complete(r, job_start_ns, clock.now_ns());
-            }
-            // Each task's first job runs cold (page faults, caches): start-up, not the loop.
-            if r.job_index > 0 {
-                let elapsed = wall.elapsed().as_nanos() as u64;
-                wall_max[r.task] = wall_max[r.task].max(elapsed);
-            }
-        }
-        let mode = sup.mode();
-        let view = LoopView {
-            now_ns: elapsed_ns,
-            mode,
-            active_skill: (mode == Mode::Running && skill_was_running).then_some(active),
-            ball_estimate: &ball_cell.read(now_ns),
+        let elapsed_ns = tick.tick_ns - origin;
+        l.swap.now_ns.store(elapsed_ns, Ordering::Relaxed);
+        l.between_ticks(tick.tick_ns, tick.index, elapsed_ns);
+        let period = Period {
+            tick_index: tick.index,
+            origin_ns: origin,
+            elapsed_ns,
+            wake_lateness_ns: tick.woke_ns - tick.tick_ns,
+            stop: l.operator.stop,
+            user_command: l.operator.user_command,
         };
+        for r in &tick.releases {
+            l.run_job(r, &period);
+        }
         last_tick_ns = elapsed_ns;
-        let stopped = stop.is_some_and(|(at, _)| now_ns >= at) && mode == Mode::Passive;
-        if plant.after_period(&view).is_break() || stopped {
+        if l.after_tick(tick.tick_ns, elapsed_ns) {
             break;
         }
     }
     let wall_s = started.elapsed().as_secs_f64();
-    while let Some(rec) = ring.pop_front() {
-        tx.record(rec);
+    while let Some(rec) = l.ports.records.pop_front() {
+        l.tx.record(rec);
     }
-    let dropped = tx.dropped() + ring_overflow;
+    let dropped = l.tx.dropped() + l.tasks.io.ring_overflow;
+    Ok(l.report(origin_ns.unwrap_or(0), last_tick_ns, wall_s, dropped))
+}
 
-    let name = |i: usize| skills.low[i].name().to_string();
-    let simulated_s = (last_tick_ns + BASE_TICK_NS) as f64 / 1e9;
-    let report = LoopReport {
-        simulated_s,
-        transitions: sup
-            .transitions()
-            .iter()
-            .map(|t| TransitionEntry {
-                time_s: t.stamp_ns.saturating_sub(origin_ns.unwrap_or(0)) as f64 / 1e9,
-                from: t.from,
-                to: t.to,
-                cause: t.cause,
-            })
-            .collect(),
-        mode_at_stop: mode_at_stop.unwrap_or(sup.mode()),
-        final_mode: sup.mode(),
-        skill_usage: (0..skill_count)
-            .map(|i| SkillUsage {
-                skill: name(i),
-                invocations: usage[i],
-                output_offset_ns: skills.output_offset_ns[i],
-            })
-            .collect(),
-        skill_switches: switches,
-        switch_log: switch_log
-            .iter()
-            .map(|&(t, from, to)| SkillSwitch {
-                time_s: t as f64 / 1e9,
-                from: name(from),
-                to: name(to),
-            })
-            .collect(),
-        step_errors,
-        operator_refusals,
-        deadline_misses: sched
-            .tasks()
-            .iter()
-            .enumerate()
-            .map(|(i, t)| TaskMisses {
-                task: t.name,
-                releases: sched.stats(i).releases,
-                misses: sched.stats(i).misses,
-                skipped_releases: sched.stats(i).skipped_releases,
-            })
-            .collect(),
-        skipped_ticks: sched.skipped_ticks(),
-        loop_jitter: sched.jitter(),
-        max_execution_wall: sched
-            .tasks()
-            .iter()
-            .enumerate()
-            .map(|(i, t): (usize, &TaskSpec)| TaskTime {
-                task: t.name,
-                ns: wall_max[i],
-            })
-            .collect(),
-        swaps_activated,
-        ball_detections: detections,
-        ball_seen_fraction: if estimates == 0 {
-            0.0
-        } else {
-            seen as f64 / estimates as f64
-        },
-        telemetry_records_dropped: dropped,
-        link: plant.link_counts(),
-        wall_s,
-        real_time_factor: simulated_s / wall_s.max(1e-9),
-    };
-    Ok(report)
+/// The five task components.
+struct Components {
+    io: IoTask,
+    estimator: EstimatorTask,
+    skill: SkillTask,
+    high_level: HighLevelTask,
+    telemetry: TelemetryTask,
+    /// Per scheduler entry, which task it is.
+    roles: Vec<Role>,
+}
+
+impl Components {
+    fn new(
+        config: &DaemonConfig,
+        sched: &Scheduler,
+        skills: &SkillSet,
+        spec: &RobotSpec,
+        wants_status: bool,
+    ) -> Result<Self, DaemonError> {
+        let index = |name| sched.task_index(name).unwrap_or(0);
+        // The stand-up ends at the first skill's default pose, so Running starts without a
+        // jump from the robot's built-in pose to the policy's home pose.
+        let stand_spec = RobotSpec {
+            default_position_rad: skills.low[0]
+                .default_position_sdk()
+                .copied()
+                .unwrap_or(spec.default_position_rad),
+            ..spec.clone()
+        };
+        let watched = [index("io"), index("estimator"), index("skill")];
+        let supervisor = Supervisor::new(&stand_spec, config.supervisor);
+        Ok(Self {
+            io: IoTask::new(supervisor, watched, wants_status),
+            estimator: EstimatorTask::new(BallEstimator::new(config.ball_estimator)?),
+            skill: SkillTask::new(spec.imu_position_m),
+            high_level: HighLevelTask::new(spec.imu_position_m),
+            telemetry: TelemetryTask,
+            roles: sched.tasks().iter().map(|t| Role::of(t.name)).collect(),
+        })
+    }
+
+    fn task(&mut self, role: Role) -> &mut dyn Task {
+        match role {
+            Role::Io => &mut self.io,
+            Role::Estimator => &mut self.estimator,
+            Role::Skill => &mut self.skill,
+            Role::HighLevel => &mut self.high_level,
+            Role::Telemetry => &mut self.telemetry,
+        }
+    }
+}
+
+/// The bench's fault injection inside jobs: a stall of one task, a panic in the IO task.
+struct BenchFaults {
+    /// (task, at ns since start, for ns), until it happened.
+    stall: Option<(String, u64, u64)>,
+    panic_at_s: Option<f64>,
+}
+
+impl BenchFaults {
+    fn new(config: &DaemonConfig) -> Self {
+        let ns = |v: f64| (v * 1e9).round() as u64;
+        Self {
+            stall: config
+                .bench
+                .stall
+                .as_ref()
+                .map(|s| (s.task.clone(), ns(s.at_s), ns(s.duration_s))),
+            panic_at_s: config.bench.panic_at_s,
+        }
+    }
+
+    /// Before job `r` of task `name`, `since_start_ns` into the run.
+    fn before_job(&mut self, name: &str, role: Role, since_start_ns: u64, clock: &mut dyn Clock) {
+        if let Some((task, at_ns, stall_ns)) = &self.stall
+            && task == name
+            && since_start_ns >= *at_ns
+        {
+            // The injected stall: time passes (the simulator keeps moving) inside the job.
+            clock.sleep_until(clock.now_ns() + stall_ns);
+            self.stall = None;
+        }
+        if let Some(at_s) = self.panic_at_s
+            && role == Role::Io
+            && since_start_ns as f64 >= at_s * 1e9
+        {
+            panic!("bench: the panic injected at {at_s} s ([bench] panic_at_s)");
+        }
+    }
+}
+
+/// The loop's state: the scheduler, the task components and their ports, what steers the run,
+/// and what the run borrows from [`run`].
+struct DaemonLoop<'a, 'c, 'r> {
+    config: &'a DaemonConfig,
+    sched: Scheduler,
+    skills: &'a mut SkillSet,
+    plant: &'a mut dyn Plant,
+    clock: &'a mut dyn Clock,
+    tx: &'a mut TelemetrySender,
+    lateness: &'a mut TaskLateness,
+    swap: &'a mut SwapPort,
+    port: Option<&'a mut ControlPort>,
+    control: RunControl<'c>,
+    ports: Ports<'r>,
+    tasks: Components,
+    operator: OperatorInputs,
+    counters: Counters,
+    bench: BenchFaults,
+    /// Per task, the longest job after its first, wall clock, ns.
+    wall_max: [u64; MAX_TASKS],
+}
+
+impl DaemonLoop<'_, '_, '_> {
+    /// Before a tick's jobs: the stop sequence, a rescan, the operators' requests, the
+    /// automatic stand-up.
+    fn between_ticks(&mut self, now_ns: u64, tick_index: u64, elapsed_ns: u64) {
+        let sup = &mut self.tasks.io.supervisor;
+        let op = &mut self.operator;
+        let stop_requested =
+            op.stop.is_none() && self.control.stop_requested.is_some_and(|stop| stop());
+        op.stop_sequence(sup, now_ns, tick_index, stop_requested);
+        if self.control.rescan_requested.is_some_and(|rescan| rescan()) {
+            self.swap.rescan();
+        }
+        while let Some(request) = self.control.operator.as_mut().and_then(|next| next()) {
+            op.caller_request(sup, now_ns, request);
+        }
+        op.remote(sup, now_ns, self.plant);
+        if let Some(port) = self.port.as_deref_mut() {
+            op.control_socket(sup, now_ns, port);
+        }
+        op.automatic_modes(sup, now_ns, elapsed_ns);
+    }
+
+    /// One released job, on its task.
+    fn run_job(&mut self, r: &Release, period: &Period) {
+        let mut wall = Instant::now();
+        let job_start_ns = self.clock.now_ns();
+        let lateness = job_start_ns.saturating_sub(r.release_ns);
+        self.lateness.per_task[r.task].record(lateness);
+        let role = self.tasks.roles[r.task];
+        let name = self.sched.tasks()[r.task].name;
+        let since_start_ns = r.release_ns - period.origin_ns;
+        self.bench
+            .before_job(name, role, since_start_ns, self.clock);
+        let mut cx = JobContext {
+            config: self.config,
+            sched: &mut self.sched,
+            clock: &mut *self.clock,
+            plant: &mut *self.plant,
+            skills: &mut *self.skills,
+            ports: &mut self.ports,
+            period,
+            counters: &mut self.counters,
+            telemetry: &mut *self.tx,
+            swap: &mut *self.swap,
+        };
+        // The wait for the bench's stager is not the task's time.
+        wall += self.tasks.task(role).process(r, job_start_ns, &mut cx);
+        // Each task's first job runs cold (page faults, caches): start-up, not the loop.
+        if r.job_index > 0 {
+            let elapsed = wall.elapsed().as_nanos() as u64;
+            self.wall_max[r.task] = self.wall_max[r.task].max(elapsed);
+        }
+    }
+
+    /// After a tick's jobs: the status to whoever takes it, the plant's period hook. `true`
+    /// ends the run.
+    fn after_tick(&mut self, now_ns: u64, elapsed_ns: u64) -> bool {
+        if let Some(status) = self.tasks.io.take_status() {
+            if let Some(port) = self.port.as_deref_mut() {
+                port.publish_status(&status);
+            }
+            if let Some(consume) = self.control.status.as_mut() {
+                consume(&status);
+            }
+        }
+        let mode = self.tasks.io.supervisor.mode();
+        let skill = &self.tasks.skill;
+        let view = LoopView {
+            now_ns: elapsed_ns,
+            mode,
+            active_skill: (mode == Mode::Running && skill.was_running).then_some(skill.active),
+            ball_estimate: &self.ports.ball.read(now_ns),
+        };
+        self.plant.after_period(&view).is_break() || self.operator.stopped(now_ns, mode)
+    }
+}
+
+/// Which task a scheduler entry is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Role {
+    Io,
+    Estimator,
+    Skill,
+    HighLevel,
+    Telemetry,
+}
+
+impl Role {
+    /// The role of the task named `name` (one of [`TASK_NAMES`]).
+    fn of(name: &str) -> Self {
+        match name {
+            "estimator" => Role::Estimator,
+            "skill" => Role::Skill,
+            "high_level" => Role::HighLevel,
+            "telemetry" => Role::Telemetry,
+            _ => Role::Io,
+        }
+    }
+}
+
+impl DaemonLoop<'_, '_, '_> {
+    /// What the loop measured.
+    fn report(
+        &mut self,
+        origin_ns: u64,
+        last_tick_ns: u64,
+        wall_s: f64,
+        dropped: u64,
+    ) -> LoopReport {
+        let (sched, skills, tasks) = (&self.sched, &*self.skills, &self.tasks);
+        let sup = &tasks.io.supervisor;
+        let name = |i: usize| skills.low[i].name().to_string();
+        let simulated_s = (last_tick_ns + BASE_TICK_NS) as f64 / 1e9;
+        let est = &tasks.estimator;
+        LoopReport {
+            simulated_s,
+            transitions: sup
+                .transitions()
+                .iter()
+                .map(|t| TransitionEntry {
+                    time_s: t.stamp_ns.saturating_sub(origin_ns) as f64 / 1e9,
+                    from: t.from,
+                    to: t.to,
+                    cause: t.cause,
+                })
+                .collect(),
+            mode_at_stop: self.operator.mode_at_stop.unwrap_or(sup.mode()),
+            final_mode: sup.mode(),
+            skill_usage: (0..skills.low.len())
+                .map(|i| SkillUsage {
+                    skill: name(i),
+                    invocations: tasks.skill.usage[i],
+                    output_offset_ns: skills.output_offset_ns[i],
+                })
+                .collect(),
+            skill_switches: self.counters.switches,
+            switch_log: tasks
+                .skill
+                .switch_log
+                .iter()
+                .map(|&(t, from, to)| SkillSwitch {
+                    time_s: t as f64 / 1e9,
+                    from: name(from),
+                    to: name(to),
+                })
+                .collect(),
+            step_errors: self.counters.step_errors,
+            operator_refusals: self.operator.refusals,
+            deadline_misses: sched
+                .tasks()
+                .iter()
+                .enumerate()
+                .map(|(i, t)| TaskMisses {
+                    task: t.name,
+                    releases: sched.stats(i).releases,
+                    misses: sched.stats(i).misses,
+                    skipped_releases: sched.stats(i).skipped_releases,
+                })
+                .collect(),
+            skipped_ticks: sched.skipped_ticks(),
+            loop_jitter: sched.jitter(),
+            max_execution_wall: sched
+                .tasks()
+                .iter()
+                .enumerate()
+                .map(|(i, t): (usize, &TaskSpec)| TaskTime {
+                    task: t.name,
+                    ns: self.wall_max[i],
+                })
+                .collect(),
+            swaps_activated: self.counters.swaps_activated,
+            ball_detections: est.detections,
+            ball_seen_fraction: if est.estimates == 0 {
+                0.0
+            } else {
+                est.seen as f64 / est.estimates as f64
+            },
+            telemetry_records_dropped: dropped,
+            link: self.plant.link_counts(),
+            wall_s,
+            real_time_factor: simulated_s / wall_s.max(1e-9),
+        }
+    }
 }
 #[cfg(test)]
 mod tests {
