@@ -1,28 +1,32 @@
-//! The trained Go2 `loco_fast` (skills/go2) from the command line, as a user runs it: one skill
-//! with a fixed command and no high level. It walks at the commanded speed, and the body state
-//! estimator (what the unitree backend feeds the skills and the ball filter on the robot)
-//! tracks the simulator's ground truth while it does.
+//! The trained Go2 skills (skills/go2) from the command line, as a user runs them: one skill
+//! with a fixed command and no high level. `loco_fast` walks on flat at the commanded speed and
+//! `loco_rough` crosses rough ground, and the body state estimator (what the unitree backend
+//! feeds the skills and the ball filter on the robot) tracks the simulator's ground truth while
+//! they do.
 
+use dribble_estimators::body::foot_position_base;
 use dribble_estimators::{BodyEstimator, BodyEstimatorConfig};
 use dribble_hal::robot::GO2;
+use dribble_hal::sim::rotate;
+use dribble_hal::sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_runtime::telemetry::read_log_file;
 use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
 
-/// Run loco_fast at `vx_m_s` on flat for 10 s with telemetry; the summary and the log's path.
-fn walk(vx_m_s: f64) -> (Value, std::path::PathBuf) {
+/// Run `skill` at `vx_m_s` on `terrain` for 10 s with telemetry; the summary and the log.
+fn walk(skill: &str, terrain: &str, vx_m_s: f64) -> (Value, std::path::PathBuf) {
     let skills = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/go2");
     let log = std::env::temp_dir().join(format!(
-        "dribble-go2-walk-{vx_m_s}-{}.tlm",
+        "dribble-go2-{skill}-{terrain}-{vx_m_s}-{}.tlm",
         std::process::id()
     ));
     let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .args(["run", "--telemetry"])
         .arg(&log)
-        .args(["--terrain", "flat", "--skills"])
+        .args(["--terrain", terrain, "--skills"])
         .arg(&skills)
-        .args(["--skill", "loco_fast", "--command"])
+        .args(["--skill", skill, "--command"])
         .arg(format!("{vx_m_s},0,0"))
         .args(["--duration", "10", "--seed", "2", "--json"])
         .output()
@@ -39,7 +43,7 @@ fn walk(vx_m_s: f64) -> (Value, std::path::PathBuf) {
 #[test]
 fn the_body_estimator_tracks_the_trained_go2_walking_at_half_and_full_speed() {
     for vx in [0.5, 1.0] {
-        let (summary, log) = walk(vx);
+        let (summary, log) = walk("loco_fast", "flat", vx);
         assert_eq!(summary["mode_at_stop"], "Running", "{summary}");
         let records = read_log_file(&log).expect("log").records;
         let running: Vec<_> = records.iter().filter(|r| r.mode == 2).collect();
@@ -82,4 +86,71 @@ fn the_body_estimator_tracks_the_trained_go2_walking_at_half_and_full_speed() {
         assert!(height_rmse <= 0.02, "{height_rmse} m");
         std::fs::remove_file(&log).unwrap();
     }
+}
+
+/// The true ground height under the stance feet (all four when none touches): each foot placed
+/// by the true base pose and the forward kinematics of the measured joints, the terrain's
+/// height there; the estimate is the height above where the feet stand.
+fn stance_ground_m(
+    terrain: &Terrain,
+    quaternion_wxyz: &[f64; 4],
+    r: &dribble_runtime::telemetry::TelemetryRecord,
+) -> f64 {
+    let contacts = r.state.foot_contact.unwrap_or([true; 4]);
+    let legs: Vec<usize> = (0..4).filter(|&l| contacts[l]).collect();
+    let legs = if legs.is_empty() {
+        vec![0, 1, 2, 3]
+    } else {
+        legs
+    };
+    let base = r.truth.base_position_m;
+    let heights: Vec<f64> = legs
+        .iter()
+        .map(|&leg| {
+            let q = &r.state.joint_position_rad[3 * leg..3 * leg + 3];
+            let foot = foot_position_base(&GO2, leg, [q[0], q[1], q[2]]);
+            let w = rotate(*quaternion_wxyz, foot);
+            terrain.height_at(base[0] + w[0], base[1] + w[1])
+        })
+        .collect();
+    heights.iter().sum::<f64>() / heights.len() as f64
+}
+
+#[test]
+fn the_body_estimator_tracks_the_trained_go2_on_rough_ground() {
+    let vx = 0.5;
+    let (summary, log) = walk("loco_rough", "rough", vx);
+    assert_eq!(summary["mode_at_stop"], "Running", "{summary}");
+    let records = read_log_file(&log).expect("log").records;
+    let running: Vec<_> = records.iter().filter(|r| r.mode == 2).collect();
+    let from_ns = running[0].stamp_ns + 1_000_000_000;
+    // The bench's rough tile (5 m, 0.1 m elevation range, its fixed seed) around the start;
+    // scored while the base is over it.
+    let terrain = Terrain::build(TerrainKind::Rough, TerrainParams::default());
+    let half_m = TerrainParams::default().tile_size_m / 2.0;
+    let mut body = BodyEstimator::new(&GO2, BodyEstimatorConfig::default());
+    let (mut velocity_sq, mut height_sq, mut n) = (0.0, 0.0, 0.0);
+    for r in &records {
+        let e = body.update(&r.state, r.state.foot_contact.unwrap_or([true; 4]));
+        let [x, y, z] = r.truth.base_position_m;
+        if r.mode == 2 && r.stamp_ns >= from_ns && x.abs() < half_m && y.abs() < half_m {
+            let truth = r.truth.base_linear_velocity_m_s;
+            velocity_sq += (0..3)
+                .map(|k| (e.velocity_world_m_s[k] - truth[k]).powi(2))
+                .sum::<f64>();
+            let ground = stance_ground_m(&terrain, &r.truth.base_quaternion_wxyz, r);
+            height_sq += (e.base_height_m - (z - ground)).powi(2);
+            n += 1.0;
+        }
+    }
+    let (velocity_rmse, height_rmse) = ((velocity_sq / n).sqrt(), (height_sq / n).sqrt());
+    eprintln!(
+        "Go2 loco_rough on rough at {vx} m/s: velocity RMSE {velocity_rmse:.3} m/s, height RMSE \
+         {:.1} mm over {n} periods on the tile",
+        height_rmse * 1e3
+    );
+    assert!(n > 1000.0, "{n} periods on the tile");
+    assert!(velocity_rmse <= 0.15, "{velocity_rmse} m/s");
+    assert!(height_rmse <= 0.02, "{height_rmse} m");
+    std::fs::remove_file(&log).unwrap();
 }

@@ -85,24 +85,7 @@ fn cyclone_peer_reads_our_lowcmd_and_we_decode_its_lowstate() {
     states.extend((0..10).map(|k| state_spec(100 + k, "good", json!("nan"))));
     states.extend((0..40).map(|k| state_spec(200 + k, "good", json!(0.75))));
     let request = json!({"commands": 50, "states": states, "period_s": period_s});
-    let peer_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peer");
-    let mut peer = Command::new(python())
-        .arg(format!("{peer_dir}/cyclone_peer.py"))
-        .arg(domain.to_string())
-        .env("CYCLONEDDS_URI", CYCLONE_LOOPBACK)
-        .env("PYTHONPATH", peer_dir)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("start the Cyclone DDS peer");
-    peer.stdin
-        .take()
-        .unwrap()
-        .write_all(request.to_string().as_bytes())
-        .unwrap();
-    let mut lines = BufReader::new(peer.stdout.take().unwrap()).lines();
-    let ready: Value = serde_json::from_str(&lines.next().unwrap().unwrap()).unwrap();
-    assert_eq!(ready["ready"], true);
+    let (mut peer, mut lines) = start_peer("cyclone_peer.py", &[domain.to_string()], &request);
 
     let config = UnitreeHalConfig {
         dds: DdsConfig {
@@ -179,20 +162,16 @@ fn cyclone_peer_reads_our_lowcmd_and_we_decode_its_lowstate() {
     assert_eq!(remote.left_stick, [0.25, -0.5]);
 }
 
-/// Start `tests/peer/switcher_peer.py` as `role` in `domain`, with `stdin` written to it; its
+/// The peer's output lines.
+type PeerLines = std::io::Lines<BufReader<std::process::ChildStdout>>;
+
+/// Start `tests/peer/<script>` with `args` on loopback Cyclone DDS, `stdin` written to it; its
 /// output lines after the ready line.
-fn switcher_peer(
-    domain: u16,
-    role: &str,
-    stdin: &Value,
-) -> (
-    std::process::Child,
-    std::io::Lines<BufReader<std::process::ChildStdout>>,
-) {
+fn start_peer(script: &str, args: &[String], stdin: &Value) -> (std::process::Child, PeerLines) {
     let peer_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peer");
     let mut peer = Command::new(python())
-        .arg(format!("{peer_dir}/switcher_peer.py"))
-        .args([domain.to_string(), role.to_string()])
+        .arg(format!("{peer_dir}/{script}"))
+        .args(args)
         .env("CYCLONEDDS_URI", CYCLONE_LOOPBACK)
         .env("PYTHONPATH", peer_dir)
         .stdin(Stdio::piped())
@@ -210,6 +189,11 @@ fn switcher_peer(
     (peer, lines)
 }
 
+/// The switcher peer's arguments: the domain and its role.
+fn switcher_args(domain: u16, role: &str) -> [String; 2] {
+    [domain.to_string(), role.to_string()]
+}
+
 fn loopback(domain_id: u16) -> DdsConfig {
     DdsConfig {
         domain_id,
@@ -220,9 +204,9 @@ fn loopback(domain_id: u16) -> DdsConfig {
 #[test]
 fn our_client_releases_sport_mode_on_a_cyclone_motion_switcher() {
     let domain = 93;
-    let (mut peer, mut lines) = switcher_peer(
-        domain,
-        "service",
+    let (mut peer, mut lines) = start_peer(
+        "switcher_peer.py",
+        &switcher_args(domain, "service"),
         &json!({"active": "normal", "requests": 3}),
     );
     let participant = dribble_hal_unitree::dds::participant(&loopback(domain)).unwrap();
@@ -256,7 +240,11 @@ fn a_cyclone_client_releases_the_emulated_motion_switcher() {
     let domain = 99;
     let robot = dribble_hal_unitree::dds::participant(&loopback(domain)).unwrap();
     let mut service = MotionSwitcherService::new(&robot, Some("normal".to_string())).unwrap();
-    let (mut peer, mut lines) = switcher_peer(domain, "client", &json!({}));
+    let (mut peer, mut lines) = start_peer(
+        "switcher_peer.py",
+        &switcher_args(domain, "client"),
+        &json!({}),
+    );
     let start = Instant::now();
     let mut result = None;
     let (tx, rx) = std::sync::mpsc::channel();
