@@ -3,7 +3,8 @@
 //! on it (CI does, before `make test`, where they are ignored). It links no libmujoco, and it
 //! drives the walk-these-ways bridge emulator, run by this test process with the MuJoCo Go2
 //! behind it, over loopback LCM: the Go2 stands up, runs the bundled skills and damps at the
-//! end, as on the robot.
+//! end, as on the robot. The same on `hal = "unitree"` against the Go2 emulator over loopback
+//! DDS, after releasing the emulator's sport mode.
 
 use dribble_hal::RobotKind;
 use dribble_hal::lcm::{BridgeEmulator, LcmChannels, LcmUrl};
@@ -236,5 +237,80 @@ fn the_onboard_daemon_refuses_what_needs_the_simulator_by_name() {
             "{name}: {why}"
         );
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The onboard daemon on `hal = "unitree"` against the Go2 emulator (the MuJoCo Go2 behind it,
+/// run by this test process) over loopback DDS, with the emulator's sport mode active at the
+/// start: the daemon releases it through the motion switcher, stands the Go2 up and runs.
+#[test]
+#[ignore = "needs the onboard build: `make onboard` runs it"]
+fn the_onboard_daemon_releases_sport_mode_and_stands_the_go2_up_on_the_unitree_backend() {
+    let binary = onboard_binary();
+    let dir = scratch("onboard-unitree");
+    let domain = 88;
+    let dds = dribble_hal_unitree::DdsConfig {
+        domain_id: domain,
+        interface: Some(std::net::Ipv4Addr::LOCALHOST.into()),
+    };
+    let robot = SimRobot::new(SimConfig {
+        seed: 4,
+        ..SimConfig::default()
+    })
+    .unwrap();
+    let mut emulator = dribble_hal_unitree::Emulator::new(robot, &dds).unwrap();
+    emulator.select_motion_service(Some("normal"));
+    let emulator = emulator.spawn().unwrap();
+    let config = dir.join("onboard-unitree.toml");
+    let skills = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    std::fs::write(
+        &config,
+        format!(
+            "robot = \"go2\"\nhal = \"unitree\"\nskills_dir = {skills:?}\nduration_s = 5.0\n\
+             passive_s = 0.5\nmeasure_calls = 50\nforce = true\nwatch_skills = false\n\
+             telemetry_path = {:?}\n\
+             [unitree]\nrobot = \"external\"\ndomain_id = {domain}\ninterface = \"127.0.0.1\"\n\
+             discovery_wait_s = 0.5\n",
+            dir.join("onboard-unitree.tlm")
+        ),
+    )
+    .unwrap();
+    let out = Command::new(&binary)
+        .args(["run", "--config"])
+        .arg(&config)
+        .args(["--json", "--no-lock-memory"])
+        .output()
+        .unwrap();
+    let emulator = emulator.stop().expect("the emulator thread ends cleanly");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("released the robot's motion service \"normal\""),
+        "{stderr}"
+    );
+    let summary: Value = serde_json::from_slice(&out.stdout).expect("the summary is JSON");
+    assert_eq!(summary["hal"], "unitree");
+    let modes: Vec<&str> = summary["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["to"].as_str().unwrap())
+        .collect();
+    assert_eq!(modes[..2], ["StandUp", "Running"], "{summary:#}");
+    assert_eq!(emulator.motion_service(), None);
+    assert_eq!(emulator.stats().while_service_active, 0);
+    assert!(emulator.stats().commands > 1500, "{:?}", emulator.stats());
+    // The daemon's own record of the last Running period: upright, the base at standing height.
+    let log = read_log_file(&dir.join("onboard-unitree.tlm")).unwrap();
+    let running = log
+        .records
+        .iter()
+        .rfind(|r| r.mode == Mode::Running as u8)
+        .expect("a Running period in the log");
+    let [roll, pitch, _] = running.state.imu.roll_pitch_yaw();
+    assert!(
+        roll.abs() < 0.3 && pitch.abs() < 0.3,
+        "tilted: {roll} {pitch}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
