@@ -358,23 +358,8 @@ fn bad_arguments_fail_clearly_before_any_trial() {
 #[test]
 fn locomotion_task_tracks_the_protocols_commands_and_reports_what_it_measured() {
     let out = scratch("eval-locomotion");
-    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
-    let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
-        .args(["eval", "--task", "locomotion", "--skills"])
-        .arg(&packages)
-        .args(["--trials", "2", "--jobs", "2", "--seed", "3", "--out"])
-        .arg(&out)
-        .output()
-        .expect("dribble-rt runs");
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let r: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("locomotion.json")).unwrap())
-            .unwrap();
+    let stdout = locomotion_eval(&["--task", "locomotion"], "packages", "3", &out);
+    let r = json_file(&out.join("locomotion.json"));
     let trials = r["trials"].as_array().unwrap();
     assert_eq!(trials.len(), 2);
     let mean = |key: &str| trials.iter().map(|t| t[key].as_f64().unwrap()).sum::<f64>() / 2.0;
@@ -430,32 +415,16 @@ fn locomotion_task_tracks_the_protocols_commands_and_reports_what_it_measured() 
 fn crossing_task_counts_a_trial_crossed_where_the_base_is_five_metres_out() {
     let out = scratch("eval-crossing");
     // The trained flat skill, on flat: it walks, so the trials cross.
-    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/go2");
-    let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
-        .args([
-            "eval",
-            "--task",
-            "crossing",
-            "--skill",
-            "loco_fast",
-            "--terrain",
-            "flat",
-        ])
-        .arg("--skills")
-        .arg(&packages)
-        .args(["--trials", "2", "--jobs", "2", "--seed", "5", "--out"])
-        .arg(&out)
-        .output()
-        .expect("dribble-rt runs");
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let r: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("flat/locomotion.json")).unwrap())
-            .unwrap();
+    let args = [
+        "--task",
+        "crossing",
+        "--skill",
+        "loco_fast",
+        "--terrain",
+        "flat",
+    ];
+    let stdout = locomotion_eval(&args, "go2", "5", &out);
+    let r = json_file(&out.join("flat/locomotion.json"));
     assert_eq!(r["protocol"]["tile_size_m"].as_f64(), Some(10.0));
     let trials = r["trials"].as_array().unwrap();
     assert_eq!(trials.len(), 2);
@@ -481,4 +450,31 @@ fn crossing_task_counts_a_trial_crossed_where_the_base_is_five_metres_out() {
         "{table}"
     );
     assert!(stdout.contains("| flat | 2 | 2 |"), "{stdout}");
+}
+
+/// `dribble-rt eval ARGS --skills skills/<skills> --trials 2 --jobs 2 --seed SEED --out OUT`;
+/// its stdout (it must succeed).
+fn locomotion_eval(args: &[&str], skills: &str, seed: &str, out: &Path) -> String {
+    let packages = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../skills")
+        .join(skills);
+    let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
+        .arg("eval")
+        .args(args)
+        .arg("--skills")
+        .arg(&packages)
+        .args(["--trials", "2", "--jobs", "2", "--seed", seed, "--out"])
+        .arg(out)
+        .output()
+        .expect("dribble-rt runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+fn json_file(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }

@@ -145,8 +145,14 @@ fn the_onboard_daemon_links_no_mujoco_and_stands_the_go2_up_through_the_lcm_brid
         "commands received: {}",
         bridge.commands_received()
     );
-    // The daemon's own record of the last Running period: upright, the legs near the stance.
-    let log = read_log_file(&dir.join("onboard.tlm")).unwrap();
+    assert_last_running_period_upright_in_stance(&dir.join("onboard.tlm"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The daemon's own record of the last Running period in `log`: upright, the legs near the
+/// stance.
+fn assert_last_running_period_upright_in_stance(log: &Path) {
+    let log = read_log_file(log).unwrap();
     let running = log
         .records
         .iter()
@@ -170,7 +176,6 @@ fn the_onboard_daemon_links_no_mujoco_and_stands_the_go2_up_through_the_lcm_brid
             "joint {j} at {q} rad, stance {q0} rad"
         );
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// What the onboard build cannot do is refused by name, before anything is sent.
@@ -300,17 +305,6 @@ fn the_onboard_daemon_releases_sport_mode_and_stands_the_go2_up_on_the_unitree_b
     assert_eq!(emulator.motion_service(), None);
     assert_eq!(emulator.stats().while_service_active, 0);
     assert!(emulator.stats().commands > 1500, "{:?}", emulator.stats());
-    // The daemon's own record of the last Running period: upright, the base at standing height.
-    let log = read_log_file(&dir.join("onboard-unitree.tlm")).unwrap();
-    let running = log
-        .records
-        .iter()
-        .rfind(|r| r.mode == Mode::Running as u8)
-        .expect("a Running period in the log");
-    let [roll, pitch, _] = running.state.imu.roll_pitch_yaw();
-    assert!(
-        roll.abs() < 0.3 && pitch.abs() < 0.3,
-        "tilted: {roll} {pitch}"
-    );
+    assert_last_running_period_upright_in_stance(&dir.join("onboard-unitree.tlm"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
