@@ -198,6 +198,30 @@ fn api_qos(writer: bool) -> QosPolicies {
         })
 }
 
+/// A writer of `M` on topic `name` with the API QoS.
+fn api_writer<M: Payload>(
+    participant: &DomainParticipant,
+    name: &'static str,
+) -> Result<rustdds::no_key::DataWriter<M, UnitreeAdapter<M>>, UnitreeError> {
+    let t = topic::<M>(participant, name).map_err(dds_error(name))?;
+    participant
+        .create_publisher(&api_qos(true))
+        .and_then(|p| p.create_datawriter_no_key(&t, None))
+        .map_err(dds_error(name))
+}
+
+/// A reader of `M` on topic `name` with the API QoS.
+fn api_reader<M: Payload>(
+    participant: &DomainParticipant,
+    name: &'static str,
+) -> Result<rustdds::no_key::DataReader<M, UnitreeAdapter<M>>, UnitreeError> {
+    let t = topic::<M>(participant, name).map_err(dds_error(name))?;
+    participant
+        .create_subscriber(&api_qos(false))
+        .and_then(|s| s.create_datareader_no_key(&t, None))
+        .map_err(dds_error(name))
+}
+
 fn dds_error(what: &'static str) -> impl Fn(rustdds::dds::CreateError) -> UnitreeError {
     move |e| UnitreeError::Dds(format!("motion switcher {what}: {e}"))
 }
@@ -264,21 +288,9 @@ pub struct MotionSwitcherClient {
 impl MotionSwitcherClient {
     /// A client in `participant`'s domain.
     pub fn new(participant: &DomainParticipant) -> Result<Self, UnitreeError> {
-        let request =
-            topic::<ApiRequest>(participant, REQUEST_TOPIC).map_err(dds_error(REQUEST_TOPIC))?;
-        let response =
-            topic::<ApiResponse>(participant, RESPONSE_TOPIC).map_err(dds_error(RESPONSE_TOPIC))?;
-        let writer = participant
-            .create_publisher(&api_qos(true))
-            .and_then(|p| p.create_datawriter_no_key(&request, None))
-            .map_err(dds_error("request writer"))?;
-        let reader = participant
-            .create_subscriber(&api_qos(false))
-            .and_then(|s| s.create_datareader_no_key(&response, None))
-            .map_err(dds_error("response reader"))?;
         Ok(Self {
-            writer,
-            reader,
+            writer: api_writer(participant, REQUEST_TOPIC)?,
+            reader: api_reader(participant, RESPONSE_TOPIC)?,
             // Unique across runs, as the SDK's time-based ids are.
             next_id: monotonic_ns() as i64,
         })
@@ -391,21 +403,9 @@ impl MotionSwitcherService {
         participant: &DomainParticipant,
         active: Option<String>,
     ) -> Result<Self, UnitreeError> {
-        let request =
-            topic::<ApiRequest>(participant, REQUEST_TOPIC).map_err(dds_error(REQUEST_TOPIC))?;
-        let response =
-            topic::<ApiResponse>(participant, RESPONSE_TOPIC).map_err(dds_error(RESPONSE_TOPIC))?;
-        let reader = participant
-            .create_subscriber(&api_qos(false))
-            .and_then(|s| s.create_datareader_no_key(&request, None))
-            .map_err(dds_error("request reader"))?;
-        let writer = participant
-            .create_publisher(&api_qos(true))
-            .and_then(|p| p.create_datawriter_no_key(&response, None))
-            .map_err(dds_error("response writer"))?;
         Ok(Self {
-            reader,
-            writer,
+            reader: api_reader(participant, REQUEST_TOPIC)?,
+            writer: api_writer(participant, RESPONSE_TOPIC)?,
             active,
             requests: 0,
         })
