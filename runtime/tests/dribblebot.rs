@@ -19,15 +19,6 @@ fn dribble_rt(args: &[&str]) -> Output {
         .expect("dribble-rt runs")
 }
 
-fn stdout_of(output: &Output) -> String {
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8_lossy(&output.stdout).into_owned()
-}
-
 #[test]
 fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
     let skills = go1_skills();
@@ -52,7 +43,8 @@ fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
         "1",
         "--json",
     ]);
-    let summary: Value = serde_json::from_str(&stdout_of(&output)).expect("JSON summary");
+    let summary: Value = serde_json::from_str(&dribble_test_support::stdout_of_success(&output))
+        .expect("JSON summary");
     assert_eq!(summary["mode_at_stop"], "Running", "{summary}");
     assert_eq!(summary["skill_usage"][0]["skill"], "dribblebot");
     // 7.5 s of Running: 375 skill steps at 50 Hz.
@@ -157,7 +149,7 @@ fn a_fixed_skill_eval_runs_dribblebot_on_flat_ground() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    stdout_of(&output);
+    dribble_test_support::stdout_of_success(&output);
     let results: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
     assert_eq!(results["protocol"]["fixed_skill"]["skill"], "dribblebot");

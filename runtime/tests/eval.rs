@@ -39,12 +39,7 @@ fn eval_with(out: &Path, args: &[&str]) -> String {
         .arg(out)
         .output()
         .expect("dribble-rt runs");
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8_lossy(&output.stdout).into_owned()
+    dribble_test_support::stdout_of_success(&output)
 }
 
 #[test]
@@ -81,11 +76,7 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
         .arg(&merged)
         .output()
         .unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    dribble_test_support::stdout_of_success(&output);
     let a = std::fs::read(whole.join("results.json")).unwrap();
     let b = std::fs::read(merged.join("results.json")).unwrap();
     assert!(
@@ -467,12 +458,7 @@ fn locomotion_eval(args: &[&str], skills: &str, seed: &str, out: &Path) -> Strin
         .arg(out)
         .output()
         .expect("dribble-rt runs");
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8_lossy(&output.stdout).into_owned()
+    dribble_test_support::stdout_of_success(&output)
 }
 
 fn json_file(path: &Path) -> Value {

@@ -31,12 +31,8 @@ fn walk(skill: &str, terrain: &str, vx_m_s: f64) -> (Value, std::path::PathBuf) 
         .args(["--duration", "10", "--seed", "2", "--json"])
         .output()
         .expect("dribble-rt runs");
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let summary = serde_json::from_slice(&output.stdout).expect("JSON summary");
+    let stdout = dribble_test_support::stdout_of_success(&output);
+    let summary = serde_json::from_str(&stdout).expect("JSON summary");
     (summary, log)
 }
 

@@ -57,6 +57,16 @@ pub fn allocations_during<R>(f: impl FnOnce() -> R) -> (u64, R) {
     (dribble_onnx::thread_allocations() - before, result)
 }
 
+/// The stdout of a command that must have succeeded; its stderr is the failure message.
+pub fn stdout_of_success(output: &std::process::Output) -> String {
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
