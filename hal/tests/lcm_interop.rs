@@ -239,13 +239,6 @@ fn cases() -> Vec<Case> {
     ]
 }
 
-fn temp_dir() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dribble-lcm-interop-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 fn lcm_gen(python: &Path, out: &Path) {
     let lcm_gen = python.with_file_name("lcm-gen");
     let types = Path::new(env!("CARGO_MANIFEST_DIR")).join("lcm_types");
@@ -274,7 +267,7 @@ fn lcm_gen(python: &Path, out: &Path) {
 #[test]
 fn python_reference_and_dribble_rt_read_each_others_bytes_and_logs() {
     let python = python();
-    let dir = temp_dir();
+    let dir = dribble_test_support::scratch("lcm-interop");
     let types = dir.join("types");
     std::fs::create_dir_all(&types).unwrap();
     lcm_gen(&python, &types);
@@ -367,5 +360,4 @@ fn python_reference_and_dribble_rt_read_each_others_bytes_and_logs() {
     }
     assert_eq!(n, cases.len());
     assert_eq!(r.stats().skipped_bytes, 0);
-    let _ = std::fs::remove_dir_all(&dir);
 }

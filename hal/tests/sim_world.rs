@@ -294,8 +294,7 @@ fn expect_file_error(result: Result<SimRobot, HalError>, path_part: &str, messag
 
 #[test]
 fn bad_mjcf_files_give_errors_naming_file_and_joints() {
-    let dir = std::env::temp_dir().join(format!("dribble-mjcf-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = dribble_test_support::scratch("mjcf");
     let missing = dir.join("nope.xml");
     expect_file_error(
         SimRobot::new(SimConfig {
@@ -332,5 +331,4 @@ fn bad_mjcf_files_give_errors_naming_file_and_joints() {
         "partial.xml",
         &["missing joints", "FR_thigh_joint", "RL_calf_joint"],
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }

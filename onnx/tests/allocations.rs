@@ -10,8 +10,7 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 #[test]
 fn tract_allocations_per_call_are_constant_over_10000_calls() {
     assert!(counting_active());
-    let dir = std::env::temp_dir().join(format!("dribble-onnx-alloc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = dribble_test_support::scratch("onnx-alloc");
     let path = dir.join("actor.onnx");
     let mut g = OnnxGraph::new("actor", 9, BatchAxis::Dynamic);
     let x = g.input("obs", 53);

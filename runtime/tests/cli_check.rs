@@ -1,6 +1,7 @@
 //! `dribble-rt check DIR`: the bundled packages pass with a table and JSON; every kind of bad
 //! package makes it exit non-zero with the problem named.
 
+use dribble_test_support::{Scratch, scratch};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -18,11 +19,8 @@ fn check(dir: &Path, json: bool) -> Output {
 }
 
 /// A copy of the bundled set in a fresh folder, with `edit` applied.
-fn broken_copy(case: &str, edit: impl FnOnce(&Path)) -> PathBuf {
-    let root = std::env::temp_dir()
-        .join(format!("dribble-rt-check-{}", std::process::id()))
-        .join(case);
-    let _ = std::fs::remove_dir_all(&root);
+fn broken_copy(case: &str, edit: impl FnOnce(&Path)) -> Scratch {
+    let root = scratch(&format!("rt-check-{case}"));
     for package in std::fs::read_dir(packages()).unwrap() {
         let package = package.unwrap().path();
         if !package.is_dir() {
@@ -217,8 +215,7 @@ fn each_bad_package_fails_with_its_problem_named() {
 
 #[test]
 fn empty_or_missing_directory_fails() {
-    let empty = std::env::temp_dir().join(format!("dribble-rt-check-empty-{}", std::process::id()));
-    std::fs::create_dir_all(&empty).unwrap();
+    let empty = scratch("rt-check-empty");
     assert_fails_with(&empty, "no skill packages");
     let out = check(&empty.join("nope"), false);
     assert!(!out.status.success());

@@ -69,7 +69,6 @@ fn a_sim_run_replays_byte_for_byte_and_a_tampered_log_is_caught() {
         stdout.contains("record 1000 differs first in state.joint_position_rad[3]"),
         "{stdout}"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Wait until the daemon answers `status` on `socket`: the socket is bound before the start-up
@@ -160,7 +159,6 @@ fn sigterm_damps_flushes_the_log_and_exits_zero() {
     assert_eq!(records.len() as u64, written);
     assert_eq!(records.last().unwrap().mode, 0);
     assert!(!socket.exists(), "the socket is removed at exit");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// One request on a fresh connection; the reply, or `None` if the daemon closed it.
@@ -281,7 +279,6 @@ fn the_control_socket_survives_abuse_while_the_daemon_keeps_its_rate_and_estops(
     for task in summary["deadline_misses"].as_array().unwrap() {
         assert_eq!(task["misses"], 0, "{task}");
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 fn realtime_config(dir: &Path, name: &str, socket: Option<&Path>) -> PathBuf {
@@ -384,5 +381,4 @@ fn wall_clock_swaps_and_socket_abuse_cost_no_more_misses_than_nothing_side_by_si
         misses(&swapped),
         misses(&plain)
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -6,6 +6,7 @@ use dribble_runtime::export::{RunInfo, mode_name};
 use dribble_runtime::telemetry::{TelemetryLog, read_log_file};
 mod reference_lcm;
 
+use dribble_test_support::scratch;
 use reference_lcm::run_python;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -405,8 +406,7 @@ json.dump({"timestep": m.opt.timestep, "joints": names(mujoco.mjtObj.mjOBJ_JOINT
 
 #[test]
 fn sim_export_mjcf_writes_a_scene_the_mujoco_python_package_loads() {
-    let dir = std::env::temp_dir().join(format!("dribble-mjcf-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("mjcf");
     let xml = dir.join("course.xml");
     let stdout = dribble_rt(&[
         "sim",
@@ -435,5 +435,4 @@ fn sim_export_mjcf_writes_a_scene_the_mujoco_python_package_loads() {
     // The same file drives the Rust simulator.
     let stdout = dribble_rt(&["sim", "--mjcf", xml.to_str().unwrap(), "--duration", "0.2"]);
     assert!(stdout.contains("0.2 s simulated"), "{stdout}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

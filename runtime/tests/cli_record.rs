@@ -2,6 +2,7 @@
 //! GIF decoder, is the duration × 30, and whose frames show the robot in front of the ground.
 
 use dribble_runtime::recording::{FRAME_RATE_HZ, FRAME_SIZE};
+use dribble_test_support::scratch;
 use std::path::Path;
 use std::process::Command;
 
@@ -52,8 +53,7 @@ fn frames_for(run_s: f64) -> usize {
 
 #[test]
 fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
-    let dir = std::env::temp_dir().join(format!("dribble-record-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("record");
     let gif_path = dir.join("run.gif");
     let out = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
@@ -117,8 +117,8 @@ fn run_record_writes_thirty_frames_a_second_showing_the_robot() {
 
 #[test]
 fn eval_record_trials_writes_a_clip_of_the_trial_to_its_decision() {
-    let dir = std::env::temp_dir().join(format!("dribble-record-eval-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let scratch = scratch("record-eval");
+    let dir = scratch.join("eval");
     let out = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
         .args([

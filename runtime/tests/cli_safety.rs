@@ -82,7 +82,6 @@ fn a_second_instance_is_refused_and_leaves_the_first_log_whole() {
         assert_eq!(r.tick, k as u64);
     }
     eprintln!("first instance: {} records, whole", records.len());
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -112,5 +111,4 @@ fn sigterm_in_the_longest_start_up_is_honoured_at_once() {
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("stopped during start-up"), "{stderr}");
     assert!(latency < Duration::from_millis(100), "{latency:?}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,5 +1,6 @@
 //! `dribble-rt sim` from the outside: the JSON summary, and clean failures on bad input.
 
+use dribble_test_support::scratch;
 use std::process::Command;
 
 fn dribble_rt(args: &[&str]) -> std::process::Output {
@@ -50,7 +51,8 @@ fn sim_prints_a_json_summary() {
 
 #[test]
 fn an_mjcf_missing_joints_fails_cleanly_naming_them() {
-    let path = std::env::temp_dir().join(format!("dribble-cli-{}.xml", std::process::id()));
+    let dir = scratch("cli-mjcf");
+    let path = dir.join("missing-joints.xml");
     std::fs::write(
         &path,
         r#"<mujoco><worldbody><geom type="plane" size="5 5 0.1"/>

@@ -25,47 +25,39 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-/// A path in a fresh directory under the system temp dir, removed with the directory when
-/// dropped.
-struct Scratch {
+/// `control.sock` in a fresh directory for one test; the directory goes when this drops.
+struct SocketPath {
     path: PathBuf,
-    dir: PathBuf,
+    _dir: dribble_test_support::Scratch,
 }
 
-impl std::ops::Deref for Scratch {
+impl std::ops::Deref for SocketPath {
     type Target = Path;
     fn deref(&self) -> &Path {
         &self.path
     }
 }
 
-impl AsRef<Path> for Scratch {
+impl AsRef<Path> for SocketPath {
     fn as_ref(&self) -> &Path {
         &self.path
     }
 }
 
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
-
-/// `control.sock` in a fresh directory for one test.
-fn scratch(name: &str) -> Scratch {
+fn socket_path(name: &str) -> SocketPath {
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
     let dir = dribble_test_support::scratch(&format!(
         "ctl-{name}-{}",
         COUNTER.fetch_add(1, Ordering::Relaxed)
     ));
-    Scratch {
+    SocketPath {
         path: dir.join("control.sock"),
-        dir,
+        _dir: dir,
     }
 }
 
-fn server(name: &str, handlers: ControlHandlers) -> (ControlServer, ControlPort, Scratch) {
-    let path = scratch(name);
+fn server(name: &str, handlers: ControlHandlers) -> (ControlServer, ControlPort, SocketPath) {
+    let path = socket_path(name);
     let (server, port) = ControlServer::bind(&path, handlers).unwrap();
     (server, port, path)
 }
@@ -175,7 +167,7 @@ fn shutdown_leaves_a_successors_socket_alone() {
 
 #[test]
 fn a_stale_socket_is_replaced_and_a_live_one_refused() {
-    let path = scratch("stale");
+    let path = socket_path("stale");
     // A socket file nobody listens on: what a killed daemon leaves behind.
     drop(UnixListener::bind(&path).unwrap());
     assert!(path.exists());
@@ -826,7 +818,7 @@ fn a_peer_with_another_uid_is_refused_and_a_group_member_is_served() {
 
 #[test]
 fn an_impostor_socket_under_a_foreign_writable_directory_is_refused_at_start() {
-    let path = scratch("impostor");
+    let path = socket_path("impostor");
     let dir = path.parent().unwrap().to_path_buf();
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
     // Another user's socket, live or left behind: neither replaced nor trusted.
@@ -873,7 +865,7 @@ fn an_impostor_socket_under_a_foreign_writable_directory_is_refused_at_start() {
 
 #[test]
 fn the_client_refuses_an_impostor_server_and_an_unsafe_directory() {
-    let path = scratch("client");
+    let path = socket_path("client");
     let (server, _port) = ControlServer::bind(&path, ControlHandlers::without_swap()).unwrap();
     // The genuine daemon: served.
     let mut stream = dribble_runtime::control::connect(&path).unwrap();
@@ -1006,7 +998,7 @@ fn estop_is_served_with_every_slot_taken_and_the_queue_full_and_undoes_nothing()
 fn with_a_hundred_idle_connections_estop_reaches_damping_within_one_io_period() {
     use dribble_runtime::daemon::{DaemonConfig, run};
     use std::ops::ControlFlow;
-    let path = scratch("daemon-estop");
+    let path = socket_path("daemon-estop");
     let config = DaemonConfig {
         skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
         duration_s: Some(20.0.into()),

@@ -134,5 +134,4 @@ fn after_start_up_the_daemon_allocates_only_inside_tract() {
     );
     assert_eq!(daemon_allocations, 0);
     assert_eq!((skill_jobs, high_level_jobs, io_only_ticks), (49, 29, 1800));
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -189,5 +189,4 @@ fn switching_every_100_ms_ramps_gains_and_bounds_torque_steps() {
          {worst_unramped:.4} N·m); largest total torque step {worst_step:.4} N·m"
     );
     assert!(worst_gain_part > 0.0 && worst_gain_part * 20.0 < worst_unramped);
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -47,7 +47,6 @@ fn can_on_the_simulated_bus_matches_the_sim_run() {
     let (running, j, t) = max_joint_difference(&a, &b, 2.5, 5.0);
     eprintln!("running: max joint difference {running:.4} rad (joint {j} at {t:.3} s)");
     assert!(running < 0.02, "running: {running} rad, joint {j} at {t} s");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -79,5 +78,4 @@ fn can_watchdog_damps_within_the_stale_age_plus_one_period() {
     assert!(delay_s > 0.018 && delay_s <= 0.022 + 1e-9, "{delay_s} s");
     assert_eq!(summary.mode_at_stop, Mode::Damping);
     assert_eq!(summary.final_mode, Mode::Passive);
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -144,7 +144,6 @@ fn stale_state_for_25_ms_damps_when_the_state_is_older_than_20_ms() {
         1,
         "fault: robot state is 22000000 ns old",
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 fn roll_pitch(quaternion_wxyz: [f64; 4]) -> (f64, f64) {
@@ -199,7 +198,6 @@ fn push_until_damped(name: &str, limit_rad: f64) -> (u64, f64) {
         2,
         &format!("fault: body tilt roll {roll:.3} rad, pitch {pitch:.3} rad beyond limit"),
     );
-    std::fs::remove_dir_all(&dir).unwrap();
     (detected.stamp_ns, max_true_roll)
 }
 
@@ -249,7 +247,6 @@ fn a_skill_non_finite_on_the_start_up_input_is_refused_by_name() {
          element 2 is not finite; nothing was sent to the robot"
     );
     assert!(!dir.join("nan.tlm").exists(), "a log was started");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -329,7 +326,6 @@ fn a_nan_action_damps_in_the_period_it_becomes_visible() {
     // The skill jobs of 3.00 s and 3.02 s (which still read a Running snapshot, of 2.998 s
     // and 3.018 s) failed; from 3.04 s the skill task sees Damping and does not run.
     assert_eq!(summary.step_errors, 2);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 fn stall_run(name: &str, stall_ms: u64) -> (RunSummary, Vec<TelemetryRecord>) {
@@ -342,7 +338,6 @@ fn stall_run(name: &str, stall_ms: u64) -> (RunSummary, Vec<TelemetryRecord>) {
     });
     let summary = run_sim(config.clone()).unwrap();
     let log = records(&config);
-    std::fs::remove_dir_all(&dir).unwrap();
     (summary, log)
 }
 
@@ -424,7 +419,6 @@ fn a_joint_position_beyond_its_limit_damps_in_the_first_period_it_is_read() {
         5,
         &format!("fault: joint 2 at {read} rad is beyond its limits"),
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -458,7 +452,6 @@ fn an_estimated_torque_beyond_its_bound_damps_in_the_first_period_it_is_read() {
         6,
         &format!("fault: joint 11 torque estimate {read} N·m is beyond its bound"),
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -119,5 +119,4 @@ fn lcm_through_the_bridge_emulator_matches_the_sim_run_and_its_watchdog_damps() 
     let (running, j, t) = max_joint_difference(&a, &b, 2.5, 4.0);
     eprintln!("LCM running: max joint difference {running:.4} rad (joint {j} at {t:.3} s)");
     assert!(running < 0.05, "{running} rad, joint {j} at {t} s");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -167,6 +167,5 @@ fn check_let_offset(name: &str, trained_delay_s: Option<f64>, offset_ns: u64) ->
     assert_eq!(releases, 48);
     assert_eq!(checked_periods, 480);
     assert_eq!(wrong_offset_matches, 0);
-    std::fs::remove_dir_all(&dir).unwrap();
     (bytes, chosen)
 }

@@ -131,5 +131,4 @@ fn a_wild_action_never_leaves_the_position_limits_or_the_torque_bound() {
     // The bounds really act: targets 100 rad away are cut to the torque interval around q,
     // so the torque sits exactly at the bound.
     assert!(torque_saturated > 0 && worst_ratio > 0.999_999);
-    std::fs::remove_dir_all(&dir).unwrap();
 }

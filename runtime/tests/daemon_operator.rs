@@ -8,7 +8,6 @@ use dribble_runtime::config::{BridgeKind, RunLength, StandUpTrigger};
 use dribble_runtime::daemon::{DaemonConfig, RunControl, run};
 use dribble_runtime::supervisor::{Cause, Mode, OperatorSource};
 use std::io::{BufRead, BufReader, Write};
-use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::UnixStream;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -35,9 +34,7 @@ impl Drop for StopOnDrop<'_> {
 
 #[test]
 fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
-    let dir = std::env::temp_dir().join(format!("dribble-operator-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+    let dir = dribble_test_support::scratch("operator");
     let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/lcm.toml");
     let mut config = DaemonConfig::load(&shipped).unwrap();
     assert_eq!(config.run_length(), RunLength::UntilStopped);
@@ -153,5 +150,4 @@ fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
         "stand-up requested at {:.3} s, Running at {:.3} s",
         summary.transitions[0].time_s, summary.transitions[1].time_s
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -125,7 +125,6 @@ fn five_seconds_on_flat_ground_stand_up_run_and_reproduce() {
         .expect("a skill drove the robot");
     assert_eq!(log.records[first_skill].stamp_ns, 2_540_000_000);
     assert_eq!(log.records[first_skill].observation_len, 16);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A copy of the bundled packages whose high-level actor samples its skill (seeded) instead of
@@ -189,7 +188,6 @@ fn sampled_skill_choices_switch_at_skill_boundaries_and_reproduce() {
         compare_files(&dir.join("a.tlm"), &dir.join("b.tlm")).unwrap(),
         LogComparison::Identical
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -255,5 +253,4 @@ fn course_30_s() {
     let sampled = run_sim(cfg).unwrap();
     println!("{}", serde_json::to_string_pretty(&sampled).unwrap());
     assert_eq!(sampled.telemetry_records_written, 15_000);
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -110,7 +110,6 @@ fn bad_candidates_are_rejected_and_the_robot_runs_exactly_as_without_them() {
     assert_eq!(a.records.len(), 2500 + 251);
     assert_eq!(a.records, b.records);
     assert_eq!(rejected.ground_truth, clean.ground_truth);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -182,5 +181,4 @@ fn the_high_level_actor_and_its_context_estimator_swap_mid_run() {
         );
     }
     assert_eq!(summary.mode_at_stop, Mode::Running);
-    std::fs::remove_dir_all(&dir).unwrap();
 }

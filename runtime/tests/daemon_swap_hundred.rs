@@ -139,5 +139,4 @@ fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
         growth as f64 / 1048576.0
     );
     assert!(growth.abs() < 1 << 20, "{growth} bytes");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

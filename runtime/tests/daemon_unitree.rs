@@ -102,7 +102,6 @@ fn unitree_through_the_emulator_matches_the_sim_run_and_its_watchdog_damps() {
         "unitree running 2.5-10 s: max joint difference {long:.4} rad (joint {j} at {t:.3} s)"
     );
     assert!(long < 0.05, "{long} rad, joint {j} at {t} s");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -4,6 +4,7 @@
 use dribble_estimators::{BodyEstimator, BodyEstimatorConfig};
 use dribble_hal::robot::GO1;
 use dribble_runtime::telemetry::read_log_file;
+use dribble_test_support::scratch;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -22,7 +23,8 @@ fn dribble_rt(args: &[&str]) -> Output {
 #[test]
 fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
     let skills = go1_skills();
-    let log = std::env::temp_dir().join(format!("dribble-go1-{}.tlm", std::process::id()));
+    let dir = scratch("go1");
+    let log = dir.join("run.tlm");
     let output = dribble_rt(&[
         "run",
         "--telemetry",
@@ -128,8 +130,8 @@ fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
 #[test]
 fn a_fixed_skill_eval_runs_dribblebot_on_flat_ground() {
     let skills = go1_skills();
-    let out = std::env::temp_dir().join(format!("dribble-eval-go1-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
+    let scratch = scratch("eval-go1");
+    let out = scratch.join("eval");
     let output = dribble_rt(&[
         "eval",
         "--robot",

@@ -5,9 +5,9 @@
 use dribble_runtime::evaluation::figures::{skill_usage_cells, success_table_cells};
 use dribble_runtime::evaluation::outcome::Outcome;
 use dribble_runtime::evaluation::{EvalResults, Z_95, wilson_interval};
-use dribble_test_support::scratch;
+use dribble_test_support::{Scratch, scratch};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 /// Run the small evaluation into `out` with `jobs` workers.
@@ -47,7 +47,7 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
     let whole = scratch("shard-whole");
     let args = ["--terrain", "flat,rough,stairs,course", "--jobs", "1"];
     eval_with(&whole, &args);
-    let shards: Vec<PathBuf> = (0..3)
+    let shards: Vec<Scratch> = (0..3)
         .map(|i| {
             let dir = scratch(&format!("shard-{i}"));
             let shard = format!("{i}/3");
@@ -84,11 +84,12 @@ fn sharded_runs_merged_equal_the_unsharded_run_byte_for_byte() {
         "merged results.json differs from the unsharded run's"
     );
     // A missing shard is an error naming it.
+    let incomplete = scratch("shard-incomplete");
     let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .args(["eval", "merge"])
         .args(&shards[..2])
         .arg("--out")
-        .arg(scratch("shard-incomplete"))
+        .arg(&incomplete)
         .output()
         .unwrap();
     assert!(!output.status.success());

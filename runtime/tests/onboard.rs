@@ -146,7 +146,6 @@ fn the_onboard_daemon_links_no_mujoco_and_stands_the_go2_up_through_the_lcm_brid
         bridge.commands_received()
     );
     assert_last_running_period_upright_in_stance(&dir.join("onboard.tlm"));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// The daemon's own record of the last Running period in `log`: upright, the legs near the
@@ -242,7 +241,6 @@ fn the_onboard_daemon_refuses_what_needs_the_simulator_by_name() {
             "{name}: {why}"
         );
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// The onboard daemon on `hal = "unitree"` against the Go2 emulator (the MuJoCo Go2 behind it,
@@ -306,5 +304,4 @@ fn the_onboard_daemon_releases_sport_mode_and_stands_the_go2_up_on_the_unitree_b
     assert_eq!(emulator.stats().while_service_active, 0);
     assert!(emulator.stats().commands > 1500, "{:?}", emulator.stats());
     assert_last_running_period_upright_in_stance(&dir.join("onboard-unitree.tlm"));
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,6 +1,7 @@
 //! Each bad package is refused with a clear message naming the file and field, never a panic.
 
 use dribble_skills::{Skill, SkillError, sha256_hex};
+use dribble_test_support::{Scratch, scratch};
 use std::path::{Path, PathBuf};
 
 fn bundled(name: &str) -> PathBuf {
@@ -10,12 +11,8 @@ fn bundled(name: &str) -> PathBuf {
 }
 
 /// A copy of the bundled `dribble_1` package in a fresh folder.
-fn copy_of_dribble(case: &str) -> PathBuf {
-    let dir = std::env::temp_dir()
-        .join(format!("dribble-skills-bad-{}", std::process::id()))
-        .join(case);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+fn copy_of_dribble(case: &str) -> Scratch {
+    let dir = scratch(&format!("skills-bad-{case}"));
     for entry in std::fs::read_dir(bundled("dribble_1")).unwrap() {
         let path = entry.unwrap().path();
         std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
@@ -145,7 +142,6 @@ fn a_scale_finite_in_f64_but_not_in_f32_is_refused() {
         ),
         "{text}"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

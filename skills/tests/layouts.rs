@@ -361,8 +361,7 @@ fn seeded_sampling_repeats_and_argmax_of_logits() {
 
 #[test]
 fn bundled_packages_are_reproducible_and_load_together() {
-    let dir = std::env::temp_dir().join(format!("dribble-skills-bundled-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = dribble_test_support::scratch("skills-bundled");
     dribble_skills::bundled::write_go2_packages(&dir).unwrap();
     for name in [
         "high_level",

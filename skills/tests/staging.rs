@@ -10,6 +10,7 @@ use dribble_skills::{
     Signals, Skill, SkillOutput, SlotContract, Stager, StagerConfig, SwapHandle, SwapRecord,
     SwapRequest, SwapState, sha256_hex,
 };
+use dribble_test_support::{Scratch, scratch};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -27,13 +28,8 @@ fn bundled(name: &str) -> PathBuf {
 }
 
 /// A fresh, empty folder for one test case.
-fn case_root(case: &str) -> PathBuf {
-    let dir = std::env::temp_dir()
-        .join(format!("dribble-skills-staging-{}", std::process::id()))
-        .join(case);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn case_root(case: &str) -> Scratch {
+    scratch(&format!("skills-staging-{case}"))
 }
 
 /// A copy of bundled package `name` at `root/folder`.

@@ -11,22 +11,61 @@
 //! It is `dribble_onnx`'s, which the skills' own allocation accounting reads, so one allocator
 //! serves the tests and the product.
 
+use std::ffi::OsStr;
 use std::os::unix::fs::PermissionsExt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Heap bytes the whole process holds ([`live_heap_bytes`]) are counted by the same allocator:
 /// a leak shows there and in nothing the system allocator reports.
 pub use dribble_onnx::{CountingAllocator, live_heap_bytes};
 
 /// A fresh, empty directory for one test, `<tmp>/dribble-<name>-<pid>`, owner-only (the
-/// control socket refuses a directory others can write). The test removes it when it passes;
-/// a failed test leaves it for a look.
-pub fn scratch(name: &str) -> PathBuf {
+/// control socket refuses a directory others can write).
+pub fn scratch(name: &str) -> Scratch {
     let dir = std::env::temp_dir().join(format!("dribble-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
-    dir
+    Scratch(dir)
+}
+
+/// A test's scratch directory, removed when it drops unless the thread is panicking: a passing
+/// test leaves nothing behind (every run used to leave ~100 MB of logs and recordings in the
+/// temporary directory), a failing one leaves its files for a look.
+#[derive(Debug)]
+pub struct Scratch(PathBuf);
+
+impl Scratch {
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<OsStr> for Scratch {
+    fn as_ref(&self) -> &OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
 }
 
 /// `N` distinct UDP ports on 127.0.0.1 that were free a moment ago (all bound at once, so no
@@ -90,6 +129,8 @@ mod tests {
         assert_eq!(std::fs::read_dir(&again).unwrap().count(), 0);
         let mode = std::fs::metadata(&again).unwrap().permissions().mode();
         assert_eq!(mode & 0o777, 0o700);
-        std::fs::remove_dir_all(&again).unwrap();
+        let path = again.to_path_buf();
+        drop(again);
+        assert!(!path.exists(), "a dropped scratch directory is removed");
     }
 }

@@ -20,8 +20,7 @@ fn exported_package_reproduces_training_actions() {
     let contract = env.contract().clone();
     let mut trainer = Trainer::new(env, &config).unwrap();
     trainer.iterate().unwrap();
-    let dir = std::env::temp_dir().join(format!("dribble-train-export-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = dribble_test_support::scratch("train-export");
     let provenance = export::provenance(
         &config,
         "loco_fast",
@@ -101,5 +100,4 @@ fn exported_package_reproduces_training_actions() {
         "{err}"
     );
     assert!(err.contains(POLICY_FILE), "{err}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
