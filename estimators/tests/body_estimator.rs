@@ -9,7 +9,7 @@ use dribble_estimators::{BodyEstimator, BodyEstimatorConfig};
 use dribble_hal::robot::GO2;
 use dribble_hal::sim::faults::Push;
 use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot};
-use dribble_hal::{Hal, LowCommand};
+use dribble_hal::{LowCommand, RobotIo};
 
 const DT_NS: u64 = 2_000_000;
 

@@ -75,7 +75,7 @@ fn tick_until_stopped<E: RobotSideEmulator>(mut emulator: E, shared: &Control, r
     // SAFETY: `param` is a valid sched_param; pid 0 is this thread.
     let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
     let period_ns = 1_000_000_000 / u64::from(rate_hz);
-    let start = crate::lcm::monotonic_ns();
+    let start = crate::clock::monotonic_ns();
     let mut next = start;
     while !shared.stop.load(Ordering::Relaxed) {
         let remote = shared
@@ -92,7 +92,7 @@ fn tick_until_stopped<E: RobotSideEmulator>(mut emulator: E, shared: &Control, r
         }
         shared.ticks.fetch_add(1, Ordering::Relaxed);
         next += period_ns;
-        let now = crate::lcm::monotonic_ns();
+        let now = crate::clock::monotonic_ns();
         if next > now {
             std::thread::sleep(Duration::from_nanos(next - now));
         } else {

@@ -1,9 +1,10 @@
 //! The hardware abstraction layer of dribble-rt.
 //!
 //! Everything the runtime knows about a robot goes through this crate: the robot-neutral,
-//! fixed-size state and command types ([`types`]), the [`Hal`] trait every backend implements,
-//! robot specifications as data ([`robot`]), and the camera geometry shared by the simulated
-//! cameras and the ball estimator ([`camera`]).
+//! fixed-size state and command types ([`types`]), one trait per capability a backend may have
+//! ([`RobotIo`], which every backend implements, [`DetectionSource`], [`RemoteSource`]), the one
+//! [`clock`], robot specifications as data ([`robot`]), and the camera geometry shared by the
+//! simulated cameras and the ball estimator ([`camera`]).
 //!
 //! Joint order at the HAL is always the robot's SDK order (FR, FL, RR, RL; hip, thigh, calf).
 //! Policies trained in another order are mapped by joint name in the `skills` crate, never here.
@@ -12,6 +13,7 @@
 
 pub mod camera;
 pub mod can;
+pub mod clock;
 pub mod emulation;
 pub mod lcm;
 pub mod robot;
@@ -26,30 +28,34 @@ pub use types::{
     LowState, RemoteInput, StateField,
 };
 
-/// A robot as the runtime sees it: read the latest state, write a command, collect ball
-/// detections and remote-controller input.
+/// Joint state in, joint commands out: the one capability every backend has.
 ///
 /// Every call is non-blocking and allocation-free: the IO task calls it at 500 Hz on a
 /// real-time thread. Backends that talk to hardware receive on their own threads and hand the
 /// latest value over; `read_state` returns that value, whatever its age, and the supervisor
-/// decides from [`LowState::stamp_ns`] whether it is too old.
-pub trait Hal {
+/// decides from [`LowState::stamp_ns`] whether it is too old. States are stamped on the
+/// backend's [`clock`].
+pub trait RobotIo {
     /// The specification of the robot behind this backend.
     fn spec(&self) -> &RobotSpec;
-
-    /// The backend's clock, in nanoseconds. For hardware backends this is the monotonic clock;
-    /// for the simulator it is virtual time.
-    fn now_ns(&self) -> u64;
 
     /// The latest robot state. `Err` only when no state has ever arrived or the link is broken.
     fn read_state(&mut self) -> Result<LowState, HalError>;
 
     /// Send one command. The backend applies it until the next one arrives.
     fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError>;
+}
 
+/// Ball detections from the robot's cameras: the simulated cameras, or a detector publishing
+/// over LCM. Non-blocking and allocation-free, like [`RobotIo`].
+pub trait DetectionSource {
     /// The next ball detection that has arrived, oldest first, or `None`.
     fn poll_detection(&mut self) -> Option<BallDetection>;
+}
 
+/// The handheld remote controller: LCM's `rc_command`, the Go2's `wireless_remote`.
+/// Non-blocking and allocation-free, like [`RobotIo`].
+pub trait RemoteSource {
     /// The latest remote-controller input, if a new one arrived since the last call.
     fn poll_remote(&mut self) -> Option<RemoteInput>;
 }

@@ -2,14 +2,15 @@
 
 mod lcm_support;
 
-use dribble_hal::can::sim::{ManualClock, SimulatedFirmware, SimulatedMotorBench};
+use dribble_hal::can::sim::{SimulatedFirmware, SimulatedMotorBench};
 use dribble_hal::can::{
     CanEvent, CanHal, CanHalConfig, Direction, LatestImuSource, MemoryCanPort, MitRanges,
     MotorConfig, ReplyExtra, latest_imu,
 };
+use dribble_hal::clock::ManualClock;
 use dribble_hal::lcm::handoff::LatestWriter;
 use dribble_hal::robot::GO2;
-use dribble_hal::{Hal, HalError, ImuSample, JOINT_COUNT, LowCommand};
+use dribble_hal::{HalError, ImuSample, JOINT_COUNT, LowCommand, RobotIo};
 use lcm_support::FirstOrderRobot;
 
 const PERIOD_NS: u64 = 2_000_000;
@@ -285,7 +286,8 @@ fn non_finite_commands_are_refused_before_any_frame_is_sent() {
 #[test]
 fn the_lcm_imu_source_delivers_state_estimator_samples_stamped_on_receipt() {
     use dribble_hal::can::{ImuSource, LcmImuSource};
-    use dribble_hal::lcm::{LcmMessage, LcmSocket, StateEstimator, monotonic_ns};
+    use dribble_hal::clock::monotonic_ns;
+    use dribble_hal::lcm::{LcmMessage, LcmSocket, StateEstimator};
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()

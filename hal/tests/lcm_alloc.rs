@@ -5,15 +5,18 @@
 mod lcm_support;
 
 use dribble_hal::can::CanEvent;
-use dribble_hal::can::sim::{ManualClock, SimulatedFirmware, SimulatedMotorBench};
+use dribble_hal::can::sim::{SimulatedFirmware, SimulatedMotorBench};
 use dribble_hal::can::{CanHal, CanHalConfig, Direction, MitRanges, MotorConfig, latest_imu};
+use dribble_hal::clock::ManualClock;
 use dribble_hal::lcm::datagram::{FragmentPolicy, publish_datagrams};
 use dribble_hal::lcm::{
     BridgeEmulator, LcmChannels, LcmHal, LcmHalConfig, LcmMessage, PdTauTargets, Reassembler,
     ReassemblyConfig, StateEstimator,
 };
 use dribble_hal::robot::GO2;
-use dribble_hal::{Hal, HalError, ImuSample, LinkFault, LowCommand};
+use dribble_hal::{
+    DetectionSource, HalError, ImuSample, LinkFault, LowCommand, RemoteSource, RobotIo,
+};
 use dribble_test_support::{CountingAllocator, allocations_during};
 use lcm_support::FirstOrderRobot;
 use std::net::{SocketAddr, UdpSocket};
@@ -134,7 +137,6 @@ fn drive_the_bridge_without_allocating(traffic_log: Option<std::path::PathBuf>) 
             hal.write_command(&command).unwrap();
             let _ = hal.poll_remote();
             let _ = hal.poll_detection();
-            let _ = hal.now_ns();
             std::thread::sleep(Duration::from_micros(500));
         }
     });

@@ -2,6 +2,7 @@
 
 mod lcm_support;
 
+use dribble_hal::clock::monotonic_ns;
 use dribble_hal::lcm::datagram::FragmentPolicy;
 use dribble_hal::lcm::{
     BridgeEmulator, BridgeHandle, LcmChannels, LcmHal, LcmHalConfig, LcmMessage, LcmSocket, LcmUrl,
@@ -9,7 +10,9 @@ use dribble_hal::lcm::{
 };
 use dribble_hal::robot::GO1;
 use dribble_hal::types::button;
-use dribble_hal::{BallDetection, CameraId, Hal, LowCommand, RemoteInput};
+use dribble_hal::{
+    BallDetection, CameraId, DetectionSource, LowCommand, RemoteInput, RemoteSource, RobotIo,
+};
 use dribble_test_support::free_loopback_ports;
 use lcm_support::FirstOrderRobot;
 use std::net::UdpSocket;
@@ -67,7 +70,7 @@ fn lcm_hal_drives_the_emulated_bridge_over_loopback() {
         );
     }
     assert!(held.stamp_ns > first.stamp_ns);
-    assert!(hal.now_ns() - held.stamp_ns < 50_000_000);
+    assert!(monotonic_ns() - held.stamp_ns < 50_000_000);
     assert_eq!(held.foot_contact, Some([true, false, true, false]));
     assert_eq!(held.imu.quaternion_wxyz, [1.0, 0.0, 0.0, 0.0]);
     assert_eq!(held.imu.accel_m_s2[2], f64::from(9.81f32));
@@ -95,7 +98,7 @@ fn lcm_hal_drives_the_emulated_bridge_over_loopback() {
         max_datagram_len: 40,
     });
     let detection = BallDetection {
-        capture_stamp_ns: hal.now_ns() - 30_000_000,
+        capture_stamp_ns: monotonic_ns() - 30_000_000,
         camera: CameraId::Bottom,
         center_px: [320.5, 240.25],
         diameter_px: 41.0,
@@ -156,7 +159,7 @@ fn when_the_bridge_stops_publishing_the_stamp_stops_advancing() {
     std::thread::sleep(Duration::from_millis(100));
     let later = hal.read_state().unwrap();
     assert_eq!(later.stamp_ns, frozen);
-    let age_ns = hal.now_ns() - later.stamp_ns;
+    let age_ns = monotonic_ns() - later.stamp_ns;
     assert!(age_ns >= 100_000_000, "age {age_ns} ns");
     bridge.set_publishing(true);
     wait_for("a fresh state", || {

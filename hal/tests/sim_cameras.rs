@@ -6,7 +6,7 @@ use dribble_hal::camera::ideal_detection;
 use dribble_hal::sim::cameras::{CameraSimParams, SimCameras};
 use dribble_hal::sim::terrain::TerrainKind;
 use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot};
-use dribble_hal::{CameraId, Hal};
+use dribble_hal::{CameraId, DetectionSource};
 
 const R: f64 = 0.0889;
 

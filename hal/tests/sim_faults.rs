@@ -3,7 +3,7 @@
 use dribble_hal::sim::faults::{FaultPlan, Push, Window};
 use dribble_hal::sim::terrain::{Terrain, TerrainKind};
 use dribble_hal::sim::{SimConfig, SimRobot, ball::BallParams, mjcf};
-use dribble_hal::{Hal, LowCommand, RobotKind};
+use dribble_hal::{LowCommand, RobotIo, RobotKind};
 
 const MS: u64 = 1_000_000;
 

@@ -4,7 +4,7 @@
 use dribble_hal::sim::ball::BallParams;
 use dribble_hal::sim::terrain::TerrainKind;
 use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot};
-use dribble_hal::{Hal, HalError, LowCommand, RobotKind};
+use dribble_hal::{DetectionSource, HalError, LowCommand, RobotIo, RobotKind};
 
 fn sim(terrain: TerrainKind) -> SimRobot {
     SimRobot::new(SimConfig {

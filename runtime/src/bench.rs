@@ -2,7 +2,7 @@
 //! the sensors behave, before any policy runs.
 
 use dribble_hal::sim::{SimConfig, SimRobot};
-use dribble_hal::{Hal, HalError, LowCommand};
+use dribble_hal::{DetectionSource, HalError, LowCommand, RobotIo};
 use serde::Serialize;
 use std::time::Instant;
 

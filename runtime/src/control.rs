@@ -1586,7 +1586,8 @@ mod tests {
 
     #[test]
     fn set_tasks_copies_the_schedulers_counts() {
-        use crate::schedule::{BASE_TICK_NS, VirtualClock, dribble_tasks};
+        use crate::schedule::{BASE_TICK_NS, dribble_tasks};
+        use dribble_hal::clock::VirtualClock;
         let mut sched = Scheduler::new(&dribble_tasks(0, 0, 0, 0, 0), BASE_TICK_NS).unwrap();
         let mut clock = VirtualClock::new(0, |_, _| {});
         for _ in 0..51 {

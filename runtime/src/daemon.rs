@@ -79,8 +79,8 @@ use crate::fixed_skill::FixedDecisions;
 use crate::pd::Gains;
 use crate::plant::{BackendError, LoopView, Plant, build_backend};
 use crate::schedule::{
-    BASE_TICK_NS, Clock, JitterHistogram, JitterSummary, MAX_TASKS, Release, RtaTable,
-    ScheduleError, Scheduler, TaskSpec, dribble_tasks, response_time_analysis,
+    BASE_TICK_NS, JitterHistogram, JitterSummary, MAX_TASKS, Release, RtaTable, ScheduleError,
+    Scheduler, TaskSpec, dribble_tasks, response_time_analysis,
 };
 use crate::supervisor::{
     Cause, CycleInput, MissStreak, Mode, OperatorSource, SkillOutput as Target, Supervisor,
@@ -91,6 +91,7 @@ use crate::telemetry::{
 };
 use dribble_estimators::{BallEstimate, BallEstimator, ConfigError, RobotMotion};
 use dribble_hal::camera::ideal_detection;
+use dribble_hal::clock::Clock;
 use dribble_hal::{HalError, JOINT_COUNT, LowState, RobotSpec};
 use dribble_skills::staging::{
     DirectoryWatcher, SlotContract, StagedSkill, Stager, StagerConfig, StagingError, SwapHandle,

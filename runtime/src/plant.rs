@@ -1,4 +1,4 @@
-//! The robot side of a daemon run: a [`Hal`] backend, the clock that paces the loop against it,
+//! The robot side of a daemon run: a HAL backend, the clock that paces the loop against it,
 //! and what the daemon learns beyond the HAL (the simulator's ground truth).
 //!
 //! | `hal` | backend | clock |
@@ -23,13 +23,13 @@
 
 use crate::config::{BridgeKind, CanTransportKind, DaemonConfig, HalKind};
 use crate::control::LinkCounts;
-use crate::schedule::{Clock, MonotonicClock};
 use crate::supervisor::Mode;
 use dribble_estimators::BallEstimate;
-use dribble_hal::can::{CanHal, CanHalConfig, CanTransport, HalClock, ImuSource, MotorConfig};
+use dribble_hal::can::{CanHal, CanHalConfig, CanTransport, ImuSource, MotorConfig};
+use dribble_hal::clock::{Clock, MonotonicClock};
 use dribble_hal::lcm::{LcmHal, LcmHalConfig, LcmUrl};
 use dribble_hal::{
-    BallDetection, Hal, HalError, JOINT_COUNT, LowCommand, LowState, RemoteInput, RobotSpec,
+    DetectionSource, HalError, JOINT_COUNT, LowCommand, LowState, RemoteSource, RobotIo, RobotSpec,
 };
 use serde::Serialize;
 use std::ops::ControlFlow;
@@ -86,8 +86,19 @@ pub struct GroundTruth {
     pub ball_distance_travelled_m: Option<f64>,
 }
 
-/// A backend as the daemon drives it: the HAL, plus what it knows beyond it.
-pub trait Plant: Hal {
+/// A backend as the daemon drives it: joint IO, the capabilities it has beyond that, and what
+/// it knows beyond the HAL.
+pub trait Plant: RobotIo {
+    /// Its ball detections, when it has a source of them (the simulated cameras, LCM).
+    fn detections(&mut self) -> Option<&mut dyn DetectionSource> {
+        None
+    }
+
+    /// Its remote controller, when it has one (LCM, the Go2's DDS state).
+    fn remote(&mut self) -> Option<&mut dyn RemoteSource> {
+        None
+    }
+
     /// Body velocity and height (see the module docs).
     fn body_motion(&mut self) -> BodyMotion {
         BodyMotion::default()
@@ -191,27 +202,18 @@ fn parse_url(field: &'static str, url: &str) -> Result<LcmUrl, BackendError> {
     })
 }
 
-/// `Hal` for a plant that wraps a hardware backend in its field `hal`: every call goes to it.
-macro_rules! delegate_hal {
+/// `RobotIo` for a plant that wraps a hardware backend in its field `hal`: every call goes to it.
+macro_rules! delegate_robot_io {
     ($plant:ty $(, $param:ident : $bound:path)*) => {
-        impl<$($param: $bound),*> Hal for $plant {
+        impl<$($param: $bound),*> RobotIo for $plant {
             fn spec(&self) -> &RobotSpec {
                 self.hal.spec()
-            }
-            fn now_ns(&self) -> u64 {
-                self.hal.now_ns()
             }
             fn read_state(&mut self) -> Result<LowState, HalError> {
                 self.hal.read_state()
             }
             fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError> {
                 self.hal.write_command(command)
-            }
-            fn poll_detection(&mut self) -> Option<BallDetection> {
-                self.hal.poll_detection()
-            }
-            fn poll_remote(&mut self) -> Option<RemoteInput> {
-                self.hal.poll_remote()
             }
         }
     };
@@ -247,9 +249,17 @@ fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
     })
 }
 
-delegate_hal!(LcmPlant);
+delegate_robot_io!(LcmPlant);
 
 impl Plant for LcmPlant {
+    fn detections(&mut self) -> Option<&mut dyn DetectionSource> {
+        Some(&mut self.hal)
+    }
+
+    fn remote(&mut self) -> Option<&mut dyn RemoteSource> {
+        Some(&mut self.hal)
+    }
+
     fn link_counts(&self) -> Option<LinkCounts> {
         let s = self.hal.stats();
         Some(LinkCounts {
@@ -275,7 +285,7 @@ impl Plant for LcmPlant {
 /// The CAN backend; with the simulated transport, the bench behind it. (A build with neither
 /// the simulator nor SocketCAN has no CAN transport to build it on.)
 #[cfg_attr(not(any(feature = "sim", feature = "socketcan")), allow(dead_code))]
-struct CanPlant<T: CanTransport, I: ImuSource, C: HalClock> {
+struct CanPlant<T: CanTransport, I: ImuSource, C: Clock> {
     hal: CanHal<T, I, C>,
     bench: Option<Box<dyn BenchSide>>,
 }
@@ -315,7 +325,7 @@ fn build_socketcan<'o>(
     spec: &'static RobotSpec,
     hal_config: CanHalConfig,
 ) -> Result<Backend<'o>, BackendError> {
-    use dribble_hal::can::{LcmImuSource, MonotonicClock as HalMonotonic, SocketCanTransport};
+    use dribble_hal::can::{LcmImuSource, SocketCanTransport};
     let crate::config::CanImuSource::Lcm { url, channel } = &config.can.imu else {
         return Err(BackendError::Config {
             field: "can.imu",
@@ -330,7 +340,7 @@ fn build_socketcan<'o>(
         .collect::<Result<Vec<_>, _>>()?;
     let imu = LcmImuSource::subscribe(&parse_url("can.imu.url", url)?, channel)?;
     let mut plant = CanPlant {
-        hal: CanHal::new(spec, hal_config, buses, imu, HalMonotonic)?,
+        hal: CanHal::new(spec, hal_config, buses, imu, MonotonicClock)?,
         bench: None,
     };
     plant.hal.enter_motor_mode()?;
@@ -353,9 +363,9 @@ fn build_socketcan<'o>(
     })
 }
 
-delegate_hal!(CanPlant<T, I, C>, T: CanTransport, I: ImuSource, C: HalClock);
+delegate_robot_io!(CanPlant<T, I, C>, T: CanTransport, I: ImuSource, C: Clock);
 
-impl<T: CanTransport, I: ImuSource, C: HalClock> Plant for CanPlant<T, I, C> {
+impl<T: CanTransport, I: ImuSource, C: Clock> Plant for CanPlant<T, I, C> {
     fn after_period(&mut self, view: &LoopView<'_>) -> ControlFlow<()> {
         if let Some(bench) = self.bench.as_mut() {
             bench.after_period(view.now_ns);

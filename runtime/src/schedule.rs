@@ -12,7 +12,7 @@
 //! counted; a release that fell in skipped periods counts as a miss too. The supervisor turns
 //! consecutive misses into damping.
 //!
-//! The loop is the same for both clocks ([`Clock`]): [`MonotonicClock`] sleeps to absolute
+//! The loop is the same for both clocks ([`Clock`], from `dribble_hal::clock`): [`MonotonicClock`] sleeps to absolute
 //! deadlines with `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`, [`VirtualClock`] jumps
 //! and calls back so the simulator can step physics in lock-step. With the virtual clock no
 //! time passes while a job runs, so every job meets its deadline and runs are deterministic.
@@ -22,6 +22,9 @@
 //! blocking by a lower-priority job included, and the scheduler measures what each job really
 //! took.
 
+use dribble_hal::clock::Clock;
+#[cfg(doc)]
+use dribble_hal::clock::{MonotonicClock, VirtualClock};
 use std::fmt;
 
 /// Most tasks a [`Scheduler`] handles; fixed so per-tick bookkeeping needs no allocation.
@@ -236,84 +239,6 @@ fn non_preemptive_response(by_priority: &[TaskSpec], i: usize) -> RtaRow {
             };
         }
         start_ns = next_ns;
-    }
-}
-
-/// Time as the scheduler sees it.
-pub trait Clock {
-    /// Now, ns, on a monotonic time line.
-    fn now_ns(&self) -> u64;
-    /// Block until `deadline_ns` (absolute). Returns at once when it has passed.
-    fn sleep_until(&mut self, deadline_ns: u64);
-}
-
-/// The host's monotonic clock (`CLOCK_MONOTONIC`), sleeping to absolute deadlines so sleep
-/// errors never accumulate from one period to the next.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct MonotonicClock;
-
-impl Clock for MonotonicClock {
-    fn now_ns(&self) -> u64 {
-        let mut ts = libc::timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-    }
-
-    fn sleep_until(&mut self, deadline_ns: u64) {
-        let ts = libc::timespec {
-            tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-            tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-        };
-        loop {
-            // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with
-            // TIMER_ABSTIME (the deadline itself is the remainder).
-            let rc = unsafe {
-                libc::clock_nanosleep(
-                    libc::CLOCK_MONOTONIC,
-                    libc::TIMER_ABSTIME,
-                    &ts,
-                    std::ptr::null_mut(),
-                )
-            };
-            // Only EINTR (a signal) interrupts an absolute sleep; sleep again to the same time.
-            if rc != libc::EINTR {
-                break;
-            }
-        }
-    }
-}
-
-/// A clock that only moves when the scheduler sleeps: `sleep_until` calls
-/// `advance(from_ns, to_ns)` (the simulator steps physics over that interval) and then jumps.
-pub struct VirtualClock<F: FnMut(u64, u64)> {
-    now_ns: u64,
-    advance: F,
-}
-
-impl<F: FnMut(u64, u64)> VirtualClock<F> {
-    /// A virtual clock at `start_ns` that calls `advance` on every sleep.
-    pub fn new(start_ns: u64, advance: F) -> Self {
-        Self {
-            now_ns: start_ns,
-            advance,
-        }
-    }
-}
-
-impl<F: FnMut(u64, u64)> Clock for VirtualClock<F> {
-    fn now_ns(&self) -> u64 {
-        self.now_ns
-    }
-
-    fn sleep_until(&mut self, deadline_ns: u64) {
-        if deadline_ns > self.now_ns {
-            (self.advance)(self.now_ns, deadline_ns);
-            self.now_ns = deadline_ns;
-        }
     }
 }
 
@@ -696,6 +621,7 @@ impl<T: Copy> LetCell<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dribble_hal::clock::{MonotonicClock, VirtualClock};
 
     fn t(name: &'static str, period: u64, wcet: u64) -> TaskSpec {
         TaskSpec::implicit(name, period, wcet)

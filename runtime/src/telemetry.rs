@@ -1088,12 +1088,11 @@ mod tests {
     /// the telemetry log bytes. `perturb_job` adds 0.01 rad to joint 0 of that skill job.
     fn virtual_run(perturb_job: Option<u64>) -> Vec<u8> {
         use crate::pd::Gains;
-        use crate::schedule::{
-            BASE_TICK_NS, Clock, JobOutcome, LetCell, Scheduler, VirtualClock, dribble_tasks,
-        };
+        use crate::schedule::{BASE_TICK_NS, JobOutcome, LetCell, Scheduler, dribble_tasks};
         use crate::supervisor::{
             CycleInput, Mode, OperatorSource, SkillOutput, Supervisor, SupervisorConfig,
         };
+        use dribble_hal::clock::{Clock, VirtualClock};
         use dribble_hal::robot::GO2;
         use std::cell::RefCell;
 

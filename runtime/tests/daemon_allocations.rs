@@ -21,7 +21,7 @@
 mod fixtures;
 
 use dribble_hal::sim::SimRobot;
-use dribble_hal::{Hal, JOINT_COUNT};
+use dribble_hal::{JOINT_COUNT, RobotIo};
 use dribble_onnx::{CountingAllocator, counting_active, thread_allocations};
 use dribble_runtime::daemon::run_sim_observed;
 use dribble_runtime::supervisor::Mode;

@@ -1,9 +1,10 @@
 //! `LcmHal` drives the MuJoCo robot through the emulated walk-these-ways bridge over unicast
 //! loopback (127.0.0.1 only): the same stand command as a direct sim run gives the same posture.
 
+use dribble_hal::clock::monotonic_ns;
 use dribble_hal::lcm::{BridgeEmulator, LcmChannels, LcmHal, LcmHalConfig, LcmUrl};
 use dribble_hal::sim::{SimConfig, SimRobot};
-use dribble_hal::{Hal, LowCommand, RobotKind};
+use dribble_hal::{LowCommand, RobotIo, RobotKind};
 use dribble_test_support::free_loopback_ports;
 use std::time::{Duration, Instant};
 
@@ -50,7 +51,7 @@ fn go2_stands_through_the_lcm_bridge_like_the_direct_sim() {
     }
     let via_lcm = hal.read_state().unwrap();
     assert!(
-        hal.now_ns() - via_lcm.stamp_ns < 50_000_000,
+        monotonic_ns() - via_lcm.stamp_ns < 50_000_000,
         "state is fresh"
     );
     let bridge = bridge.stop().unwrap();

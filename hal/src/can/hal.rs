@@ -5,27 +5,9 @@ use super::config::{MotorConfig, validate_motors};
 use super::imu::ImuSource;
 use super::mit::{ReplyExtra, SpecialFrame, pack_command, unpack_reply};
 use super::transport::{CanEvent, CanFrame, CanTransport};
-use crate::lcm::monotonic_ns;
-use crate::types::{
-    BallDetection, HalError, JOINT_COUNT, LinkFault, LowCommand, LowState, RemoteInput,
-};
-use crate::{Hal, RobotSpec};
-
-/// The clock a hardware backend stamps states with.
-pub trait HalClock {
-    /// Now, ns.
-    fn now_ns(&self) -> u64;
-}
-
-/// `CLOCK_MONOTONIC`, the clock of the real robot.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct MonotonicClock;
-
-impl HalClock for MonotonicClock {
-    fn now_ns(&self) -> u64 {
-        monotonic_ns()
-    }
-}
+use crate::clock::Clock;
+use crate::types::{HalError, JOINT_COUNT, LinkFault, LowCommand, LowState};
+use crate::{RobotIo, RobotSpec};
 
 /// Motors and timing of a [`CanHal`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -78,7 +60,7 @@ struct MotorStatus {
     awaiting_since_ns: Option<u64>,
 }
 
-/// Twelve MIT-mode motors and an IMU as a [`Hal`].
+/// Twelve MIT-mode motors and an IMU as a [`RobotIo`]: no detection or remote source.
 ///
 /// `write_command` sends one command frame per motor; `read_state` drains the buses, decodes
 /// the replies into joint space and composes the state with the IMU. The state's stamp is the
@@ -99,7 +81,7 @@ pub struct CanHal<T, I, C> {
 
 const NO_JOINT: u8 = u8::MAX;
 
-impl<T: CanTransport, I: ImuSource, C: HalClock> CanHal<T, I, C> {
+impl<T: CanTransport, I: ImuSource, C: Clock> CanHal<T, I, C> {
     /// A backend on `buses` (index = [`MotorConfig::bus`]); the motor table is validated.
     pub fn new(
         spec: &'static RobotSpec,
@@ -274,13 +256,9 @@ impl<T: CanTransport, I: ImuSource, C: HalClock> CanHal<T, I, C> {
     }
 }
 
-impl<T: CanTransport, I: ImuSource, C: HalClock> Hal for CanHal<T, I, C> {
+impl<T: CanTransport, I: ImuSource, C: Clock> RobotIo for CanHal<T, I, C> {
     fn spec(&self) -> &RobotSpec {
         self.spec
-    }
-
-    fn now_ns(&self) -> u64 {
-        self.clock.now_ns()
     }
 
     fn read_state(&mut self) -> Result<LowState, HalError> {
@@ -335,15 +313,5 @@ impl<T: CanTransport, I: ImuSource, C: HalClock> Hal for CanHal<T, I, C> {
             return Err(HalError::Link(LinkFault::CanFramesNotSent { failed }));
         }
         Ok(())
-    }
-
-    /// MIT-mode motors carry no camera: detections reach a CAN robot through another channel.
-    fn poll_detection(&mut self) -> Option<BallDetection> {
-        None
-    }
-
-    /// MIT-mode motors carry no remote receiver.
-    fn poll_remote(&mut self) -> Option<RemoteInput> {
-        None
     }
 }

@@ -8,7 +8,7 @@
 //!   in-memory link; `SocketCanTransport` (feature `socketcan`) is the Linux implementation.
 //! * [`sim`]: simulated motor controllers with the firmware's behaviour, backed by a
 //!   [`SimulatedRobot`](crate::lcm::SimulatedRobot), so the same [`CanHal`] code runs in tests.
-//! * [`CanHal`]: the [`Hal`](crate::Hal) over all of it.
+//! * [`CanHal`]: the [`RobotIo`](crate::RobotIo) over all of it.
 //!
 //! # IMU source
 //!
@@ -34,7 +34,7 @@ mod socketcan;
 pub mod transport;
 
 pub use config::{Direction, MotorConfig};
-pub use hal::{CanHal, CanHalConfig, CanHealth, HalClock, MonotonicClock};
+pub use hal::{CanHal, CanHalConfig, CanHealth};
 pub use imu::{ImuSource, LatestImuSource, LcmImuSource, latest_imu};
 pub use mit::{MitCommand, MitRange, MitRanges, MitReply, ReplyExtra, SpecialFrame};
 #[cfg(feature = "socketcan")]

@@ -7,41 +7,17 @@
 //! (kp = kd = torque = 0). Faults can be injected: a motor that stops replying, error frames,
 //! bus-off.
 
+use super::CanError;
 use super::config::MotorConfig;
 use super::mit::{MitCommand, MitReply, ReplyExtra, SpecialFrame, pack_reply, unpack_command};
 use super::transport::{CanEvent, CanFrame, CanTransport, MemoryCanPort, memory_link};
-use super::{CanError, HalClock};
 use crate::SimulatedRobot;
 use crate::types::{JOINT_COUNT, LowCommand};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 /// The reference firmware's command timeout (1000 loop ticks of 25 µs).
 pub const FIRMWARE_COMMAND_TIMEOUT_NS: u64 = 25_000_000;
 /// CAN id the simulated controllers reply to (the reference firmware's `CAN_MASTER`).
 pub const HOST_CAN_ID: u16 = 0;
-
-/// A clock the test or bench sets by hand, shared with the HAL.
-#[derive(Clone, Debug, Default)]
-pub struct ManualClock(Arc<AtomicU64>);
-
-impl ManualClock {
-    /// A clock at 0.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Set the time, ns.
-    pub fn set_ns(&self, t_ns: u64) {
-        self.0.store(t_ns, Ordering::Relaxed);
-    }
-}
-
-impl HalClock for ManualClock {
-    fn now_ns(&self) -> u64 {
-        self.0.load(Ordering::Relaxed)
-    }
-}
 
 #[derive(Clone, Copy, Debug)]
 struct Controller {

@@ -9,18 +9,6 @@ use crate::types::{
     BallDetection, CameraId, ImuSample, JOINT_COUNT, LowCommand, LowState, RemoteInput, button,
 };
 
-/// `CLOCK_MONOTONIC` in ns: the HAL clock of the hardware backends, shared with every process on
-/// the robot computer (the ball detector stamps its images with it).
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
-}
-
 fn widen<const N: usize>(v: &[f32; N]) -> [f64; N] {
     core::array::from_fn(|i| f64::from(v[i]))
 }

@@ -13,9 +13,7 @@
 
 use super::LcmError;
 use super::LcmMessage;
-use super::convert::{
-    command_to_lcm, detection_from_lcm, monotonic_ns, remote_from_lcm, state_from_lcm,
-};
+use super::convert::{command_to_lcm, detection_from_lcm, remote_from_lcm, state_from_lcm};
 use super::handoff::{LatestReader, LatestWriter, QueueConsumer, QueueProducer, latest, queue};
 use super::messages::{
     BallDetectionMessage, LegControlData, PdTauTargets, RcCommand, StateEstimator,
@@ -24,10 +22,11 @@ use super::reassembly::ReassemblyConfig;
 use super::receiver::ReceiverThread;
 use super::traffic::{TrafficCounts, TrafficLog, TrafficTap};
 use super::transport::{LcmSocket, LcmUrl};
+use crate::clock::monotonic_ns;
 use crate::types::{
     BallDetection, CameraId, HalError, LinkFault, LowCommand, LowState, RemoteInput,
 };
-use crate::{Hal, RobotSpec};
+use crate::{DetectionSource, RemoteSource, RobotIo, RobotSpec};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -239,13 +238,9 @@ impl LcmHal {
     }
 }
 
-impl Hal for LcmHal {
+impl RobotIo for LcmHal {
     fn spec(&self) -> &RobotSpec {
         self.spec
-    }
-
-    fn now_ns(&self) -> u64 {
-        monotonic_ns()
     }
 
     fn read_state(&mut self) -> Result<LowState, HalError> {
@@ -273,11 +268,15 @@ impl Hal for LcmHal {
             })
         })
     }
+}
 
+impl DetectionSource for LcmHal {
     fn poll_detection(&mut self) -> Option<BallDetection> {
         self.detections.pop()
     }
+}
 
+impl RemoteSource for LcmHal {
     fn poll_remote(&mut self) -> Option<RemoteInput> {
         match self.remote.read() {
             (Some(input), true) => Some(input),

@@ -50,8 +50,8 @@ mod transport;
 pub use bridge::{BRIDGE_RATE_HZ, BridgeEmulator, BridgeHandle, HOLD_KD_NM_S_RAD, HOLD_KP_NM_RAD};
 pub use codec::{LcmMessage, Reader, WireField, WirePrimitive, Writer};
 pub use convert::{
-    command_from_lcm, command_to_lcm, detection_from_lcm, detection_to_lcm, monotonic_ns,
-    remote_from_lcm, remote_to_lcm, state_from_lcm, state_to_lcm,
+    command_from_lcm, command_to_lcm, detection_from_lcm, detection_to_lcm, remote_from_lcm,
+    remote_to_lcm, state_from_lcm, state_to_lcm,
 };
 pub use fingerprint::{Dim, Member, MemberType, StructDef, base_hash, fingerprint};
 pub use hal::{LcmChannels, LcmHal, LcmHalConfig, LcmStats};

@@ -7,8 +7,8 @@
 //! socket's `SO_RXQ_OVFL` counter, which arrives with the next datagram received.
 
 use super::LcmError;
-use super::convert::monotonic_ns;
 use super::reassembly::{Reassembler, ReassemblyConfig};
+use crate::clock::monotonic_ns;
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6, UdpSocket};
 use std::os::fd::AsRawFd;
 use std::sync::Arc;

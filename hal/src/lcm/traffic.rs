@@ -9,9 +9,9 @@
 //! its queue is full is counted as dropped instead.
 
 use super::LcmError;
-use super::convert::monotonic_ns;
 use super::handoff::{QueueConsumer, QueueProducer, queue};
 use super::log::LogWriter;
+use crate::clock::monotonic_ns;
 use std::io::BufWriter;
 use std::path::Path;
 use std::sync::Arc;

@@ -1,6 +1,6 @@
 //! The MuJoCo simulated robot: the hardware-in-the-loop bench.
 //!
-//! [`SimRobot`] implements [`Hal`] over a MuJoCo scene generated from the robot specification
+//! [`SimRobot`] implements [`RobotIo`] and [`DetectionSource`] over a MuJoCo scene generated from the robot specification
 //! (or a user's MJCF with the same joint names), a terrain from the paper's Table I, and the
 //! ball. Like the robot's motor drivers, the backend computes PD torques at physics rate from the
 //! last command (`tau = tau_ff + kp (q* − q) + kd (dq* − dq)`, clamped to the actuator peak) and
@@ -23,9 +23,9 @@ pub mod terrain;
 use crate::camera::CameraModel;
 use crate::robot::{RobotKind, RobotSpec};
 use crate::types::{
-    BallDetection, HalError, ImuSample, JOINT_COUNT, JointArray, LowCommand, LowState, RemoteInput,
+    BallDetection, HalError, ImuSample, JOINT_COUNT, JointArray, LowCommand, LowState,
 };
-use crate::{Hal, SimulatedRobot};
+use crate::{DetectionSource, RobotIo, SimulatedRobot};
 use actuation::{Actuation, Actuator};
 use ball::BallParams;
 use cameras::{CameraSimParams, CameraStats, SimCameras};
@@ -375,6 +375,11 @@ impl SimRobot {
     /// The terrain.
     pub fn terrain(&self) -> &Terrain {
         &self.terrain
+    }
+
+    /// Simulated time, ns: what states and detections are stamped with.
+    pub fn now_ns(&self) -> u64 {
+        self.time_ns
     }
 
     /// Physics step, ns.
@@ -738,13 +743,9 @@ fn perturb(q: [f64; 4], delta: [f64; 3]) -> [f64; 4] {
     r.map(|c| c / n)
 }
 
-impl Hal for SimRobot {
+impl RobotIo for SimRobot {
     fn spec(&self) -> &RobotSpec {
         self.spec
-    }
-
-    fn now_ns(&self) -> u64 {
-        self.time_ns
     }
 
     fn read_state(&mut self) -> Result<LowState, HalError> {
@@ -792,20 +793,18 @@ impl Hal for SimRobot {
         }
         Ok(())
     }
+}
 
+impl DetectionSource for SimRobot {
     fn poll_detection(&mut self) -> Option<BallDetection> {
         self.cameras.poll(self.time_ns)
-    }
-
-    fn poll_remote(&mut self) -> Option<RemoteInput> {
-        None
     }
 }
 
 /// The protocol emulators (the LCM bridge, the simulated CAN motor controllers) drive the
 /// MuJoCo robot through this seam. They see the clean measured state (the emulated robot's
 /// own sensors add no noise) and their commands pass through the same fault injection as
-/// [`Hal::write_command`].
+/// [`RobotIo::write_command`].
 impl SimulatedRobot for SimRobot {
     fn state(&self) -> LowState {
         self.history

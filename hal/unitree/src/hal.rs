@@ -32,9 +32,9 @@ use crate::dds::{
 };
 use crate::messages::{LowCmd, LowState as RawState, Message};
 use crate::motion_switcher::{MotionSwitcherClient, SwitcherError};
+use dribble_hal::clock::monotonic_ns;
 use dribble_hal::lcm::handoff::{LatestReader, LatestWriter, latest};
-use dribble_hal::lcm::monotonic_ns;
-use dribble_hal::{BallDetection, Hal, HalError, LowCommand, LowState, RemoteInput, RobotSpec};
+use dribble_hal::{HalError, LowCommand, LowState, RemoteInput, RemoteSource, RobotIo, RobotSpec};
 use rustdds::mio1::{Events, Interest, Poll, Token};
 use rustdds::{DomainParticipant, RTPSEntity};
 use std::sync::Arc;
@@ -312,13 +312,9 @@ fn refuse_motion_service(
     }
 }
 
-impl Hal for UnitreeHal {
+impl RobotIo for UnitreeHal {
     fn spec(&self) -> &RobotSpec {
         self.spec
-    }
-
-    fn now_ns(&self) -> u64 {
-        monotonic_ns()
     }
 
     fn read_state(&mut self) -> Result<LowState, HalError> {
@@ -330,11 +326,9 @@ impl Hal for UnitreeHal {
         self.sender.unpark();
         Ok(())
     }
+}
 
-    fn poll_detection(&mut self) -> Option<BallDetection> {
-        None
-    }
-
+impl RemoteSource for UnitreeHal {
     fn poll_remote(&mut self) -> Option<RemoteInput> {
         match self.remote.read() {
             (Some(input), true) => Some(input),

@@ -19,7 +19,7 @@
 use crate::dds::{Payload, UnitreeAdapter, topic};
 use crate::hal::UnitreeError;
 use crate::wire::{Cursor, Encoding, WireError};
-use dribble_hal::lcm::monotonic_ns;
+use dribble_hal::clock::monotonic_ns;
 use rustdds::bytes::Bytes;
 use rustdds::policy::{
     DataRepresentation, Durability, History, Reliability, XCDR_DATA_REPRESENTATION,

@@ -8,7 +8,7 @@
 
 use dribble_hal::robot::GO2;
 use dribble_hal::types::button;
-use dribble_hal::{Hal, LowCommand, LowState};
+use dribble_hal::{LowCommand, LowState, RemoteSource, RobotIo};
 use dribble_hal_unitree::motion_switcher::{
     API_CHECK_MODE, API_RELEASE_MODE, MotionSwitcherClient, MotionSwitcherService,
 };

@@ -5,9 +5,10 @@
 //! nothing, is counted, and never becomes the state. The emulated motion switcher's sport
 //! mode is released before the backend takes the motors, or refuses it.
 
+use dribble_hal::clock::monotonic_ns;
 use dribble_hal::robot::GO2;
 use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot};
-use dribble_hal::{Hal, LowCommand, LowState, SimulatedRobot};
+use dribble_hal::{LowCommand, LowState, RobotIo, SimulatedRobot};
 use dribble_hal_unitree::convert::state_to_lowstate;
 use dribble_hal_unitree::dds::{LOWSTATE_TOPIC, UnitreeAdapter, participant, topic, writer_qos};
 use dribble_hal_unitree::messages::LowState as RawState;
@@ -84,7 +85,7 @@ fn the_go2_stands_up_through_the_emulator_and_a_silent_link_freezes_the_stamp() 
     std::thread::sleep(Duration::from_millis(50));
     let frozen = hal.read_state().unwrap().stamp_ns;
     std::thread::sleep(Duration::from_millis(100));
-    let silent_ns = hal.now_ns() - hal.read_state().unwrap().stamp_ns;
+    let silent_ns = monotonic_ns() - hal.read_state().unwrap().stamp_ns;
     let emulator = emulator.stop().expect("emulator thread");
     let robot = emulator.robot();
     eprintln!(

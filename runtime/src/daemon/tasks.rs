@@ -14,12 +14,13 @@ use crate::control::{ControlPort, OperatorRequest, StatusSnapshot, UserCommand};
 use crate::pd::Gains;
 use crate::plant::Plant;
 use crate::remote::RemoteOperator;
-use crate::schedule::{BASE_TICK_NS, Clock, JobOutcome, LetCell, Release, Scheduler};
+use crate::schedule::{BASE_TICK_NS, JobOutcome, LetCell, Release, Scheduler};
 use crate::supervisor::{
     CycleInput, MissStreak, Mode, OperatorSource, SkillOutput as Target, Supervisor,
 };
 use crate::telemetry::{OBSERVATION_SUMMARY_LEN, RecordTiming, TelemetryRecord, TelemetrySender};
 use dribble_estimators::{BallEstimate, BallEstimator, RobotMotion};
+use dribble_hal::clock::Clock;
 use dribble_hal::{JOINT_COUNT, LowState, RobotSpec};
 use dribble_skills::{HighLevelDecision, MAX_SKILLS, Signals, SkillOutput};
 use std::time::{Duration, Instant};
@@ -339,9 +340,11 @@ impl EstimatorTask {
 impl Task for EstimatorTask {
     fn process(&mut self, r: &Release, start_ns: u64, cx: &mut JobContext<'_, '_>) -> Duration {
         let snapshot = cx.ports.io.read(r.release_ns);
-        while let Some(d) = cx.plant.poll_detection() {
-            self.filter.push_detection(&d);
-            self.detections += 1;
+        if let Some(source) = cx.plant.detections() {
+            while let Some(d) = source.poll_detection() {
+                self.filter.push_detection(&d);
+                self.detections += 1;
+            }
         }
         let estimate = snapshot.map(|io| {
             let motion = RobotMotion::from_imu(
@@ -715,7 +718,8 @@ impl OperatorInputs {
     pub fn remote(&mut self, sup: &mut Supervisor, now_ns: u64, plant: &mut dyn Plant) {
         if self.stop.is_none()
             && let Some(mode) = plant
-                .poll_remote()
+                .remote()
+                .and_then(|source| source.poll_remote())
                 .and_then(|input| self.remote.request(&input))
             && sup
                 .request(now_ns, mode, OperatorSource::RemoteController)

@@ -5,20 +5,20 @@
 
 use super::{Backend, BackendError, BenchSide, BodyMotion, CanPlant, GroundTruth, LoopView, Plant};
 use crate::config::{CanImuSource, DaemonConfig};
-use crate::schedule::{Clock, MonotonicClock, VirtualClock};
 use crate::supervisor::Mode;
 use dribble_estimators::BallEstimate;
-use dribble_hal::can::sim::{ManualClock, SimulatedFirmware, SimulatedMotorBench};
+use dribble_hal::can::sim::{SimulatedFirmware, SimulatedMotorBench};
 use dribble_hal::can::{
     CanHal, CanHalConfig, LatestImuSource, MemoryCanPort, MotorConfig, latest_imu,
 };
+use dribble_hal::clock::{Clock, ManualClock, MonotonicClock, VirtualClock};
 use dribble_hal::emulation::{EmulatorThread, RobotSideEmulator};
 use dribble_hal::lcm::handoff::LatestWriter;
 use dribble_hal::lcm::{BridgeEmulator, LcmHalConfig};
 use dribble_hal::sim::{SimRobot, rotate_inverse};
 use dribble_hal::{
-    BallDetection, Hal, HalError, ImuSample, JOINT_COUNT, LowCommand, LowState, RemoteInput,
-    RobotSpec, SimulatedRobot,
+    BallDetection, DetectionSource, HalError, ImuSample, JOINT_COUNT, LowCommand, LowState,
+    RobotIo, RobotSpec, SimulatedRobot,
 };
 use dribble_hal_unitree::{DdsConfig, Emulator};
 use std::cell::RefCell;
@@ -179,14 +179,11 @@ fn ground_truth(
     }
 }
 
-impl Hal for SimPlant<'_> {
+impl RobotIo for SimPlant<'_> {
     fn spec(&self) -> &RobotSpec {
         // The spec is static data behind the robot kind; borrowing the cell here would tie the
         // reference to a guard.
         self.robot.borrow().spec().kind.spec()
-    }
-    fn now_ns(&self) -> u64 {
-        self.robot.borrow().now_ns()
     }
     fn read_state(&mut self) -> Result<LowState, HalError> {
         self.robot.borrow_mut().read_state()
@@ -194,15 +191,19 @@ impl Hal for SimPlant<'_> {
     fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError> {
         self.robot.borrow_mut().write_command(command)
     }
+}
+
+impl DetectionSource for SimPlant<'_> {
     fn poll_detection(&mut self) -> Option<BallDetection> {
         self.robot.borrow_mut().poll_detection()
-    }
-    fn poll_remote(&mut self) -> Option<RemoteInput> {
-        self.robot.borrow_mut().poll_remote()
     }
 }
 
 impl Plant for SimPlant<'_> {
+    fn detections(&mut self) -> Option<&mut dyn DetectionSource> {
+        Some(self)
+    }
+
     fn body_motion(&mut self) -> BodyMotion {
         sim_body_motion(&self.robot.borrow())
     }

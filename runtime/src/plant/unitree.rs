@@ -3,9 +3,9 @@
 
 use super::{Backend, BackendError, BenchSide, BodyMotion, GroundTruth, LoopView, Plant};
 use crate::config::{DaemonConfig, UnitreeRobot};
-use crate::schedule::MonotonicClock;
 use dribble_estimators::BodyEstimator;
-use dribble_hal::{BallDetection, Hal, HalError, LowCommand, LowState, RemoteInput, RobotSpec};
+use dribble_hal::clock::MonotonicClock;
+use dribble_hal::{HalError, LowCommand, LowState, RemoteSource, RobotIo, RobotSpec};
 use dribble_hal_unitree::{MotionSwitch, UnitreeError, UnitreeHal};
 use std::ops::ControlFlow;
 
@@ -60,12 +60,9 @@ pub(super) fn build_unitree<'o>(config: &DaemonConfig) -> Result<Backend<'o>, Ba
     })
 }
 
-impl Hal for UnitreePlant {
+impl RobotIo for UnitreePlant {
     fn spec(&self) -> &RobotSpec {
         self.hal.spec()
-    }
-    fn now_ns(&self) -> u64 {
-        self.hal.now_ns()
     }
     fn read_state(&mut self) -> Result<LowState, HalError> {
         let state = self.hal.read_state();
@@ -75,15 +72,13 @@ impl Hal for UnitreePlant {
     fn write_command(&mut self, command: &LowCommand) -> Result<(), HalError> {
         self.hal.write_command(command)
     }
-    fn poll_detection(&mut self) -> Option<BallDetection> {
-        self.hal.poll_detection()
-    }
-    fn poll_remote(&mut self) -> Option<RemoteInput> {
-        self.hal.poll_remote()
-    }
 }
 
 impl Plant for UnitreePlant {
+    fn remote(&mut self) -> Option<&mut dyn RemoteSource> {
+        Some(&mut self.hal)
+    }
+
     fn body_motion(&mut self) -> BodyMotion {
         let Some(state) = self.last_state else {
             return BodyMotion::default();

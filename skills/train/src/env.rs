@@ -13,7 +13,7 @@ use crate::rollout::{EpisodeStats, Rollout, StepBatch};
 use dribble_hal::sim::faults::{FaultPlan, Push, SensorNoise};
 use dribble_hal::sim::terrain::{TerrainKind, TerrainParams};
 use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot, rotate_inverse};
-use dribble_hal::{Hal, JOINT_COUNT, JointArray, LowCommand, RobotKind, SimulatedRobot};
+use dribble_hal::{JOINT_COUNT, JointArray, LowCommand, RobotIo, RobotKind, SimulatedRobot};
 use dribble_skills::{ActionDecoder, JointAction, JointMap, Manifest, ObservationPlan, Signals};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
