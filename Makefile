@@ -154,12 +154,13 @@ bench-memory: build
 # One million inputs per parser (LCM datagrams, reassembly, LCM types, log files, MIT frames;
 # control-socket requests, skill manifests, daemon configs).
 fuzz: setup
-	$(CARGO) test -p dribble-hal --no-default-features --release --test lcm_fuzz --test can_fuzz -- --ignored --nocapture
+	$(CARGO) test -p dribble-hal-lcm --release --test lcm_fuzz -- --ignored --nocapture
+	$(CARGO) test -p dribble-hal-can --release --test can_fuzz -- --ignored --nocapture
 	$(CARGO) test -p dribble-runtime --test parser_fuzz -- --ignored --nocapture
 
 # The SocketCAN transport builds (the kernel here has no CAN; tests use the in-memory bus).
 check-can: setup
-	$(CARGO) check -p dribble-hal --features socketcan
+	$(CARGO) check -p dribble-hal-can --features socketcan
 
 lint: setup
 	$(CARGO) fmt --all -- --check

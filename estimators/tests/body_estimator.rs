@@ -7,9 +7,9 @@
 
 use dribble_estimators::{BodyEstimator, BodyEstimatorConfig};
 use dribble_hal::robot::GO2;
-use dribble_hal::sim::faults::Push;
-use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot};
 use dribble_hal::{LowCommand, RobotIo};
+use dribble_hal_sim::faults::Push;
+use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot};
 
 const DT_NS: u64 = 2_000_000;
 

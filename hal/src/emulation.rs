@@ -1,5 +1,5 @@
 //! The robot side of a protocol, emulated in real time on its own thread: the loop the LCM
-//! bridge emulator ([`crate::lcm::BridgeEmulator`]) and the Go2's DDS emulator
+//! bridge emulator (`dribble_hal_lcm::BridgeEmulator`) and the Go2's DDS emulator
 //! (`dribble_hal_unitree::Emulator`) share.
 //!
 //! The thread ticks at a fixed rate with emulator time = time since it started, takes

@@ -9,18 +9,18 @@
 //! Joint order at the HAL is always the robot's SDK order (FR, FL, RR, RL; hip, thigh, calf).
 //! Policies trained in another order are mapped by joint name in the `skills` crate, never here.
 //!
+//! The backends are crates of their own beside this one: `dribble-hal-sim` (MuJoCo),
+//! `dribble-hal-lcm`, `dribble-hal-can` and `dribble-hal-unitree`. An onboard build links no
+//! simulator because nothing here needs one.
+//!
 //! This crate knows nothing of skills, observations or ONNX.
 
 pub mod camera;
-pub mod can;
 pub mod clock;
 pub mod emulation;
-pub mod lcm;
+pub mod handoff;
 pub mod robot;
 pub mod types;
-
-#[cfg(feature = "sim")]
-pub mod sim;
 
 pub use robot::{RobotKind, RobotSpec};
 pub use types::{

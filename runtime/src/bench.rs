@@ -1,8 +1,8 @@
 //! Fixed controllers on the simulated robot: the first check that the physics, the PD path and
 //! the sensors behave, before any policy runs.
 
-use dribble_hal::sim::{SimConfig, SimRobot};
 use dribble_hal::{DetectionSource, HalError, LowCommand, RobotIo};
+use dribble_hal_sim::{SimConfig, SimRobot};
 use serde::Serialize;
 use std::time::Instant;
 

@@ -54,10 +54,10 @@
 use crate::supervisor::SupervisorConfig;
 use dribble_estimators::{BallEstimatorConfig, BodyEstimatorConfig};
 use dribble_hal::RobotKind;
-use dribble_hal::can::MotorConfig;
-use dribble_hal::lcm::{DEFAULT_URL, LcmChannels};
+use dribble_hal_can::MotorConfig;
+use dribble_hal_lcm::{DEFAULT_URL, LcmChannels};
 #[cfg(feature = "sim")]
-use dribble_hal::sim::SimConfig;
+use dribble_hal_sim::SimConfig;
 use dribble_hal_unitree::{DdsConfig, UnitreeHalConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -386,10 +386,10 @@ pub fn default_motor_table() -> [MotorConfig; dribble_hal::JOINT_COUNT] {
     core::array::from_fn(|j| MotorConfig {
         bus: j / 3,
         can_id: (j % 3) as u16 + 1,
-        direction: dribble_hal::can::Direction::Forward,
+        direction: dribble_hal_can::Direction::Forward,
         zero_offset_rad: 0.0,
         gear_ratio: 1.0,
-        ranges: dribble_hal::can::MitRanges::MINI_CHEETAH,
+        ranges: dribble_hal_can::MitRanges::MINI_CHEETAH,
     })
 }
 
@@ -701,7 +701,7 @@ mod tests {
         assert_eq!(sim.hal, HalKind::Sim);
         assert_eq!(
             sim.sim.terrain,
-            dribble_hal::sim::terrain::TerrainKind::Course
+            dribble_hal_sim::terrain::TerrainKind::Course
         );
         assert!(sim.virtual_time());
         let lcm = DaemonConfig::load(&dir.join("lcm.toml")).unwrap();

@@ -25,12 +25,12 @@ use crate::config::{BridgeKind, CanTransportKind, DaemonConfig, HalKind};
 use crate::control::LinkCounts;
 use crate::supervisor::Mode;
 use dribble_estimators::BallEstimate;
-use dribble_hal::can::{CanHal, CanHalConfig, CanTransport, ImuSource, MotorConfig};
 use dribble_hal::clock::{Clock, MonotonicClock};
-use dribble_hal::lcm::{LcmHal, LcmHalConfig, LcmUrl};
 use dribble_hal::{
     DetectionSource, HalError, JOINT_COUNT, LowCommand, LowState, RemoteSource, RobotIo, RobotSpec,
 };
+use dribble_hal_can::{CanHal, CanHalConfig, CanTransport, ImuSource, MotorConfig};
+use dribble_hal_lcm::{LcmHal, LcmHalConfig, LcmUrl};
 use serde::Serialize;
 use std::ops::ControlFlow;
 
@@ -145,10 +145,10 @@ pub enum BackendError {
     Hal(#[from] HalError),
     /// An LCM URL or socket failed.
     #[error("lcm: {0}")]
-    Lcm(#[from] dribble_hal::lcm::LcmError),
+    Lcm(#[from] dribble_hal_lcm::LcmError),
     /// The CAN set-up failed.
     #[error("can: {0}")]
-    Can(#[from] dribble_hal::can::CanError),
+    Can(#[from] dribble_hal_can::CanError),
     /// The configuration asks for something this build or backend cannot do.
     #[error("{field}: {message}")]
     Config {
@@ -325,7 +325,7 @@ fn build_socketcan<'o>(
     spec: &'static RobotSpec,
     hal_config: CanHalConfig,
 ) -> Result<Backend<'o>, BackendError> {
-    use dribble_hal::can::{LcmImuSource, SocketCanTransport};
+    use dribble_hal_can::{LcmImuSource, SocketCanTransport};
     let crate::config::CanImuSource::Lcm { url, channel } = &config.can.imu else {
         return Err(BackendError::Config {
             field: "can.imu",

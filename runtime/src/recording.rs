@@ -6,9 +6,9 @@
 //! `.gif` is encoded here (no external tool); `.mp4` is piped to `ffmpeg` when it is on PATH.
 
 use crate::plant::PeriodView;
-use dribble_hal::sim::SimConfig;
-use dribble_hal::sim::render::SceneRenderer;
-use dribble_hal::sim::rotate;
+use dribble_hal_sim::SimConfig;
+use dribble_hal_sim::render::SceneRenderer;
+use dribble_hal_sim::rotate;
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};

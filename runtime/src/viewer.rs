@@ -9,8 +9,8 @@
 
 use crate::plant::PeriodView;
 use crate::recording::{FRAME_RATE_HZ, ball_estimate_world_m};
-use dribble_hal::sim::SimConfig;
-use dribble_hal::sim::render::SceneRenderer;
+use dribble_hal_sim::SimConfig;
+use dribble_hal_sim::render::SceneRenderer;
 use minifb::{Window, WindowOptions};
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, Ordering};

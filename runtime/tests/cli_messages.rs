@@ -158,7 +158,7 @@ fn makefile_and_readme_agree_on_the_physics_step_and_the_debian_packages() {
     let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
     let one_line = |s: &str| s.split_whitespace().collect::<Vec<_>>().join(" ");
     let (makefile, readme) = (one_line(&makefile), one_line(&readme));
-    assert_eq!(dribble_hal::sim::SimConfig::default().physics_dt_s, 0.002);
+    assert_eq!(dribble_hal_sim::SimConfig::default().physics_dt_s, 0.002);
     assert!(makefile.contains("the 1 ms physics step is printed beside the default 2 ms one"));
     assert!(readme.contains("default step 2 ms") && readme.contains("| 2 ms (default"));
     assert!(!makefile.contains("default 1 ms") && !readme.contains("1 ms (default"));

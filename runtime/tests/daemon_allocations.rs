@@ -20,8 +20,8 @@
 
 mod fixtures;
 
-use dribble_hal::sim::SimRobot;
 use dribble_hal::{JOINT_COUNT, RobotIo};
+use dribble_hal_sim::SimRobot;
 use dribble_onnx::{CountingAllocator, counting_active, thread_allocations};
 use dribble_runtime::daemon::run_sim_observed;
 use dribble_runtime::supervisor::Mode;
@@ -41,7 +41,7 @@ const STOP_TICKS: usize = 251;
 /// itself allocates nothing).
 fn tract_allocations_per_step(dir: &std::path::Path) -> u64 {
     let mut skill = Skill::load(dir).unwrap();
-    let mut robot = SimRobot::new(dribble_hal::sim::SimConfig::default()).unwrap();
+    let mut robot = SimRobot::new(dribble_hal_sim::SimConfig::default()).unwrap();
     let mut signals = Signals::ZERO;
     signals.update_from_low_state(&robot.read_state().unwrap());
     signals.high_level_command = [0.3, -0.2, 0.5, 0.1, 0.2];

@@ -19,8 +19,8 @@
 mod fixtures;
 
 use dribble_hal::robot::GO2;
-use dribble_hal::sim::faults::{Push, SensorBias, Window};
 use dribble_hal::{ImuSample, JOINT_COUNT};
+use dribble_hal_sim::faults::{Push, SensorBias, Window};
 use dribble_runtime::config::TaskStall;
 use dribble_runtime::control::{OperatorRequest, StatusSnapshot, UserCommand};
 use dribble_runtime::daemon::{

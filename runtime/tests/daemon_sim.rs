@@ -1,8 +1,8 @@
 //! The daemon loop on the simulated Go2 in virtual time: modes, staying up, deadlines,
 //! arbitration and byte-identical telemetry for one seed.
 
-use dribble_hal::sim::SimConfig;
-use dribble_hal::sim::terrain::TerrainKind;
+use dribble_hal_sim::SimConfig;
+use dribble_hal_sim::terrain::TerrainKind;
 use dribble_runtime::daemon::{DaemonConfig, RunSummary, run_sim};
 use dribble_runtime::supervisor::{Cause, Mode, OperatorSource};
 use dribble_runtime::telemetry::{LogComparison, compare_files, read_log_file};

@@ -84,7 +84,7 @@ fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
         .map(|r| {
             let t = &r.truth;
             let d: [f64; 3] = core::array::from_fn(|k| t.ball_position_m[k] - t.base_position_m[k]);
-            let local = dribble_hal::sim::rotate_inverse(t.base_quaternion_wxyz, d);
+            let local = dribble_hal_sim::rotate_inverse(t.base_quaternion_wxyz, d);
             let e = r.estimate.ball_position_base_m;
             (f64::from(e[0]) - local[0]).hypot(f64::from(e[1]) - local[1])
         })

@@ -7,8 +7,8 @@
 use dribble_estimators::body::foot_position_base;
 use dribble_estimators::{BodyEstimator, BodyEstimatorConfig};
 use dribble_hal::robot::GO2;
-use dribble_hal::sim::rotate;
-use dribble_hal::sim::terrain::{Terrain, TerrainKind, TerrainParams};
+use dribble_hal_sim::rotate;
+use dribble_hal_sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_runtime::telemetry::read_log_file;
 use serde_json::Value;
 use std::path::Path;

@@ -7,8 +7,8 @@
 //! DDS, after releasing the emulator's sport mode.
 
 use dribble_hal::RobotKind;
-use dribble_hal::lcm::{BridgeEmulator, LcmChannels, LcmUrl};
-use dribble_hal::sim::{SimConfig, SimRobot};
+use dribble_hal_lcm::{BridgeEmulator, LcmChannels, LcmUrl};
+use dribble_hal_sim::{SimConfig, SimRobot};
 use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::read_log_file;
 use dribble_test_support::{free_loopback_ports, scratch};

@@ -10,13 +10,10 @@
 //! `cargo test -p dribble-runtime --test parser_fuzz -- --ignored --nocapture`
 //! (`DRIBBLE_FUZZ_ITERATIONS=N` changes the count); it prints the counts and times.
 
-#[path = "../../hal/tests/lcm_support/mutator.rs"]
-mod mutator;
-
 use dribble_runtime::config::DaemonConfig;
 use dribble_runtime::control::{Request, UserCommandLimits, parse_request};
 use dribble_skills::manifest::Manifest;
-use mutator::{Rng, iterations, mutate};
+use dribble_test_support::fuzz::{Rng, iterations, mutate};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 

@@ -83,7 +83,7 @@ fn dribblebot_networks_reproduce_torchscript() {
             "output",
         ),
         (
-            root().join("../hal/actuators/go1/actuator_net.onnx"),
+            root().join("../hal/sim/actuators/go1/actuator_net.onnx"),
             "history",
             "torque",
             "actuator_net",

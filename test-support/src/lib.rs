@@ -1,5 +1,6 @@
 //! What the workspace's tests share (a dev-dependency only): fresh scratch directories, free
-//! loopback ports, and allocation counting for the real-time paths.
+//! loopback ports, allocation counting for the real-time paths, a first-order robot for the
+//! protocol emulators, and the mutation fuzzer of the parsers ([`fuzz`]).
 //!
 //! Counting needs the one counting allocator installed as the test binary's global allocator:
 //!
@@ -10,6 +11,11 @@
 //!
 //! It is `dribble_onnx`'s, which the skills' own allocation accounting reads, so one allocator
 //! serves the tests and the product.
+
+mod first_order;
+pub mod fuzz;
+
+pub use first_order::FirstOrderRobot;
 
 use std::ffi::OsStr;
 use std::os::unix::fs::PermissionsExt;

@@ -2,9 +2,9 @@
 //! loopback (127.0.0.1 only): the same stand command as a direct sim run gives the same posture.
 
 use dribble_hal::clock::monotonic_ns;
-use dribble_hal::lcm::{BridgeEmulator, LcmChannels, LcmHal, LcmHalConfig, LcmUrl};
-use dribble_hal::sim::{SimConfig, SimRobot};
 use dribble_hal::{LowCommand, RobotIo, RobotKind};
+use dribble_hal_lcm::{BridgeEmulator, LcmChannels, LcmHal, LcmHalConfig, LcmUrl};
+use dribble_hal_sim::{SimConfig, SimRobot};
 use dribble_test_support::free_loopback_ports;
 use std::time::{Duration, Instant};
 

@@ -51,11 +51,11 @@ use dribble_estimators::{
     BallEstimate, BallEstimator, BallEstimatorConfig, RangeModels, RobotMotion,
 };
 use dribble_hal::camera::ideal_detection;
-use dribble_hal::sim::ball::BallParams;
-use dribble_hal::sim::noise::{NoiseSource, Stream};
-use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot, rotate_inverse};
 use dribble_hal::types::{BallDetection, CameraId, ImuSample, LowCommand};
 use dribble_hal::{DetectionSource, RobotIo};
+use dribble_hal_sim::ball::BallParams;
+use dribble_hal_sim::noise::{NoiseSource, Stream};
+use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot, rotate_inverse};
 use std::collections::VecDeque;
 
 /// One skill period, ns.

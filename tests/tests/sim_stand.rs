@@ -2,7 +2,7 @@
 //! sags less, zero torque lets it collapse. Go2 and Go1, 10 s on flat ground.
 
 use dribble_hal::RobotKind;
-use dribble_hal::sim::SimConfig;
+use dribble_hal_sim::SimConfig;
 use dribble_runtime::bench::{BenchSummary, BuiltinController, run_builtin};
 
 fn run(robot: RobotKind, controller: BuiltinController) -> BenchSummary {
@@ -78,7 +78,7 @@ fn go1_stands_with_pd_and_collapses_without() {
 /// the Go1's motors at those gains).
 #[test]
 fn go1_stands_on_the_actuator_network() {
-    use dribble_hal::sim::actuation::Actuation;
+    use dribble_hal_sim::actuation::Actuation;
     let actuation = Actuation::go1_network(0.03);
     let config = SimConfig {
         robot: RobotKind::Go1,

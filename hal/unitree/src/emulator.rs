@@ -1,5 +1,5 @@
 //! A stand-in for the Go2's motion controller side of `rt/lowcmd` / `rt/lowstate`, for tests
-//! and the bench: like the LCM bridge emulator (`dribble_hal::lcm::BridgeEmulator`), for any
+//! and the bench: like the LCM bridge emulator (`dribble_hal_lcm::BridgeEmulator`), for any
 //! [`SimulatedRobot`] (the MuJoCo robot in the daemon's bench).
 //!
 //! Every tick (500 Hz) it takes the newest `LowCmd_` whose CRC matches (others are counted and

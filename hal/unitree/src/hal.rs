@@ -1,7 +1,7 @@
 //! [`UnitreeHal`]: the runtime's side of the Go2's `rt/lowcmd` / `rt/lowstate`.
 //!
 //! Two threads own the DDS entities; the real-time calls only touch wait-free hand-overs
-//! (`dribble_hal::lcm::handoff`) and never lock, wait or allocate:
+//! (`dribble_hal::handoff`) and never lock, wait or allocate:
 //!
 //! * the **receive** thread polls the `LowState_` reader (mio), checks each sample's CRC over its
 //!   C layout (a mismatch is counted and the sample ignored), refuses a state with a non-finite
@@ -33,7 +33,7 @@ use crate::dds::{
 use crate::messages::{LowCmd, LowState as RawState, Message};
 use crate::motion_switcher::{MotionSwitcherClient, SwitcherError};
 use dribble_hal::clock::monotonic_ns;
-use dribble_hal::lcm::handoff::{LatestReader, LatestWriter, latest};
+use dribble_hal::handoff::{LatestReader, LatestWriter, latest};
 use dribble_hal::{HalError, LowCommand, LowState, RemoteInput, RemoteSource, RobotIo, RobotSpec};
 use rustdds::mio1::{Events, Interest, Poll, Token};
 use rustdds::{DomainParticipant, RTPSEntity};

@@ -7,8 +7,8 @@
 
 use dribble_hal::clock::monotonic_ns;
 use dribble_hal::robot::GO2;
-use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot};
 use dribble_hal::{LowCommand, LowState, RobotIo, SimulatedRobot};
+use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot};
 use dribble_hal_unitree::convert::state_to_lowstate;
 use dribble_hal_unitree::dds::{LOWSTATE_TOPIC, UnitreeAdapter, participant, topic, writer_qos};
 use dribble_hal_unitree::messages::LowState as RawState;

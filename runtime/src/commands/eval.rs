@@ -4,8 +4,8 @@
 
 use super::run::{CommandValues, fixed_skill, parse_command};
 use dribble_hal::RobotKind;
-use dribble_hal::sim::actuation::Actuation;
-use dribble_hal::sim::terrain::TerrainKind;
+use dribble_hal_sim::actuation::Actuation;
+use dribble_hal_sim::terrain::TerrainKind;
 use dribble_runtime::config::RunLength;
 use dribble_runtime::daemon::{self, PeriodView, RunControl};
 use dribble_runtime::evaluation::locomotion::{self, LocomotionProtocol, run_locomotion};

@@ -1,7 +1,7 @@
 //! `dribble-rt export LOG --format mcap|csv|lcm`: a telemetry log in a format robotics tools
 //! read (see `dribble_runtime::export`).
 
-use dribble_hal::lcm::LcmChannels;
+use dribble_hal_lcm::LcmChannels;
 use dribble_runtime::export::{RunInfo, csv, lcm, mcap};
 use dribble_runtime::telemetry::read_log_file;
 use std::path::PathBuf;

@@ -1,8 +1,8 @@
 //! `dribble-rt sim`: a built-in controller on the simulated robot.
 
 use dribble_hal::RobotKind;
-use dribble_hal::sim::SimConfig;
-use dribble_hal::sim::terrain::TerrainKind;
+use dribble_hal_sim::SimConfig;
+use dribble_hal_sim::terrain::TerrainKind;
 use dribble_runtime::bench::{BuiltinController, run_builtin};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -74,7 +74,7 @@ pub fn run(args: SimArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         ..SimConfig::default()
     };
     if let Some(path) = &args.export_mjcf {
-        let xml = dribble_hal::sim::generated_scene(&config);
+        let xml = dribble_hal_sim::generated_scene(&config);
         std::fs::write(path, xml).map_err(|e| format!("{}: {e}", path.display()))?;
         println!(
             "wrote {} ({} on {}); view it with: python -m mujoco.viewer --mjcf {}",

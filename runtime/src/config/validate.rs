@@ -226,7 +226,7 @@ fn supervisor(s: &SupervisorConfig) -> Result<(), Invalid> {
 }
 
 #[cfg(feature = "sim")]
-fn sim(s: &dribble_hal::sim::SimConfig) -> Result<(), Invalid> {
+fn sim(s: &dribble_hal_sim::SimConfig) -> Result<(), Invalid> {
     // 0.1 ms … 2 ms, dividing the 2 ms IO period: PD runs at physics rate, and at 0.1 ms an IO
     // period is 20 physics steps (a Go2 steps ~30,000 times a second on one core).
     range("sim.physics_dt_s", s.physics_dt_s, 1e-4, 0.002, " s")?;

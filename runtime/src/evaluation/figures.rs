@@ -532,7 +532,7 @@ mod tests {
         CoursePoint, EvalConfig, HeatRow, OutcomeCounts, TerrainSummary, TileSpan,
     };
     use dribble_hal::RobotKind;
-    use dribble_hal::sim::terrain::TerrainKind;
+    use dribble_hal_sim::terrain::TerrainKind;
 
     fn summary(terrain: &str, fractions: Vec<f64>) -> TerrainSummary {
         TerrainSummary {

@@ -56,11 +56,11 @@ pub mod shard;
 use crate::config::RunLength;
 use crate::daemon::{DaemonConfig, DaemonError, PeriodView, run_sim_observed};
 use crate::fixed_skill::FixedSkill;
-use dribble_hal::sim::terrain::{Terrain, TerrainKind, TerrainParams};
-use dribble_hal::sim::{
+use dribble_hal::{ImuSample, RobotKind};
+use dribble_hal_sim::terrain::{Terrain, TerrainKind, TerrainParams};
+use dribble_hal_sim::{
     BALL_PLACEMENT_BEARING_RAD, BALL_PLACEMENT_DISTANCE_M, BallPlacement, SimConfig,
 };
-use dribble_hal::{ImuSample, RobotKind};
 use outcome::{Classifier, Criteria, Geometry, Outcome, Sample};
 use serde::{Deserialize, Serialize};
 pub use shard::{Shard, merge};
@@ -121,7 +121,7 @@ pub struct EvalConfig {
     /// Run this one skill with its command instead of the high-level actor.
     pub fixed_skill: Option<FixedSkill>,
     /// The simulated actuation (ideal PD or the actuator network) and its delay.
-    pub actuation: dribble_hal::sim::actuation::Actuation,
+    pub actuation: dribble_hal_sim::actuation::Actuation,
     /// Run only this shard of the trials (a batch engine's array job).
     pub shard: Option<Shard>,
 }
@@ -187,7 +187,7 @@ pub struct Protocol {
     /// The fixed skill and its command, when the high level was left out.
     pub fixed_skill: Option<FixedSkill>,
     /// The simulated actuation.
-    pub actuation: dribble_hal::sim::actuation::Actuation,
+    pub actuation: dribble_hal_sim::actuation::Actuation,
     /// Ball placement: nearest distance ahead, m.
     pub ball_distance_min_m: f64,
     /// Ball placement: farthest distance ahead, m.
@@ -612,7 +612,7 @@ impl EvalConfig {
             ball_distance_max_m: BALL_PLACEMENT_DISTANCE_M[1],
             ball_bearing_max_deg: BALL_PLACEMENT_BEARING_RAD.to_degrees(),
             start_offset_max_m: START_OFFSET_M,
-            course_start_x_m: dribble_hal::sim::terrain::COURSE_START_X_M,
+            course_start_x_m: dribble_hal_sim::terrain::COURSE_START_X_M,
             passive_s: daemon.stand_up().after_s().unwrap_or(0.0),
             stand_up_s: daemon.supervisor.stand_up_duration_ns as f64 / 1e9,
             time_limit_per_tile_s: self.time_limit_per_tile_s,

@@ -6,7 +6,7 @@
 
 use super::report::RESULTS_FILE;
 use super::{EvalError, EvalResults, Protocol, TrialRecord, assemble};
-use dribble_hal::sim::terrain::TerrainKind;
+use dribble_hal_sim::terrain::TerrainKind;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 

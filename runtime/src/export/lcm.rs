@@ -8,8 +8,8 @@
 //! `vWorld`, which the real bridge leaves unfilled.
 
 use crate::telemetry::{TelemetryLog, TelemetryRecord};
-use dribble_hal::lcm::log::LogWriter;
-use dribble_hal::lcm::{LcmChannels, LcmError, LcmMessage, command_to_lcm, state_to_lcm};
+use dribble_hal_lcm::log::LogWriter;
+use dribble_hal_lcm::{LcmChannels, LcmError, LcmMessage, command_to_lcm, state_to_lcm};
 use std::io::Write;
 
 /// Foot force written for a foot in contact, N.

@@ -7,19 +7,19 @@ use super::{Backend, BackendError, BenchSide, BodyMotion, CanPlant, GroundTruth,
 use crate::config::{CanImuSource, DaemonConfig};
 use crate::supervisor::Mode;
 use dribble_estimators::BallEstimate;
-use dribble_hal::can::sim::{SimulatedFirmware, SimulatedMotorBench};
-use dribble_hal::can::{
-    CanHal, CanHalConfig, LatestImuSource, MemoryCanPort, MotorConfig, latest_imu,
-};
 use dribble_hal::clock::{Clock, ManualClock, MonotonicClock, VirtualClock};
 use dribble_hal::emulation::{EmulatorThread, RobotSideEmulator};
-use dribble_hal::lcm::handoff::LatestWriter;
-use dribble_hal::lcm::{BridgeEmulator, LcmHalConfig};
-use dribble_hal::sim::{SimRobot, rotate_inverse};
+use dribble_hal::handoff::LatestWriter;
 use dribble_hal::{
     BallDetection, DetectionSource, HalError, ImuSample, JOINT_COUNT, LowCommand, LowState,
     RobotIo, RobotSpec, SimulatedRobot,
 };
+use dribble_hal_can::sim::{SimulatedFirmware, SimulatedMotorBench};
+use dribble_hal_can::{
+    CanHal, CanHalConfig, LatestImuSource, MemoryCanPort, MotorConfig, latest_imu,
+};
+use dribble_hal_lcm::{BridgeEmulator, LcmHalConfig};
+use dribble_hal_sim::{SimRobot, rotate_inverse};
 use dribble_hal_unitree::{DdsConfig, Emulator};
 use std::cell::RefCell;
 use std::ops::ControlFlow;
@@ -263,7 +263,7 @@ fn free_loopback_ports() -> Result<[u16; 2], BackendError> {
         let port = socket.local_addr()?.port();
         Ok((socket, port))
     };
-    let lcm = |e| BackendError::from(dribble_hal::lcm::LcmError::from(e));
+    let lcm = |e| BackendError::from(dribble_hal_lcm::LcmError::from(e));
     let ((_first, a), (_second, b)) = (bound().map_err(lcm)?, bound().map_err(lcm)?);
     Ok([a, b])
 }

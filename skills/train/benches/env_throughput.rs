@@ -9,10 +9,10 @@
 //!
 //! `cargo bench -p dribble-train --bench env_throughput [-- WORLDS THREADS STEPS]`
 
-use dribble_hal::sim::ball::BallParams;
-use dribble_hal::sim::mjcf;
-use dribble_hal::sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_hal::{JOINT_COUNT, RobotKind};
+use dribble_hal_sim::ball::BallParams;
+use dribble_hal_sim::mjcf;
+use dribble_hal_sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_train::config::TrainConfig;
 use dribble_train::rollout::{Rollout, StepBatch};
 use dribble_train::run::build_locomotion;

@@ -320,7 +320,7 @@ impl TrainConfig {
             }
         }
         for (i, kind) in self.env.terrain.kinds.iter().enumerate() {
-            if dribble_hal::sim::terrain::TerrainKind::from_name(kind).is_none() {
+            if dribble_hal_sim::terrain::TerrainKind::from_name(kind).is_none() {
                 return Err(invalid(
                     &format!("env.terrain.kinds[{i}]"),
                     format!("unknown terrain '{kind}'"),

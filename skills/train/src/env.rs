@@ -10,10 +10,10 @@
 use crate::config::{EnvConfig, RewardConfig};
 use crate::reward::{StepTruth, TERMS, Terms, desired_stance};
 use crate::rollout::{EpisodeStats, Rollout, StepBatch};
-use dribble_hal::sim::faults::{FaultPlan, Push, SensorNoise};
-use dribble_hal::sim::terrain::{TerrainKind, TerrainParams};
-use dribble_hal::sim::{BallPlacement, SimConfig, SimRobot, rotate_inverse};
 use dribble_hal::{JOINT_COUNT, JointArray, LowCommand, RobotIo, RobotKind, SimulatedRobot};
+use dribble_hal_sim::faults::{FaultPlan, Push, SensorNoise};
+use dribble_hal_sim::terrain::{TerrainKind, TerrainParams};
+use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot, rotate_inverse};
 use dribble_skills::{ActionDecoder, JointAction, JointMap, Manifest, ObservationPlan, Signals};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -4,7 +4,7 @@
 
 use super::super::status::LiveStatus;
 use super::create_parent;
-use dribble_hal::sim::terrain::TerrainKind;
+use dribble_hal_sim::terrain::TerrainKind;
 use dribble_runtime::config::{HalKind, RunLength};
 use dribble_runtime::daemon::{DaemonConfig, PeriodView, RunSummary};
 use dribble_runtime::recording::Recording;
