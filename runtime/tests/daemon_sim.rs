@@ -192,7 +192,8 @@ fn sampled_skill_choices_switch_at_skill_boundaries_and_reproduce() {
 
 #[test]
 fn an_unschedulable_task_set_refuses_the_wall_clock_and_is_reported_in_virtual_time() {
-    let log = std::env::temp_dir().join(format!("dribble-unsched-{}.tlm", std::process::id()));
+    let dir = scratch("unsched");
+    let log = dir.join("run.tlm");
     let mut cfg = config(TerrainKind::Flat, 0, 0.1, log.clone());
     cfg.measure_calls = 5;
     // Every measured time × 1000 (the largest margin allowed): the high level's ≥ 100 µs step
@@ -211,7 +212,6 @@ fn an_unschedulable_task_set_refuses_the_wall_clock_and_is_reported_in_virtual_t
     assert!(summary.rta_table.contains("NO"), "{}", summary.rta_table);
     // 0.1 s, then the stop sequence: 0.5 s of damping and one passive period.
     assert_eq!(summary.telemetry_records_written, 50 + 251);
-    std::fs::remove_file(&log).unwrap();
 }
 
 #[test]

@@ -124,7 +124,6 @@ fn the_go1_dribbles_the_ball_with_a_fixed_skill_and_command() {
     );
     assert!(velocity_rmse <= 0.1, "{velocity_rmse} m/s");
     assert!(height_rmse <= 0.02, "{height_rmse} m");
-    std::fs::remove_file(&log).unwrap();
 }
 
 #[test]

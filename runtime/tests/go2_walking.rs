@@ -9,18 +9,17 @@ use dribble_estimators::{BodyEstimator, BodyEstimatorConfig};
 use dribble_hal::robot::GO2;
 use dribble_hal_sim::rotate;
 use dribble_hal_sim::terrain::{Terrain, TerrainKind, TerrainParams};
-use dribble_runtime::telemetry::read_log_file;
+use dribble_runtime::telemetry::{TelemetryLog, read_log_file};
 use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
 
-/// Run `skill` at `vx_m_s` on `terrain` for 10 s with telemetry; the summary and the log.
-fn walk(skill: &str, terrain: &str, vx_m_s: f64) -> (Value, std::path::PathBuf) {
+/// Run `skill` at `vx_m_s` on `terrain` for 10 s with telemetry; the summary and the decoded
+/// log (the file goes with its scratch directory).
+fn walk(skill: &str, terrain: &str, vx_m_s: f64) -> (Value, TelemetryLog) {
     let skills = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/go2");
-    let log = std::env::temp_dir().join(format!(
-        "dribble-go2-{skill}-{terrain}-{vx_m_s}-{}.tlm",
-        std::process::id()
-    ));
+    let dir = dribble_test_support::scratch(&format!("go2-{skill}-{terrain}-{vx_m_s}"));
+    let log = dir.join("run.tlm");
     let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .args(["run", "--telemetry"])
         .arg(&log)
@@ -33,7 +32,7 @@ fn walk(skill: &str, terrain: &str, vx_m_s: f64) -> (Value, std::path::PathBuf) 
         .expect("dribble-rt runs");
     let stdout = dribble_test_support::stdout_of_success(&output);
     let summary = serde_json::from_str(&stdout).expect("JSON summary");
-    (summary, log)
+    (summary, read_log_file(&log).expect("log"))
 }
 
 #[test]
@@ -41,7 +40,7 @@ fn the_body_estimator_tracks_the_trained_go2_walking_at_half_and_full_speed() {
     for vx in [0.5, 1.0] {
         let (summary, log) = walk("loco_fast", "flat", vx);
         assert_eq!(summary["mode_at_stop"], "Running", "{summary}");
-        let records = read_log_file(&log).expect("log").records;
+        let records = log.records;
         let running: Vec<_> = records.iter().filter(|r| r.mode == 2).collect();
         let from_ns = running[0].stamp_ns + 1_000_000_000;
         // It walks: the mean forward speed after the first second is near the command.
@@ -80,7 +79,6 @@ fn the_body_estimator_tracks_the_trained_go2_walking_at_half_and_full_speed() {
         );
         assert!(velocity_rmse <= 0.1, "{velocity_rmse} m/s");
         assert!(height_rmse <= 0.02, "{height_rmse} m");
-        std::fs::remove_file(&log).unwrap();
     }
 }
 
@@ -117,7 +115,7 @@ fn the_body_estimator_tracks_the_trained_go2_on_rough_ground() {
     let vx = 0.5;
     let (summary, log) = walk("loco_rough", "rough", vx);
     assert_eq!(summary["mode_at_stop"], "Running", "{summary}");
-    let records = read_log_file(&log).expect("log").records;
+    let records = log.records;
     let running: Vec<_> = records.iter().filter(|r| r.mode == 2).collect();
     let from_ns = running[0].stamp_ns + 1_000_000_000;
     // The bench's rough tile (5 m, 0.1 m elevation range, its fixed seed) around the start;
@@ -148,5 +146,4 @@ fn the_body_estimator_tracks_the_trained_go2_on_rough_ground() {
     assert!(n > 1000.0, "{n} periods on the tile");
     assert!(velocity_rmse <= 0.15, "{velocity_rmse} m/s");
     assert!(height_rmse <= 0.02, "{height_rmse} m");
-    std::fs::remove_file(&log).unwrap();
 }
