@@ -32,11 +32,12 @@ fn dribble_rt(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
-/// A 3 s sim run on flat ground, logged once for all tests of this file.
+/// A 3 s sim run on flat ground, logged once for all tests of this file (in cargo's per-target
+/// temporary directory: a static is never dropped, so a scratch guard would never clean up).
 fn run_log() -> &'static (PathBuf, TelemetryLog) {
     static LOG: OnceLock<(PathBuf, TelemetryLog)> = OnceLock::new();
     LOG.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("dribble-export-{}", std::process::id()));
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-export");
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let log = dir.join("run.tlm");

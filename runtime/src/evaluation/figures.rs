@@ -630,8 +630,7 @@ mod tests {
                 points,
             }),
         };
-        let dir = std::env::temp_dir().join(format!("dribble-figures-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = dribble_test_support::scratch("figures");
         let files = draw_all(&dir, &results).unwrap();
         assert_eq!(files.course.as_deref(), Some(COURSE_FILE));
         for f in [SUCCESS_TABLE_FILE, SKILL_USAGE_FILE, COURSE_FILE] {
@@ -695,9 +694,7 @@ mod tests {
             placeholder_banner(&results).as_deref(),
             Some("PLACEHOLDER skills (untrained weights): dribble_1, loco_fast")
         );
-        let dir =
-            std::env::temp_dir().join(format!("dribble-figures-still-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = dribble_test_support::scratch("figures-still");
         draw_all(&dir, &results).unwrap();
         for (file, height) in [
             (SKILL_USAGE_FILE, 90 + 56 + 50),
@@ -728,6 +725,5 @@ mod tests {
             .filter(|&(x, y)| data[(y * w + x) as usize * n] < 128)
             .count();
         assert!(ink > 50, "{ink} dark pixels where \"{NO_DATA}\" goes");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
