@@ -13,9 +13,9 @@
 use dribble_runtime::config::DaemonConfig;
 use dribble_runtime::control::{Request, UserCommandLimits, parse_request};
 use dribble_skills::manifest::Manifest;
-use dribble_test_support::fuzz::{Rng, iterations, mutate};
+use dribble_test_support::fuzz::{Rng, Target, iterations, mutate, run_targets};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Longest error message accepted as "clear" (a message quoting a whole input is not).
 const MAX_ERROR_CHARS: usize = 600;
@@ -154,8 +154,6 @@ fn fuzz_daemon_configs(n: u64) -> u64 {
     fuzz_file(n, "daemon config", 13, &seeds, DaemonConfig::parse)
 }
 
-type Target = (&'static str, fn(u64) -> u64);
-
 const TARGETS: [Target; 3] = [
     ("control request", fuzz_requests),
     ("skill manifest", fuzz_manifests),
@@ -163,14 +161,7 @@ const TARGETS: [Target; 3] = [
 ];
 
 fn run(n: u64) -> Vec<(&'static str, u64, Duration)> {
-    TARGETS
-        .iter()
-        .map(|(name, f)| {
-            let t = Instant::now();
-            let hits = f(n);
-            (*name, hits, t.elapsed())
-        })
-        .collect()
+    run_targets(&TARGETS, n)
 }
 
 #[test]

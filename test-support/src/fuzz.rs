@@ -88,3 +88,18 @@ pub fn iterations(default: u64) -> u64 {
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
 }
+
+/// A named fuzz target: run `n` inputs, return how many the parser accepted.
+pub type Target = (&'static str, fn(u64) -> u64);
+
+/// Run every target on `n` inputs: its name, accepted count and wall time.
+pub fn run_targets(targets: &[Target], n: u64) -> Vec<(&'static str, u64, std::time::Duration)> {
+    targets
+        .iter()
+        .map(|(name, f)| {
+            let t = std::time::Instant::now();
+            let hits = f(n);
+            (*name, hits, t.elapsed())
+        })
+        .collect()
+}

@@ -14,9 +14,9 @@ use dribble_hal_lcm::{
     BallDetectionMessage, LcmMessage, LegControlData, LogReader, LogWriter, PdTauTargets,
     RcCommand, Reassembler, ReassemblyConfig, StateEstimator,
 };
-use dribble_test_support::fuzz::{Rng, iterations, mutate};
+use dribble_test_support::fuzz::{Rng, Target, iterations, mutate, run_targets};
 use std::net::SocketAddr;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 fn encoded<M: LcmMessage>(m: &M) -> Vec<u8> {
     let mut buf = vec![0u8; M::ENCODED_LEN];
@@ -191,8 +191,6 @@ fn fuzz_log_read(n: u64) -> u64 {
     events
 }
 
-type Target = (&'static str, fn(u64) -> u64);
-
 const TARGETS: [Target; 4] = [
     ("datagram parse", fuzz_datagram_parse),
     ("fragment reassembly", fuzz_reassembly),
@@ -201,14 +199,7 @@ const TARGETS: [Target; 4] = [
 ];
 
 fn run(n: u64) -> Vec<(&'static str, u64, Duration)> {
-    TARGETS
-        .iter()
-        .map(|(name, f)| {
-            let t = Instant::now();
-            let hits = f(n);
-            (*name, hits, t.elapsed())
-        })
-        .collect()
+    run_targets(&TARGETS, n)
 }
 
 #[test]
