@@ -12,9 +12,11 @@
 //! counted; a release that fell in skipped periods counts as a miss too. The supervisor turns
 //! consecutive misses into damping.
 //!
-//! The loop is the same for both clocks ([`Clock`], from `dribble_hal::clock`): [`MonotonicClock`] sleeps to absolute
-//! deadlines with `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`, [`VirtualClock`] jumps
-//! and calls back so the simulator can step physics in lock-step. With the virtual clock no
+//! The loop is the same for both clocks of `dribble_hal::clock` ([`Clock`]):
+//! [`MonotonicClock`](dribble_hal::clock::MonotonicClock) sleeps to absolute deadlines with
+//! `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`,
+//! [`VirtualClock`](dribble_hal::clock::VirtualClock) jumps and calls back so the simulator can
+//! step physics in lock-step. With the virtual clock no
 //! time passes while a job runs, so every job meets its deadline and runs are deterministic.
 //!
 //! Jobs released at one tick run one after another in priority order on the calling thread
@@ -23,8 +25,6 @@
 //! took.
 
 use dribble_hal::clock::Clock;
-#[cfg(doc)]
-use dribble_hal::clock::{MonotonicClock, VirtualClock};
 use std::fmt;
 
 /// Most tasks a [`Scheduler`] handles; fixed so per-tick bookkeeping needs no allocation.

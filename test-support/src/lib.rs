@@ -41,12 +41,6 @@ pub fn scratch(name: &str) -> Scratch {
 #[derive(Debug)]
 pub struct Scratch(PathBuf);
 
-impl Scratch {
-    pub fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
 impl std::ops::Deref for Scratch {
     type Target = Path;
     fn deref(&self) -> &Path {
