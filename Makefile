@@ -76,10 +76,10 @@ build: setup
 # The onboard daemon: dribble-rt without the simulator (no MuJoCo linked) and with SocketCAN,
 # as the robot runs it, built in its own target directory (its dependencies' features differ
 # from the workspace's, so sharing one would rebuild both), then run against the LCM bridge
-# emulator (runtime/tests/onboard.rs; ignored by `make test`, which has no onboard build).
+# emulator (cli/tests/onboard.rs; ignored by `make test`, which has no onboard build).
 ONBOARD_DIR  := $(or $(CARGO_TARGET_DIR),target)/onboard
 onboard: setup
-	$(CARGO) build -p dribble-runtime --no-default-features --features socketcan --bin dribble-rt \
+	$(CARGO) build -p dribble-cli --no-default-features --features socketcan --bin dribble-rt \
 	    --target-dir $(ONBOARD_DIR)
 	DRIBBLE_ONBOARD_BIN=$(abspath $(ONBOARD_DIR))/debug/dribble-rt \
 	    $(CARGO) test --workspace --test onboard -- --ignored

@@ -2,7 +2,7 @@
 //! simulator's sensor noise), fed exactly what a hardware backend gives it: the HAL state at
 //! 500 Hz and foot contacts. Three scripted motions: standing, standing while pushed (lateral
 //! and forward shoves), and an open-loop trot that steps and drifts (the trained Go2 skill
-//! walking is measured through the daemon in `runtime/tests/go2_walking.rs`). RMSE of the base velocity (world frame, 3-D) and of the base height are
+//! walking is measured through the daemon in `cli/tests/go2_walking.rs`). RMSE of the base velocity (world frame, 3-D) and of the base height are
 //! printed and checked against 0.1 m/s and 2 cm.
 
 use dribble_estimators::{BodyEstimator, BodyEstimatorConfig};

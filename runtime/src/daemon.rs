@@ -66,8 +66,6 @@
 
 pub use crate::config::DaemonConfig;
 pub use crate::plant::GroundTruth;
-#[cfg(feature = "sim")]
-pub use crate::plant::{Observer, PeriodView};
 
 mod tasks;
 
@@ -698,10 +696,9 @@ pub struct RunControl<'a> {
     pub operator: Option<&'a mut dyn FnMut() -> Option<OperatorRequest>>,
     /// Takes the loop's status every IO period.
     pub status: Option<&'a mut dyn FnMut(&StatusSnapshot)>,
-    /// Sees every IO period of a `sim` run with the simulator's ground truth; `Break` ends the
-    /// run (summarised as far as it went).
-    #[cfg(feature = "sim")]
-    pub observer: Option<Observer<'a>>,
+    /// The simulated robots behind a configuration that names one (`dribble-bench`'s, which
+    /// also let an observer see every period and end the run); `None` on a robot.
+    pub simulator: Option<Box<dyn crate::plant::Simulator<'a> + 'a>>,
 }
 
 /// Apply one operator request: a mode change through the supervisor (its verdict returned),
@@ -907,28 +904,6 @@ fn scheduled_swap(
     None
 }
 
-/// Run the daemon on the simulated robot (see the module docs) and summarise.
-#[cfg(feature = "sim")]
-pub fn run_sim(config: DaemonConfig) -> Result<RunSummary, DaemonError> {
-    run(&config, RunControl::default())
-}
-
-/// [`run_sim`], calling `observer` after every IO period; the run ends early (summarised as
-/// far as it went) when the observer returns `Break`.
-#[cfg(feature = "sim")]
-pub fn run_sim_observed(
-    config: DaemonConfig,
-    observer: Observer<'_>,
-) -> Result<RunSummary, DaemonError> {
-    run(
-        &config,
-        RunControl {
-            observer: Some(observer),
-            ..RunControl::default()
-        },
-    )
-}
-
 /// The checks of [`DaemonConfig::validate`] (configurations built in code, the command line's
 /// overrides) and those that need the task set.
 fn check_config(config: &DaemonConfig) -> Result<(), DaemonError> {
@@ -951,10 +926,7 @@ fn check_config(config: &DaemonConfig) -> Result<(), DaemonError> {
 const TASK_NAMES: [&str; 5] = ["io", "estimator", "skill", "high_level", "telemetry"];
 
 /// Run the daemon with the backend `config` names (see the module docs).
-pub fn run(
-    config: &DaemonConfig,
-    #[cfg_attr(not(feature = "sim"), allow(unused_mut))] mut control: RunControl<'_>,
-) -> Result<RunSummary, DaemonError> {
+pub fn run(config: &DaemonConfig, mut control: RunControl<'_>) -> Result<RunSummary, DaemonError> {
     check_config(config)?;
     // Before any file is opened: a second instance must not truncate the first's log.
     let _instance = crate::instance::InstanceLock::acquire(
@@ -1041,11 +1013,7 @@ pub fn run(
         )?),
         None => None,
     };
-    let mut backend = build_backend(
-        config,
-        #[cfg(feature = "sim")]
-        control.observer.take(),
-    )?;
+    let mut backend = build_backend(config, control.simulator.as_deref_mut())?;
     // Real-time hygiene on the wall clock (ARCHITECTURE.md §4): the loop thread runs all tasks
     // in rate order, so it takes the IO task's SCHED_FIFO priority when permitted (a warning
     // otherwise), is pinned to `cpu` when configured, and goes back to time sharing afterwards

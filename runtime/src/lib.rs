@@ -1,24 +1,13 @@
-//! The dribble-rt runtime: the daemon ([`daemon`], configured by [`config`], driving a
+//! The onboard daemon of dribble-rt: the daemon ([`daemon`], configured by [`config`], driving a
 //! backend through [`plant`]), the scheduler and its clocks ([`schedule`]), real-time set-up
 //! ([`realtime`]), the PD stage ([`pd`]) and the supervisor ([`supervisor`]), telemetry logs
-//! ([`telemetry`]) and the control socket ([`control`]).
+//! ([`telemetry`], exported by [`export`]) and the control socket ([`control`]).
 //!
-//! Without default features (the onboard build) no MuJoCo is linked: the daemon runs the
-//! `lcm`, `can` and `unitree` backends against real robots. The `sim` feature adds the
-//! simulated robot and what is built on it: the emulated robot sides of those backends, the
-//! evaluation bench ([`evaluation`]), figures and plots, recordings and the viewer, and the built-in
-//! controllers of `dribble-rt sim` ([`bench`]).
-
-#[cfg(feature = "sim")]
-pub mod bench;
-#[cfg(feature = "sim")]
-pub mod evaluation;
-#[cfg(feature = "sim")]
-pub mod plot;
-#[cfg(feature = "sim")]
-pub mod recording;
-#[cfg(feature = "sim")]
-pub mod viewer;
+//! No simulator is linked: the daemon drives the `lcm`, `can` and `unitree` backends of real
+//! robots. A simulated robot behind a backend comes from the caller through
+//! [`plant::Simulator`] (the `dribble-bench` crate, which also holds the evaluation bench);
+//! the `sim` feature only lets the configuration name one (its `[sim]` and `[bench]`
+//! sections). The `dribble-rt` binary is the `dribble-cli` crate.
 
 /// The unit tests prove real-time paths allocate nothing
 /// (`dribble_test_support::allocations_during`).

@@ -1,6 +1,9 @@
 //! The robot side of a daemon run: a HAL backend, the clock that paces the loop against it,
 //! and what the daemon learns beyond the HAL (the simulator's ground truth).
 //!
+//! The simulated robots (the rows that name the sim) come from the caller through
+//! [`Simulator`]: `dribble-bench` has them; the daemon links no simulator.
+//!
 //! | `hal` | backend | clock |
 //! |---|---|---|
 //! | `sim` | `SimRobot` in process | virtual (physics stepped in lock-step), or with `realtime` the wall clock, the physics advanced to the wall time every tick |
@@ -31,15 +34,11 @@ use dribble_hal::{
 };
 use dribble_hal_can::{CanHal, CanHalConfig, CanTransport, ImuSource, MotorConfig};
 use dribble_hal_lcm::{LcmHal, LcmHalConfig, LcmUrl};
+use dribble_hal_unitree::DdsConfig;
 use serde::Serialize;
 use std::ops::ControlFlow;
 
-#[cfg(feature = "sim")]
-mod sim;
 mod unitree;
-
-#[cfg(feature = "sim")]
-pub use sim::{Observer, PeriodView};
 
 /// What a state estimator would give the daemon beyond the HAL.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -159,43 +158,83 @@ pub enum BackendError {
     },
 }
 
-/// Build the backend `config` names; `observer` sees every IO period of a `sim` run.
+/// The simulated robots a bench build puts behind the backends (`dribble-bench` implements
+/// it): the in-process simulator and the robot sides of the hardware backends. The daemon
+/// itself links no simulator, so a configuration that names one needs a caller that has it.
+pub trait Simulator<'o> {
+    /// `hal = "sim"`: the simulated robot in process, with the clock that steps it.
+    fn in_process(&mut self, config: &DaemonConfig) -> Result<Backend<'o>, BackendError>;
+
+    /// `lcm.bridge = "emulated"`: the bridge on the simulator, and the HAL's configuration to
+    /// reach it (the configured url is not used).
+    fn lcm_bridge(
+        &mut self,
+        config: &DaemonConfig,
+    ) -> Result<(LcmHalConfig, Box<dyn BenchSide>), BackendError>;
+
+    /// `unitree.robot = "emulated"`: the Go2 emulator on the simulator in the `dds` domain.
+    fn go2(
+        &mut self,
+        config: &DaemonConfig,
+        dds: &DdsConfig,
+    ) -> Result<Box<dyn BenchSide>, BackendError>;
+
+    /// `can.transport = "simulated"`: simulated MIT-mode controllers on in-memory buses (build
+    /// the plant with [`CanPlant::new`]), with the clock that steps them.
+    fn can_bus(
+        &mut self,
+        config: &DaemonConfig,
+        spec: &'static RobotSpec,
+        hal_config: CanHalConfig,
+        motors: [MotorConfig; JOINT_COUNT],
+    ) -> Result<Backend<'o>, BackendError>;
+}
+
+/// Build the backend `config` names; `simulator` provides the simulated robots (`None`: a
+/// configuration that needs one is refused by name).
 pub fn build_backend<'o>(
     config: &DaemonConfig,
-    #[cfg(feature = "sim")] observer: Option<Observer<'o>>,
+    simulator: Option<&mut (dyn Simulator<'o> + 'o)>,
 ) -> Result<Backend<'o>, BackendError> {
     match config.hal {
-        #[cfg(feature = "sim")]
-        HalKind::Sim => sim::build_sim(config, observer),
-        #[cfg(not(feature = "sim"))]
-        HalKind::Sim => Err(needs_simulator("hal", "sim")),
-        HalKind::Lcm => build_lcm(config),
-        HalKind::Can => build_can(config),
-        HalKind::Unitree => unitree::build_unitree(config),
+        HalKind::Sim => simulator_for(simulator, "hal", "sim")?.in_process(config),
+        HalKind::Lcm => build_lcm(config, simulator),
+        HalKind::Can => build_can(config, simulator),
+        HalKind::Unitree => unitree::build_unitree(config, simulator),
     }
 }
 
-/// A backend option this build (no `sim` feature) cannot provide (a configuration built in
-/// code that skipped [`DaemonConfig::validate`]).
-#[cfg(not(feature = "sim"))]
-fn needs_simulator(field: &'static str, value: &str) -> BackendError {
+/// A configuration naming a simulated robot, run by a caller without one.
+fn no_simulator(field: &'static str, value: &str) -> BackendError {
     BackendError::Config {
         field,
-        message: crate::config::validate::needs_simulator(value),
+        message: format!(
+            "\"{value}\" needs a simulated robot; run it through the bench (`dribble-bench`), not the bare daemon"
+        ),
     }
+}
+
+/// The simulator a configuration option (`field = value`) needs, or the error naming it.
+fn simulator_for<'s, 'o>(
+    simulator: Option<&'s mut (dyn Simulator<'o> + 'o)>,
+    field: &'static str,
+    value: &str,
+) -> Result<&'s mut (dyn Simulator<'o> + 'o), BackendError> {
+    simulator.ok_or_else(|| no_simulator(field, value))
 }
 
 /// The simulated robot side the bench puts behind a hardware backend (an emulator thread, the
 /// simulated CAN bus): told the daemon's time after every period, asked for the ground truth
-/// at the end. Only builds with the simulator have one.
-trait BenchSide {
+/// at the end.
+pub trait BenchSide {
     /// Called after every IO period with the daemon's time.
     fn after_period(&mut self, now_ns: u64);
     /// The run is over: stop, and report where the simulated robot ended up.
     fn finish(&mut self) -> Option<GroundTruth>;
 }
 
-fn parse_url(field: &'static str, url: &str) -> Result<LcmUrl, BackendError> {
+/// Parse an LCM url of the configuration; errors name `field`.
+pub fn parse_url(field: &'static str, url: &str) -> Result<LcmUrl, BackendError> {
     url.parse().map_err(|e| BackendError::Config {
         field,
         message: format!("{url:?}: {e}"),
@@ -225,19 +264,20 @@ struct LcmPlant {
     bridge: Option<Box<dyn BenchSide>>,
 }
 
-fn build_lcm<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
+fn build_lcm<'o>(
+    config: &DaemonConfig,
+    simulator: Option<&mut (dyn Simulator<'o> + 'o)>,
+) -> Result<Backend<'o>, BackendError> {
     let (mut hal_config, bridge) = match config.lcm.bridge {
         BridgeKind::External => (
             LcmHalConfig::new(parse_url("lcm.url", &config.lcm.url)?),
             None,
         ),
-        #[cfg(feature = "sim")]
         BridgeKind::Emulated => {
-            let (hal_config, bridge) = sim::emulated_bridge(config)?;
+            let simulator = simulator_for(simulator, "lcm.bridge", "emulated")?;
+            let (hal_config, bridge) = simulator.lcm_bridge(config)?;
             (hal_config, Some(bridge))
         }
-        #[cfg(not(feature = "sim"))]
-        BridgeKind::Emulated => return Err(needs_simulator("lcm.bridge", "emulated")),
     };
     hal_config.channels = config.lcm.channels.clone();
     hal_config.traffic_log = config.lcm.traffic_log.clone();
@@ -282,12 +322,22 @@ impl Plant for LcmPlant {
     }
 }
 
-/// The CAN backend; with the simulated transport, the bench behind it. (A build with neither
-/// the simulator nor SocketCAN has no CAN transport to build it on.)
-#[cfg_attr(not(any(feature = "sim", feature = "socketcan")), allow(dead_code))]
-struct CanPlant<T: CanTransport, I: ImuSource, C: Clock> {
+/// The CAN backend; with the simulated transport, the bench behind it.
+pub struct CanPlant<T: CanTransport, I: ImuSource, C: Clock> {
     hal: CanHal<T, I, C>,
     bench: Option<Box<dyn BenchSide>>,
+}
+
+impl<T: CanTransport, I: ImuSource, C: Clock> CanPlant<T, I, C> {
+    /// The HAL with its motors put in motor mode (the bench side, if any, already running:
+    /// the controllers must answer).
+    pub fn new(
+        mut hal: CanHal<T, I, C>,
+        bench: Option<Box<dyn BenchSide>>,
+    ) -> Result<Self, BackendError> {
+        hal.enter_motor_mode()?;
+        Ok(Self { hal, bench })
+    }
 }
 
 fn motor_table(config: &DaemonConfig) -> Result<[MotorConfig; JOINT_COUNT], BackendError> {
@@ -303,7 +353,10 @@ fn motor_table(config: &DaemonConfig) -> Result<[MotorConfig; JOINT_COUNT], Back
     }
 }
 
-fn build_can<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
+fn build_can<'o>(
+    config: &DaemonConfig,
+    simulator: Option<&mut (dyn Simulator<'o> + 'o)>,
+) -> Result<Backend<'o>, BackendError> {
     let spec = config.robot.spec();
     let motors = motor_table(config)?;
     let mut hal_config = CanHalConfig::new(motors);
@@ -311,10 +364,8 @@ fn build_can<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
         hal_config.reply_timeout_ns = ns;
     }
     match config.can.transport {
-        #[cfg(feature = "sim")]
-        CanTransportKind::Simulated => sim::simulated_can(config, spec, hal_config, motors),
-        #[cfg(not(feature = "sim"))]
-        CanTransportKind::Simulated => Err(needs_simulator("can.transport", "simulated")),
+        CanTransportKind::Simulated => simulator_for(simulator, "can.transport", "simulated")?
+            .can_bus(config, spec, hal_config, motors),
         CanTransportKind::Socketcan => build_socketcan(config, spec, hal_config),
     }
 }
@@ -339,11 +390,10 @@ fn build_socketcan<'o>(
         .map(|name| SocketCanTransport::open(name))
         .collect::<Result<Vec<_>, _>>()?;
     let imu = LcmImuSource::subscribe(&parse_url("can.imu.url", url)?, channel)?;
-    let mut plant = CanPlant {
-        hal: CanHal::new(spec, hal_config, buses, imu, MonotonicClock)?,
-        bench: None,
-    };
-    plant.hal.enter_motor_mode()?;
+    let plant = CanPlant::new(
+        CanHal::new(spec, hal_config, buses, imu, MonotonicClock)?,
+        None,
+    )?;
     Ok(Backend {
         plant: Box::new(plant),
         clock: Box::new(MonotonicClock),

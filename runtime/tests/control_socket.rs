@@ -996,7 +996,8 @@ fn estop_is_served_with_every_slot_taken_and_the_queue_full_and_undoes_nothing()
 
 #[test]
 fn with_a_hundred_idle_connections_estop_reaches_damping_within_one_io_period() {
-    use dribble_runtime::daemon::{DaemonConfig, run};
+    use dribble_bench::run_sim_observed;
+    use dribble_runtime::daemon::DaemonConfig;
     use std::ops::ControlFlow;
     let path = socket_path("daemon-estop");
     let config = DaemonConfig {
@@ -1012,7 +1013,7 @@ fn with_a_hundred_idle_connections_estop_reaches_damping_within_one_io_period() 
     let mut idle: Vec<UnixStream> = Vec::new();
     let mut estop_at: Option<(u64, Mode, Value)> = None;
     let mut damped_at: Option<u64> = None;
-    let mut observer = |view: &dribble_runtime::daemon::PeriodView<'_>| {
+    let mut observer = |view: &dribble_bench::PeriodView<'_>| {
         if let Some((at_ns, _, _)) = &estop_at {
             // The first IO period after the request was queued.
             assert!(view.now_ns > *at_ns);
@@ -1033,14 +1034,7 @@ fn with_a_hundred_idle_connections_estop_reaches_damping_within_one_io_period() 
         estop_at = Some((view.now_ns, view.mode, reply));
         ControlFlow::Continue(())
     };
-    let summary = run(
-        &config,
-        dribble_runtime::daemon::RunControl {
-            observer: Some(&mut observer),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let summary = run_sim_observed(config, &mut observer).unwrap();
     drop(idle);
     let (at_ns, mode_before, reply) = estop_at.expect("the run reached 3 s");
     assert_eq!(mode_before, Mode::Running, "{summary:?}");

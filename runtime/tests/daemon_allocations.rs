@@ -20,10 +20,10 @@
 
 mod fixtures;
 
+use dribble_bench::run_sim_observed;
 use dribble_hal::{JOINT_COUNT, RobotIo};
 use dribble_hal_sim::SimRobot;
 use dribble_onnx::{CountingAllocator, counting_active, thread_allocations};
-use dribble_runtime::daemon::run_sim_observed;
 use dribble_runtime::supervisor::Mode;
 use dribble_skills::{Signals, Skill};
 use std::ops::ControlFlow;

@@ -12,9 +12,9 @@
 
 mod fixtures;
 
+use dribble_bench::run_sim;
 use dribble_hal::JOINT_COUNT;
 use dribble_hal::robot::GO2;
-use dribble_runtime::daemon::run_sim;
 use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::read_log_file;
 use fixtures::{HighLevel, IO_NS, LowLevel, RUNNING, Term};

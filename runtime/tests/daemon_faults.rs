@@ -18,14 +18,13 @@
 
 mod fixtures;
 
+use dribble_bench::{run, run_sim, run_sim_observed};
 use dribble_hal::robot::GO2;
 use dribble_hal::{ImuSample, JOINT_COUNT};
 use dribble_hal_sim::faults::{Push, SensorBias, Window};
 use dribble_runtime::config::TaskStall;
 use dribble_runtime::control::{OperatorRequest, StatusSnapshot, UserCommand};
-use dribble_runtime::daemon::{
-    DaemonConfig, DaemonError, RunControl, RunSummary, run, run_sim, run_sim_observed,
-};
+use dribble_runtime::daemon::{DaemonConfig, DaemonError, RunControl, RunSummary};
 use dribble_runtime::supervisor::{Cause, Mode, OperatorSource, SupervisorConfig};
 use dribble_runtime::telemetry::{TelemetryRecord, read_log_file};
 use fixtures::{DAMPING, HighLevel, IO_NS, LowLevel, PASSIVE, RUNNING, Term};

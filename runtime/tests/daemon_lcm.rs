@@ -5,13 +5,14 @@
 //! stops publishing and the watchdog's delay to Damping is measured in the daemon's clock.
 //! The run records its LCM traffic, which the reference `lcm.EventLog` reads back.
 
-mod reference_lcm;
 mod support;
 
+use dribble_bench::run;
 use dribble_runtime::config::HalKind;
-use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::daemon::RunControl;
 use dribble_runtime::supervisor::{Cause, Fault, Mode};
 use dribble_runtime::telemetry::read_log_file;
+use dribble_test_support::reference_lcm;
 use support::{config, max_joint_difference, modes, scratch};
 
 #[test]

@@ -10,9 +10,9 @@
 
 mod fixtures;
 
+use dribble_bench::run_sim;
 use dribble_hal::robot::GO2;
 use dribble_hal::{JOINT_COUNT, LowCommand};
-use dribble_runtime::daemon::run_sim;
 use dribble_runtime::telemetry::read_log_file;
 use fixtures::{HighLevel, LowLevel, RUNNING, Term};
 

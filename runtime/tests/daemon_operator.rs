@@ -4,8 +4,9 @@
 //! exit — and stands the robot up when the operator asks over the control socket. Its own
 //! test binary: the bridge and the daemon run in real time.
 
+use dribble_bench::run;
 use dribble_runtime::config::{BridgeKind, RunLength, StandUpTrigger};
-use dribble_runtime::daemon::{DaemonConfig, RunControl, run};
+use dribble_runtime::daemon::{DaemonConfig, RunControl};
 use dribble_runtime::supervisor::{Cause, Mode, OperatorSource};
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;

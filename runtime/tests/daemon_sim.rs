@@ -1,9 +1,10 @@
 //! The daemon loop on the simulated Go2 in virtual time: modes, staying up, deadlines,
 //! arbitration and byte-identical telemetry for one seed.
 
+use dribble_bench::run_sim;
 use dribble_hal_sim::SimConfig;
 use dribble_hal_sim::terrain::TerrainKind;
-use dribble_runtime::daemon::{DaemonConfig, RunSummary, run_sim};
+use dribble_runtime::daemon::{DaemonConfig, RunSummary};
 use dribble_runtime::supervisor::{Cause, Mode, OperatorSource};
 use dribble_runtime::telemetry::{LogComparison, compare_files, read_log_file};
 use dribble_test_support::scratch;

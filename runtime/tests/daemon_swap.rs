@@ -7,9 +7,10 @@
 
 mod swap_support;
 
+use dribble_bench::run;
 use dribble_onnx::author::{Activation, BatchAxis, LinearStyle, OnnxGraph};
 use dribble_runtime::config::ScheduledSwap;
-use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::daemon::RunControl;
 use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::read_log_file;
 use dribble_skills::bundled::{

@@ -5,9 +5,10 @@
 
 mod swap_support;
 
+use dribble_bench::run;
 use dribble_runtime::config::ScheduledSwap;
 use dribble_runtime::control::StatusSnapshot;
-use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::daemon::RunControl;
 use dribble_runtime::supervisor::Mode;
 use dribble_runtime::telemetry::read_log_file;
 use dribble_skills::bundled::write_go2_package_versions;

@@ -6,8 +6,9 @@
 
 mod support;
 
+use dribble_bench::run;
 use dribble_runtime::config::{HalKind, UnitreeRobot};
-use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::daemon::RunControl;
 use dribble_runtime::supervisor::{Cause, Fault, Mode};
 use dribble_runtime::telemetry::read_log_file;
 use support::{config, max_joint_difference, modes, scratch};

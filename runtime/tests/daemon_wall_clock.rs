@@ -4,8 +4,9 @@
 //! the injected overrun is detected, counted, skipped over in whole periods and handled by the
 //! supervisor, and it prints the per-task jitter.
 
+use dribble_bench::run;
 use dribble_runtime::config::{BenchSection, DaemonConfig, TaskStall};
-use dribble_runtime::daemon::{RunControl, run};
+use dribble_runtime::daemon::RunControl;
 use dribble_runtime::supervisor::{Cause, Fault, Mode};
 use std::path::Path;
 

@@ -1,6 +1,7 @@
 //! What the workspace's tests share (a dev-dependency only): fresh scratch directories, free
 //! loopback ports, allocation counting for the real-time paths, a first-order robot for the
-//! protocol emulators, and the mutation fuzzer of the parsers ([`fuzz`]).
+//! protocol emulators, the mutation fuzzer of the parsers ([`fuzz`]) and the reference LCM
+//! implementation reading the project's logs ([`reference_lcm`]).
 //!
 //! Counting needs the one counting allocator installed as the test binary's global allocator:
 //!
@@ -14,6 +15,7 @@
 
 mod first_order;
 pub mod fuzz;
+pub mod reference_lcm;
 
 pub use first_order::FirstOrderRobot;
 

@@ -1,9 +1,9 @@
 //! The PD path drives the simulated robot: PD to the default pose holds it up, stiffer PD
 //! sags less, zero torque lets it collapse. Go2 and Go1, 10 s on flat ground.
 
+use dribble_bench::builtin::{BenchSummary, BuiltinController, run_builtin};
 use dribble_hal::RobotKind;
 use dribble_hal_sim::SimConfig;
-use dribble_runtime::bench::{BenchSummary, BuiltinController, run_builtin};
 
 fn run(robot: RobotKind, controller: BuiltinController) -> BenchSummary {
     run_builtin(

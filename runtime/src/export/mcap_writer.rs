@@ -6,7 +6,7 @@
 //! `syn` with its `full` and `extra-traits` features, which changes `syn` for the whole
 //! workspace and rebuilds every derive macro and everything above them (a cold build here); the
 //! records written here are a few dozen lines. The Python `mcap` reader checks the output in
-//! `runtime/tests/cli_export.rs`.
+//! `cli/tests/cli_export.rs`.
 
 use std::collections::BTreeMap;
 use std::io::{self, Seek, Write};

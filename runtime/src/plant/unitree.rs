@@ -1,7 +1,10 @@
 //! `hal = "unitree"`: the Go2's DDS topics, with the emulator on the simulator when configured,
 //! and the body state estimator giving the skills and the ball filter base velocity and height.
 
-use super::{Backend, BackendError, BenchSide, BodyMotion, GroundTruth, LoopView, Plant};
+use super::{
+    Backend, BackendError, BenchSide, BodyMotion, GroundTruth, LoopView, Plant, Simulator,
+    simulator_for,
+};
 use crate::config::{DaemonConfig, UnitreeRobot};
 use dribble_estimators::BodyEstimator;
 use dribble_hal::clock::MonotonicClock;
@@ -27,16 +30,18 @@ struct UnitreePlant {
     last_state: Option<LowState>,
 }
 
-pub(super) fn build_unitree<'o>(config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
+pub(super) fn build_unitree<'o>(
+    config: &DaemonConfig,
+    simulator: Option<&mut (dyn Simulator<'o> + 'o)>,
+) -> Result<Backend<'o>, BackendError> {
     let spec = config.robot.spec();
     let section = &config.unitree;
     let hal_config = section.hal_config();
     let emulator = match section.robot {
         UnitreeRobot::External => None,
-        #[cfg(feature = "sim")]
-        UnitreeRobot::Emulated => Some(super::sim::emulated_go2(config, &hal_config.dds)?),
-        #[cfg(not(feature = "sim"))]
-        UnitreeRobot::Emulated => return Err(super::needs_simulator("unitree.robot", "emulated")),
+        UnitreeRobot::Emulated => Some(
+            simulator_for(simulator, "unitree.robot", "emulated")?.go2(config, &hal_config.dds)?,
+        ),
     };
     let hal = UnitreeHal::connect(spec, &hal_config)?;
     match hal.motion_switch() {

@@ -5,7 +5,7 @@
 //!
 //! `.gif` is encoded here (no external tool); `.mp4` is piped to `ffmpeg` when it is on PATH.
 
-use crate::plant::PeriodView;
+use crate::PeriodView;
 use dribble_hal_sim::SimConfig;
 use dribble_hal_sim::render::SceneRenderer;
 use dribble_hal_sim::rotate;

@@ -1,9 +1,9 @@
 //! `dribble-rt sim`: a built-in controller on the simulated robot.
 
+use dribble_bench::builtin::{BuiltinController, run_builtin};
 use dribble_hal::RobotKind;
 use dribble_hal_sim::SimConfig;
 use dribble_hal_sim::terrain::TerrainKind;
-use dribble_runtime::bench::{BuiltinController, run_builtin};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

@@ -4,10 +4,9 @@
 
 use dribble_runtime::export::{RunInfo, mode_name};
 use dribble_runtime::telemetry::{TelemetryLog, read_log_file};
-mod reference_lcm;
 
+use dribble_test_support::reference_lcm::{self, run_python};
 use dribble_test_support::scratch;
-use reference_lcm::run_python;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -349,7 +348,7 @@ fn count_colour(
 
 #[test]
 fn plot_draws_every_panel_of_the_run() {
-    use dribble_runtime::plot::{PANELS, PLOT_SIZE, TITLE_HEIGHT};
+    use dribble_bench::plot::{PANELS, PLOT_SIZE, TITLE_HEIGHT};
     let (log_path, log) = run_log();
     let n = log.records.len();
     let png = output("run.png");

@@ -24,7 +24,7 @@
 //! reported beside the paper's counts the successes with the ball within
 //! [`Criteria::control_radius_m`] there ([`Verdict::with_ball`]).
 
-use crate::supervisor::Mode;
+use dribble_runtime::supervisor::Mode;
 use serde::{Deserialize, Serialize};
 
 /// Slack on time comparisons, s: sample times are ns / 1e9 and their differences may miss a

@@ -5,9 +5,9 @@
 //! The daemon's loop only copies its status into a slot with `try_lock` (never blocks, never
 //! allocates); a printer thread reads the slot and writes the lines.
 
-use dribble_runtime::control::{NATIVE_SKILL_INDEX, StatusSnapshot};
 #[cfg(feature = "sim")]
-use dribble_runtime::daemon::PeriodView;
+use dribble_bench::PeriodView;
+use dribble_runtime::control::{NATIVE_SKILL_INDEX, StatusSnapshot};
 use dribble_runtime::supervisor::Mode;
 #[cfg(feature = "sim")]
 use std::ops::ControlFlow;

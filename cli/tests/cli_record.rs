@@ -1,7 +1,7 @@
 //! `dribble-rt run --record`: a headless offscreen recording whose frame count, read back by a
 //! GIF decoder, is the duration × 30, and whose frames show the robot in front of the ground.
 
-use dribble_runtime::recording::{FRAME_RATE_HZ, FRAME_SIZE};
+use dribble_bench::recording::{FRAME_RATE_HZ, FRAME_SIZE};
 use dribble_test_support::scratch;
 use std::path::Path;
 use std::process::Command;

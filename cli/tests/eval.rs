@@ -2,9 +2,9 @@
 //! 3 s per tile): the same command gives a byte-identical `results.json` whatever the number
 //! of workers, and every number of the report and the figures is one `results.json` holds.
 
-use dribble_runtime::evaluation::figures::{skill_usage_cells, success_table_cells};
-use dribble_runtime::evaluation::outcome::Outcome;
-use dribble_runtime::evaluation::{EvalResults, Z_95, wilson_interval};
+use dribble_bench::evaluation::figures::{skill_usage_cells, success_table_cells};
+use dribble_bench::evaluation::outcome::Outcome;
+use dribble_bench::evaluation::{EvalResults, Z_95, wilson_interval};
 use dribble_test_support::{Scratch, scratch};
 use serde_json::Value;
 use std::path::Path;
@@ -309,7 +309,7 @@ fn every_number_of_the_report_and_the_figures_is_in_results_json() {
     // The figures exist, are PNGs of the sizes drawn (and the placeholder strip under each: the
     // bundled skills are placeholders) and are linked from the report.
     assert!(!results.placeholder_skills.is_empty());
-    let strip = dribble_runtime::evaluation::figures::BANNER_HEIGHT;
+    let strip = dribble_bench::evaluation::figures::BANNER_HEIGHT;
     for (file, (w, h)) in [
         ("success_table.png", (190 + 200 * 6, 70 + 6 * 44 + 20)),
         ("skill_usage.png", (240 + 150 * 4, 90 + 56 * 6 + 50)),

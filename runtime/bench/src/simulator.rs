@@ -1,11 +1,9 @@
-//! The simulator behind a backend (builds with the `sim` feature only): the in-process
-//! simulated robot of `hal = "sim"`, and the robot sides the bench puts behind the hardware
-//! backends (the emulated LCM bridge, the emulated Go2, the simulated CAN bus), each moving a
-//! MuJoCo robot and reporting its ground truth at the end.
+//! The simulator behind a backend: the in-process simulated robot of `hal = "sim"`, and the
+//! robot sides the bench puts behind the hardware backends (the emulated LCM bridge, the
+//! emulated Go2, the simulated CAN bus), each moving a MuJoCo robot and reporting its ground
+//! truth at the end. [`SimulatedRobots`] hands them to the daemon
+//! ([`dribble_runtime::plant::Simulator`]).
 
-use super::{Backend, BackendError, BenchSide, BodyMotion, CanPlant, GroundTruth, LoopView, Plant};
-use crate::config::{CanImuSource, DaemonConfig};
-use crate::supervisor::Mode;
 use dribble_estimators::BallEstimate;
 use dribble_hal::clock::{Clock, ManualClock, MonotonicClock, VirtualClock};
 use dribble_hal::emulation::{EmulatorThread, RobotSideEmulator};
@@ -21,6 +19,12 @@ use dribble_hal_can::{
 use dribble_hal_lcm::{BridgeEmulator, LcmHalConfig};
 use dribble_hal_sim::{SimRobot, rotate_inverse};
 use dribble_hal_unitree::{DdsConfig, Emulator};
+use dribble_runtime::config::{CanImuSource, DaemonConfig};
+use dribble_runtime::plant::{
+    Backend, BackendError, BenchSide, BodyMotion, CanPlant, GroundTruth, LoopView, Plant,
+    Simulator, parse_url,
+};
+use dribble_runtime::supervisor::Mode;
 use std::cell::RefCell;
 use std::ops::ControlFlow;
 use std::rc::Rc;
@@ -43,8 +47,55 @@ pub struct PeriodView<'a> {
 /// An observer of a sim run; `Break` ends the run.
 pub type Observer<'o> = &'o mut dyn FnMut(&PeriodView<'_>) -> ControlFlow<()>;
 
+/// The bench's simulated robots, each built from the configuration's `[sim]` world; the
+/// in-process one shows every period to the observer, if any.
+#[derive(Default)]
+pub struct SimulatedRobots<'o> {
+    observer: Option<Observer<'o>>,
+}
+
+impl<'o> SimulatedRobots<'o> {
+    /// The robots, the in-process one observed by `observer`.
+    pub fn observed(observer: Observer<'o>) -> Self {
+        Self {
+            observer: Some(observer),
+        }
+    }
+}
+
+impl<'o> Simulator<'o> for SimulatedRobots<'o> {
+    fn in_process(&mut self, config: &DaemonConfig) -> Result<Backend<'o>, BackendError> {
+        build_sim(config, self.observer.take())
+    }
+
+    fn lcm_bridge(
+        &mut self,
+        config: &DaemonConfig,
+    ) -> Result<(LcmHalConfig, Box<dyn BenchSide>), BackendError> {
+        emulated_bridge(config)
+    }
+
+    fn go2(
+        &mut self,
+        config: &DaemonConfig,
+        dds: &DdsConfig,
+    ) -> Result<Box<dyn BenchSide>, BackendError> {
+        emulated_go2(config, dds)
+    }
+
+    fn can_bus(
+        &mut self,
+        config: &DaemonConfig,
+        spec: &'static RobotSpec,
+        hal_config: CanHalConfig,
+        motors: [MotorConfig; JOINT_COUNT],
+    ) -> Result<Backend<'o>, BackendError> {
+        simulated_can(config, spec, hal_config, motors)
+    }
+}
+
 /// `hal = "sim"`: the simulated robot in process, on the virtual clock or paced by the wall.
-pub(super) fn build_sim<'o>(
+fn build_sim<'o>(
     config: &DaemonConfig,
     observer: Option<Observer<'o>>,
 ) -> Result<Backend<'o>, BackendError> {
@@ -208,11 +259,11 @@ impl Plant for SimPlant<'_> {
         sim_body_motion(&self.robot.borrow())
     }
 
-    fn truth(&self) -> crate::telemetry::TruthRecord {
+    fn truth(&self) -> dribble_runtime::telemetry::TruthRecord {
         let robot = self.robot.borrow();
         let base = robot.base_state();
         let ball = robot.ball_state();
-        crate::telemetry::TruthRecord {
+        dribble_runtime::telemetry::TruthRecord {
             known: true,
             has_ball: ball.is_some(),
             base_position_m: base.position_m,
@@ -309,12 +360,12 @@ impl<E: RobotSideEmulator<Robot = SimRobot>> BenchSide for EmulatedRobotSide<E> 
 
 /// `lcm.bridge = "emulated"`: the bridge emulator on its own thread, over two loopback ports,
 /// and the HAL's configuration to reach it (the configured url is not used).
-pub(super) fn emulated_bridge(
+fn emulated_bridge(
     config: &DaemonConfig,
 ) -> Result<(LcmHalConfig, Box<dyn BenchSide>), BackendError> {
     let [hal_port, bridge_port] = free_loopback_ports()?;
     let url = |target: u16, bind: u16| {
-        super::parse_url(
+        parse_url(
             "lcm.url",
             &format!("udp://127.0.0.1:{target}?bind=127.0.0.1:{bind}"),
         )
@@ -333,7 +384,7 @@ pub(super) fn emulated_bridge(
 }
 
 /// `unitree.robot = "emulated"`: the Go2 emulator on its own thread in the configured domain.
-pub(super) fn emulated_go2(
+fn emulated_go2(
     config: &DaemonConfig,
     dds: &DdsConfig,
 ) -> Result<Box<dyn BenchSide>, BackendError> {
@@ -395,7 +446,7 @@ impl BenchSide for SimulatedBus {
 
 /// `can.transport = "simulated"`: in-memory buses to simulated MIT-mode controllers moving the
 /// simulator, on the virtual clock (or paced by the wall with `realtime`).
-pub(super) fn simulated_can<'o>(
+fn simulated_can<'o>(
     config: &DaemonConfig,
     spec: &'static RobotSpec,
     hal_config: CanHalConfig,
@@ -431,11 +482,7 @@ pub(super) fn simulated_can<'o>(
             .unresponsive_motor
             .map(|m| (m.joint, (m.at_s * 1e9) as u64)),
     };
-    let mut plant = CanPlant {
-        hal,
-        bench: Some(Box::new(side)),
-    };
-    plant.hal.enter_motor_mode()?;
+    let plant = CanPlant::new(hal, Some(Box::new(side)))?;
     Ok(Backend {
         plant: Box::new(plant),
         clock: paced_or_virtual(virtual_time, move |to_ns| {

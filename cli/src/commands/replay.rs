@@ -1,8 +1,9 @@
 //! `dribble-rt replay LOG`: re-simulate a recorded sim run from the configuration in its log
 //! header and compare the new log with the recorded one byte for byte.
 
+use dribble_bench::run;
 use dribble_runtime::config::HalKind;
-use dribble_runtime::daemon::{DaemonConfig, RunControl, run};
+use dribble_runtime::daemon::{DaemonConfig, RunControl};
 use dribble_runtime::telemetry::{LogComparison, compare, read_log};
 use std::path::PathBuf;
 use std::process::ExitCode;

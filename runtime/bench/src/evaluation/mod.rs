@@ -53,14 +53,15 @@ pub mod outcome;
 pub mod report;
 pub mod shard;
 
-use crate::config::RunLength;
-use crate::daemon::{DaemonConfig, DaemonError, PeriodView, run_sim_observed};
-use crate::fixed_skill::FixedSkill;
+use crate::{PeriodView, run_sim_observed};
 use dribble_hal::{ImuSample, RobotKind};
 use dribble_hal_sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_hal_sim::{
     BALL_PLACEMENT_BEARING_RAD, BALL_PLACEMENT_DISTANCE_M, BallPlacement, SimConfig,
 };
+use dribble_runtime::config::RunLength;
+use dribble_runtime::daemon::{DaemonConfig, DaemonError};
+use dribble_runtime::fixed_skill::FixedSkill;
 use outcome::{Classifier, Criteria, Geometry, Outcome, Sample};
 use serde::{Deserialize, Serialize};
 pub use shard::{Shard, merge};
@@ -749,11 +750,11 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
             return ControlFlow::Continue(());
         }
         let sample = sample_of(view);
-        if sample.mode == crate::supervisor::Mode::Running && first_running.is_none() {
+        if sample.mode == dribble_runtime::supervisor::Mode::Running && first_running.is_none() {
             first_running = Some(sample);
         }
         if traced
-            && view.mode == crate::supervisor::Mode::Running
+            && view.mode == dribble_runtime::supervisor::Mode::Running
             && view.now_ns % TRACE_PERIOD_NS == 0
         {
             trace.push(course_point(&sample));

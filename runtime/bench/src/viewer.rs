@@ -7,7 +7,7 @@
 //! thread renders the slot offscreen with MuJoCo (EGL) and shows it in an X11 window
 //! (minifb). Closing the window ends the run, as Ctrl-C does.
 
-use crate::plant::PeriodView;
+use crate::PeriodView;
 use crate::recording::{FRAME_RATE_HZ, ball_estimate_world_m};
 use dribble_hal_sim::SimConfig;
 use dribble_hal_sim::render::SceneRenderer;

@@ -1,7 +1,7 @@
-//! `dribble-rt plot LOG`: a PNG of a run (see `dribble_runtime::plot`).
+//! `dribble-rt plot LOG`: a PNG of a run (see `dribble_bench::plot`).
 
+use dribble_bench::plot::plot_log;
 use dribble_runtime::export::RunInfo;
-use dribble_runtime::plot::plot_log;
 use dribble_runtime::telemetry::read_log_file;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -4,11 +4,12 @@
 
 use super::super::status::LiveStatus;
 use super::create_parent;
+use dribble_bench::PeriodView;
+use dribble_bench::recording::Recording;
+use dribble_bench::viewer::Viewer;
 use dribble_hal_sim::terrain::TerrainKind;
 use dribble_runtime::config::{HalKind, RunLength};
-use dribble_runtime::daemon::{DaemonConfig, PeriodView, RunSummary};
-use dribble_runtime::recording::Recording;
-use dribble_runtime::viewer::Viewer;
+use dribble_runtime::daemon::{DaemonConfig, RunSummary};
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
@@ -116,7 +117,7 @@ impl SimView {
             let frames = recording.write(&path)?;
             eprintln!(
                 "dribble-rt: recorded {frames} frames ({} frames/s, {:.3} s run) to {}",
-                dribble_runtime::recording::FRAME_RATE_HZ,
+                dribble_bench::recording::FRAME_RATE_HZ,
                 summary.simulated_s,
                 path.display()
             );

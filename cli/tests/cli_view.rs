@@ -2,7 +2,7 @@
 //! `make setup`) while the run goes shows the viewer's window with the robot in the middle of
 //! it; the run keeps the wall clock's pace; without a display the flag is refused by name.
 
-use dribble_runtime::viewer::VIEW_SIZE;
+use dribble_bench::viewer::VIEW_SIZE;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

@@ -1,17 +1,17 @@
 //! `dribble-rt eval`: the evaluation bench (ARCHITECTURE.md §9) — trials of the daemon's control
 //! stack on the simulated terrains, in parallel, with `results.json`, a Markdown report and
-//! PNG figures in `--out` (see `dribble_runtime::evaluation`).
+//! PNG figures in `--out` (see `dribble_bench::evaluation`).
 
 use super::run::{CommandValues, fixed_skill, parse_command};
+use dribble_bench::PeriodView;
+use dribble_bench::evaluation::locomotion::{self, LocomotionProtocol, run_locomotion};
+use dribble_bench::evaluation::report::write_outputs;
+use dribble_bench::evaluation::{EvalConfig, EvalResults, Shard, TrialRecord, merge, run_eval};
+use dribble_bench::recording::Recording;
 use dribble_hal::RobotKind;
 use dribble_hal_sim::actuation::Actuation;
 use dribble_hal_sim::terrain::TerrainKind;
 use dribble_runtime::config::RunLength;
-use dribble_runtime::daemon::{self, PeriodView, RunControl};
-use dribble_runtime::evaluation::locomotion::{self, LocomotionProtocol, run_locomotion};
-use dribble_runtime::evaluation::report::write_outputs;
-use dribble_runtime::evaluation::{EvalConfig, EvalResults, Shard, TrialRecord, merge, run_eval};
-use dribble_runtime::recording::Recording;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ops::ControlFlow;
 use std::path::Path;
@@ -137,13 +137,7 @@ fn record_trial(
         recording.observe(view);
         ControlFlow::Continue(())
     };
-    let summary = daemon::run(
-        &trial_config,
-        RunControl {
-            observer: Some(&mut observe),
-            ..RunControl::default()
-        },
-    )?;
+    let summary = dribble_bench::run_sim_observed(trial_config, &mut observe)?;
     let path = dir.join(format!("trial_{}_{}.gif", trial.terrain, trial.trial));
     let frames = recording.write(&path)?;
     Ok((path, frames, summary.simulated_s))

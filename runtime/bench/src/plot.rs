@@ -4,8 +4,10 @@
 
 use crate::evaluation::EvalError;
 use crate::evaluation::figures::{FAMILY, register_font};
-use crate::export::{NATIVE_SKILL, RunInfo, ball_estimate, mode_name, time_s, true_ball, truth_of};
-use crate::telemetry::{TelemetryLog, TelemetryRecord};
+use dribble_runtime::export::{
+    NATIVE_SKILL, RunInfo, ball_estimate, mode_name, time_s, true_ball, truth_of,
+};
+use dribble_runtime::telemetry::{TelemetryLog, TelemetryRecord};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};

@@ -231,15 +231,25 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     #[cfg(feature = "sim")]
     let observed = view.wanted();
     #[cfg(feature = "sim")]
-    let mut observe = |period: &dribble_runtime::daemon::PeriodView<'_>| view.observe(period);
+    let mut observe = |period: &dribble_bench::PeriodView<'_>| view.observe(period);
+    // The bench's simulated robots behind a configuration that names one; the onboard build
+    // has none (its configuration refuses them).
+    #[cfg(feature = "sim")]
+    let simulator: Option<Box<dyn dribble_runtime::plant::Simulator<'_>>> =
+        Some(Box::new(if observed {
+            dribble_bench::SimulatedRobots::observed(&mut observe)
+        } else {
+            dribble_bench::SimulatedRobots::default()
+        }));
+    #[cfg(not(feature = "sim"))]
+    let simulator = None;
     let result = run(
         &config,
         RunControl {
             stop_requested: Some(&stop),
             rescan_requested: Some(&rescan),
             status: watched.then_some(&mut consume as _),
-            #[cfg(feature = "sim")]
-            observer: observed.then_some(&mut observe as _),
+            simulator,
             ..RunControl::default()
         },
     );

@@ -14,14 +14,14 @@
 //! trial succeeds when the base is 5 m from where Running started before any fall.
 
 use super::{EvalError, splitmix64, trial_seed};
-use crate::config::{DaemonConfig, RunLength};
-use crate::daemon::{self, PeriodView, RunControl};
-use crate::fixed_skill::{FixedSkill, TimedCommand};
-use crate::supervisor::Mode;
+use crate::PeriodView;
 use dribble_hal::RobotKind;
 use dribble_hal_sim::faults::Push;
 use dribble_hal_sim::terrain::{TerrainKind, TerrainParams};
 use dribble_hal_sim::{BallPlacement, SimConfig, rotate_inverse};
+use dribble_runtime::config::{DaemonConfig, RunLength};
+use dribble_runtime::fixed_skill::{FixedSkill, TimedCommand};
+use dribble_runtime::supervisor::Mode;
 use serde::{Deserialize, Serialize};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
@@ -357,14 +357,7 @@ fn run_trial(
     let mut tracking = Tracking::default();
     let mut observe =
         |view: &PeriodView<'_>| tracking.observe(p, &commands, lead_in_ns, view, index == 0);
-    daemon::run(
-        &config,
-        RunControl {
-            observer: Some(&mut observe),
-            ..RunControl::default()
-        },
-    )
-    .map_err(|source| EvalError::Trial {
+    crate::run_sim_observed(config, &mut observe).map_err(|source| EvalError::Trial {
         terrain: p.terrain.name(),
         trial: index,
         source,
