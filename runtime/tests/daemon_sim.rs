@@ -237,6 +237,44 @@ fn a_missing_package_directory_is_a_clear_error() {
     assert!(err.contains("duration_s"), "{err}");
 }
 
+/// The daemon links no simulator: without the bench's robots behind it, every configuration
+/// that names a simulated robot is refused by name before anything moves; with them, the same
+/// configuration runs.
+#[test]
+fn the_bare_daemon_refuses_simulated_robots_by_name_and_the_bench_runs_them() {
+    use dribble_runtime::config::{BridgeKind, CanTransportKind, HalKind, UnitreeRobot};
+    use dribble_runtime::daemon::{DaemonError, RunControl, run};
+    let base = config(TerrainKind::Flat, 0, 3.0, PathBuf::from("unused.tlm"));
+    let base = DaemonConfig {
+        telemetry_path: None,
+        ..base
+    };
+    let mut lcm = base.clone();
+    lcm.hal = HalKind::Lcm;
+    lcm.lcm.bridge = BridgeKind::Emulated;
+    let mut can = base.clone();
+    can.hal = HalKind::Can;
+    can.can.transport = CanTransportKind::Simulated;
+    let mut go2 = base.clone();
+    go2.hal = HalKind::Unitree;
+    go2.unitree.robot = UnitreeRobot::Emulated;
+    for (cfg, option) in [
+        (&base, "hal: \"sim\""),
+        (&lcm, "lcm.bridge: \"emulated\""),
+        (&can, "can.transport: \"simulated\""),
+        (&go2, "unitree.robot: \"emulated\""),
+    ] {
+        let err = run(cfg, RunControl::default()).unwrap_err();
+        assert!(matches!(err, DaemonError::Backend(_)), "{err:?}");
+        let text = err.to_string();
+        assert!(text.contains(option), "{text}");
+        assert!(text.contains("needs a simulated robot"), "{text}");
+    }
+    let summary = run_sim(base).unwrap();
+    assert_eq!(summary.mode_at_stop, Mode::Running, "{summary:#?}");
+    assert!(summary.ground_truth.is_some(), "{summary:#?}");
+}
+
 /// The 30 s cross-terrain course with the bundled packages and with the sampling actor,
 /// printing both summaries (a few seconds each):
 /// `cargo test -p dribble-runtime --test daemon_sim -- --ignored --nocapture course_30_s`.
