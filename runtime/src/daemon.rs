@@ -16,8 +16,8 @@
 //!
 //! # Data between tasks
 //!
-//! Every hand-over is a [`LetCell`]: a job reads its inputs at its release and its output is
-//! visible at release + deadline (= period). So the skill at release `t` commands with the
+//! Every hand-over is a [`LetCell`](crate::schedule::LetCell): a job reads its inputs at its
+//! release and its output is visible at release + deadline (= period). So the skill at release `t` commands with the
 //! state the IO task read at `t − 2 ms`, the ball estimate of the estimator job released at
 //! `t − 20 ms`, and the high-level decision released at or before `t − 100 ms`; its own
 //! targets reach the motors from `t + 20 ms`. With the virtual clock no time passes while a
