@@ -88,6 +88,17 @@ impl<T: Copy + Send> LatestReader<T> {
     }
 }
 
+impl<T: Copy + Send> LatestReader<Option<T>> {
+    /// The value published since the previous call, if any (a slot that starts empty and is
+    /// filled by each publish: the remote's last input, a command to send). Wait-free.
+    pub fn fresh(&mut self) -> Option<T> {
+        match self.read() {
+            (value, true) => value,
+            (_, false) => None,
+        }
+    }
+}
+
 struct Ring<T, const N: usize> {
     slots: [UnsafeCell<T>; N],
     /// Next slot to write (producer-owned, read by the consumer).

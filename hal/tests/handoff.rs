@@ -31,6 +31,20 @@ fn latest_never_tears_and_never_goes_back() {
 }
 
 #[test]
+fn an_optional_slot_gives_each_published_value_once() {
+    let (mut w, mut r) = latest::<Option<u32>>(None);
+    assert_eq!(r.fresh(), None, "nothing published yet");
+    w.publish(Some(7));
+    assert_eq!(r.fresh(), Some(7));
+    assert_eq!(r.fresh(), None, "already taken");
+    w.publish(Some(8));
+    w.publish(Some(9));
+    assert_eq!(r.fresh(), Some(9), "the newest wins");
+    w.publish(None);
+    assert_eq!(r.fresh(), None, "a published None is no value");
+}
+
+#[test]
 fn queue_delivers_in_order_and_counts_overflow() {
     let (mut p, mut c) = queue::<u64, 8>(0);
     for i in 0..7 {

@@ -98,7 +98,11 @@ fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
             .unwrap()
             .is_none_or(|(_, m)| m != Mode::Running)
         {
-            assert!(asked.elapsed() < Duration::from_secs(10), "never Running");
+            assert!(
+                asked.elapsed() < Duration::from_secs(10),
+                "never Running; last status {:?}",
+                *latest.lock().unwrap()
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
         stop.store(true, Ordering::Relaxed);

@@ -280,10 +280,7 @@ impl DetectionSource for LcmHal {
 
 impl RemoteSource for LcmHal {
     fn poll_remote(&mut self) -> Option<RemoteInput> {
-        match self.remote.read() {
-            (Some(input), true) => Some(input),
-            _ => None,
-        }
+        self.remote.fresh()
     }
 }
 

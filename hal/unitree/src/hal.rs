@@ -330,10 +330,7 @@ impl RobotIo for UnitreeHal {
 
 impl RemoteSource for UnitreeHal {
     fn poll_remote(&mut self) -> Option<RemoteInput> {
-        match self.remote.read() {
-            (Some(input), true) => Some(input),
-            _ => None,
-        }
+        self.remote.fresh()
     }
 }
 
@@ -404,7 +401,7 @@ fn send_loop(
 ) {
     while !stop.load(Ordering::Relaxed) {
         std::thread::park_timeout(Duration::from_millis(100));
-        if let (Some(c), true) = command.read() {
+        if let Some(c) = command.fresh() {
             match writer.write(command_to_lowcmd(&c), None) {
                 Ok(()) => bump(&counters.commands_sent),
                 Err(_) => bump(&counters.send_errors),
