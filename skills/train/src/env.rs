@@ -8,6 +8,7 @@
 //! state (true body velocities, height, contacts, the randomised parameters, the push).
 
 use crate::config::{EnvConfig, RewardConfig};
+use crate::curriculum::{LevelMove, Odometer};
 use crate::reward::{StepTruth, TERMS, Terms, desired_stance};
 use crate::rollout::{EpisodeStats, Rollout, StepBatch};
 use dribble_hal::{JOINT_COUNT, JointArray, LowCommand, RobotIo, RobotKind, SimulatedRobot};
@@ -148,8 +149,7 @@ struct World {
     previous_dq: JointArray,
     air_time_s: [f64; 4],
     last_contact: [bool; 4],
-    start_xy: [f64; 2],
-    commanded_distance_m: f64,
+    odometer: Odometer,
     ret: f64,
     terms: [f64; TERMS.len()],
     tracking: (f64, f64, usize),
@@ -233,8 +233,7 @@ impl LocomotionEnv {
                 previous_dq: [0.0; JOINT_COUNT],
                 air_time_s: [0.0; 4],
                 last_contact: [true; 4],
-                start_xy: [0.0; 2],
-                commanded_distance_m: 0.0,
+                odometer: Odometer::start([0.0; 2]),
                 ret: 0.0,
                 terms: [0.0; TERMS.len()],
                 tracking: (0.0, 0.0, 0),
@@ -335,8 +334,7 @@ impl World {
         self.robot = SimRobot::new(sim)?;
         self.robot.add_base_mass_kg(self.draw.added_mass_kg);
         let base = self.robot.base_state();
-        self.start_xy = [base.position_m[0], base.position_m[1]];
-        self.commanded_distance_m = 0.0;
+        self.odometer = Odometer::start([base.position_m[0], base.position_m[1]]);
         self.steps = 0;
         self.ret = 0.0;
         self.terms = [0.0; TERMS.len()];
@@ -437,7 +435,6 @@ impl World {
         let reward = terms.evaluate(&truth, contract.period_s, &mut contributions);
         self.steps += 1;
         self.command_age_s += contract.period_s;
-        self.commanded_distance_m += self.command[0].hypot(self.command[1]) * contract.period_s;
         if self.command_age_s >= SETTLE_S {
             let v = truth.linear_velocity_m_s;
             let lin = (self.command[0] - v[0]).hypot(self.command[1] - v[1]);
@@ -455,6 +452,11 @@ impl World {
         self.reward = reward as f32;
         let elapsed_s = self.steps as f64 * contract.period_s;
         let base = self.robot.base_state();
+        self.odometer.advance(
+            [base.position_m[0], base.position_m[1]],
+            self.command[0].hypot(self.command[1]),
+            contract.period_s,
+        );
         let half = 0.5 * 40.0 - 1.0;
         let out_of_bounds = base.position_m[1].abs() > half
             || base.position_m[0] < -28.0
@@ -476,19 +478,17 @@ impl World {
 
     fn finish(&mut self, config: &EnvConfig, period_s: f64, fell: bool) {
         let base = self.robot.base_state();
-        let walked =
-            (base.position_m[0] - self.start_xy[0]).hypot(base.position_m[1] - self.start_xy[1]);
         let c = &config.terrain;
-        let up = walked > c.promote_distance_m;
-        let down = !up && walked < 0.5 * self.commanded_distance_m;
-        if up {
-            self.level = if self.level + 1 >= c.levels {
-                self.rng.random_range(0..c.levels)
-            } else {
-                self.level + 1
-            };
-        } else if down {
-            self.level = self.level.saturating_sub(1);
+        match self
+            .odometer
+            .judge([base.position_m[0], base.position_m[1]], fell, c)
+        {
+            LevelMove::Up if self.level + 1 >= c.levels => {
+                self.level = self.rng.random_range(0..c.levels)
+            }
+            LevelMove::Up => self.level += 1,
+            LevelMove::Down => self.level = self.level.saturating_sub(1),
+            LevelMove::Stay => {}
         }
         let n = self.tracking.2.max(1) as f64;
         self.finished = Some(Episode {

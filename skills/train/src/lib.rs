@@ -20,7 +20,8 @@
 //!   `termination_height_m`, tilt beyond `termination_tilt_rad`) or at the terrain's edge.
 //!   Domain randomisation: ground friction, added base mass, motor strength, kp/kd factors,
 //!   action delay (whole physics steps), pushes, sensor noise. Terrain curriculum over levels as
-//!   legged_gym (promote by distance walked, demote below half the commanded distance).
+//!   legged_gym ([`curriculum`]: promote by distance from the start, demote on a fall or on a
+//!   walked path below half the commanded path).
 //! - [`reward`]: legged_gym / walk-these-ways terms (exponential tracking kernels; penalties on
 //!   vertical velocity, roll/pitch rates, orientation, torques, joint accelerations, action
 //!   rate, joint limits, standing still; feet air time), per-term episode sums logged.
@@ -70,6 +71,7 @@
 //! checkpoint's iteration: reproducible itself, not bit-identical to an uninterrupted run.
 
 pub mod config;
+pub mod curriculum;
 pub mod curves;
 pub mod dsfpo;
 pub mod env;
