@@ -184,6 +184,50 @@ impl ObservationPlan {
             && clocks_match
     }
 
+    /// For each element of this plan's observation (all frames, in order), the element of
+    /// `other`'s that reads the same quantity, and the factor that carries a weight on it over
+    /// (`other`'s scale over this plan's). `None` where `other` has no such element; constants
+    /// never correspond. A warm start copies a trained policy's input weights through this when
+    /// a new skill observes more (a dribbling skill started from a locomotion skill). Fails
+    /// unless both plans keep the same number of frames in the same order.
+    pub fn correspondence(
+        &self,
+        other: &ObservationPlan,
+    ) -> Result<Vec<Option<(usize, f32)>>, String> {
+        if self.history != other.history || self.order != other.order {
+            return Err(format!(
+                "history {} frames ({:?}) against {} ({:?}): the frames do not line up",
+                self.history, self.order, other.history, other.order
+            ));
+        }
+        let same_quantity = |a: &Source, b: &Source| match (a, b) {
+            (Source::Constant(_), _) | (_, Source::Constant(_)) => false,
+            (Source::JointRelative(i, _), Source::JointRelative(j, _)) => i == j,
+            _ => a == b,
+        };
+        let frame: Vec<Option<(usize, f32)>> = self
+            .elements
+            .iter()
+            .map(|mine| {
+                let j = other
+                    .elements
+                    .iter()
+                    .position(|theirs| same_quantity(&mine.source, &theirs.source))?;
+                let ratio = if mine.scale == 0.0 {
+                    0.0
+                } else {
+                    other.elements[j].scale / mine.scale
+                };
+                Some((j, ratio))
+            })
+            .collect();
+        let (n, m) = (self.elements.len(), other.elements.len());
+        Ok((0..self.history)
+            .flat_map(|k| frame.iter().map(move |c| c.map(|(j, r)| (k * m + j, r))))
+            .take(n * self.history)
+            .collect())
+    }
+
     /// Copy `other`'s history, newest frame and clock phase when it has the same layout
     /// ([`ObservationPlan::same_layout`]); returns whether it did. Allocation-free (the
     /// buffers have equal sizes).

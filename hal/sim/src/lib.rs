@@ -51,6 +51,14 @@ pub enum BallPlacement {
     WithinTwoMetres,
     /// At (x, y) in the world, m, resting on the ground.
     At([f64; 2]),
+    /// At a distance (m) and a bearing off the robot's start heading (rad) from its start,
+    /// resting on the ground (training draws these per episode).
+    Around {
+        /// Distance from the robot's start, m.
+        distance_m: f64,
+        /// Bearing off the start heading, rad (positive to the left).
+        bearing_rad: f64,
+    },
 }
 
 /// Everything that defines a simulated run.
@@ -678,17 +686,24 @@ pub fn yaw_quaternion(yaw_rad: f64) -> [f64; 4] {
 }
 
 fn ball_start_m(config: &SimConfig, terrain: &Terrain) -> [f64; 3] {
+    let around = |distance: f64, bearing: f64| {
+        let [x0, y0] = start_xy_m(config, terrain);
+        let heading = config.start_yaw_rad + bearing;
+        [x0 + distance * heading.cos(), y0 + distance * heading.sin()]
+    };
     let [x, y] = match config.ball_placement {
         BallPlacement::At(xy) => xy,
+        BallPlacement::Around {
+            distance_m,
+            bearing_rad,
+        } => around(distance_m, bearing_rad),
         BallPlacement::WithinTwoMetres => {
             let mut placement = NoiseSource::new(config.seed, Stream::Placement);
             let [near, far] = BALL_PLACEMENT_DISTANCE_M;
             let distance = placement.uniform_in(near, far);
             let bearing =
                 placement.uniform_in(-BALL_PLACEMENT_BEARING_RAD, BALL_PLACEMENT_BEARING_RAD);
-            let [x0, y0] = start_xy_m(config, terrain);
-            let heading = config.start_yaw_rad + bearing;
-            [x0 + distance * heading.cos(), y0 + distance * heading.sin()]
+            around(distance, bearing)
         }
     };
     // Dropped from just above the highest the ground can be there, so it never starts inside it.

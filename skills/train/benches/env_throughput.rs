@@ -15,7 +15,7 @@ use dribble_hal_sim::mjcf;
 use dribble_hal_sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_train::config::TrainConfig;
 use dribble_train::rollout::{Rollout, StepBatch};
-use dribble_train::run::build_locomotion;
+use dribble_train::run::build_robot_env;
 use dribble_train::trainer::Trainer;
 use mujoco_rs::prelude::{MjData, MjModel};
 use std::path::Path;
@@ -115,7 +115,7 @@ fn main() {
     config.run.steps_per_iteration = steps;
 
     let (bare_cpu, bare_wall) = bare(worlds, threads, steps);
-    let mut env = build_locomotion(&config).expect("env");
+    let mut env = build_robot_env(&config).expect("env");
     let mut batch = StepBatch::new(worlds);
     let zeros = vec![0.0f32; worlds * JOINT_COUNT];
     let (env_cpu, env_wall) = rates(worlds * steps, || {
@@ -124,7 +124,7 @@ fn main() {
         }
     });
     let mut trainer =
-        Trainer::new(build_locomotion(&config).expect("env"), &config).expect("trainer");
+        Trainer::new(build_robot_env(&config).expect("env"), &config).expect("trainer");
     let c0 = cpu_s();
     let row = trainer.iterate().expect("iteration").clone();
     let iteration_cpu_s = cpu_s() - c0;

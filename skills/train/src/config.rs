@@ -108,6 +108,9 @@ pub struct PackageConfig {
 pub enum EnvKind {
     /// The MuJoCo robot walking to velocity commands.
     Locomotion,
+    /// The MuJoCo robot dribbling the bench's ball to ball-velocity commands
+    /// ([`crate::dribbling`]; needs `[env.dribbling]`).
+    Dribbling,
     /// A point mass driven to the origin (a seconds-long task for tests).
     PointMass,
 }
@@ -140,6 +143,26 @@ pub struct EnvConfig {
     pub randomisation: Randomisation,
     /// Sensor noise (the bench's noise model) on every state read; false: clean.
     pub sensor_noise: bool,
+    /// The ball, its commands and how the skill sees it (dribbling only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dribbling: Option<DribblingConfig>,
+}
+
+/// The dribbling task: commands are the ball's velocity in the world frame, drawn with a
+/// uniform direction; the body-velocity command ranges above are not used.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DribblingConfig {
+    /// Commanded ball speed range, m/s.
+    pub ball_speed_m_s: [f64; 2],
+    /// Ball start: distance from the robot's base, m.
+    pub ball_distance_m: [f64; 2],
+    /// Ball start: bearing from the robot's heading, rad.
+    pub ball_bearing_rad: [f64; 2],
+    /// Probability that a policy step receives a fresh ball reading (DribbleBot: 0.7).
+    pub receive_probability: f64,
+    /// Uniform noise on each received reading, ± m per axis (DribbleBot: 0.05).
+    pub ball_noise_m: f64,
 }
 
 /// Terrain curriculum (legged_gym's): each world has a level; a world that walked far enough in
@@ -329,6 +352,35 @@ impl TrainConfig {
         }
         if self.env.terrain.kinds.is_empty() {
             return Err(invalid("env.terrain.kinds", "name at least one".into()));
+        }
+        match (&self.env.dribbling, self.env.kind) {
+            (None, EnvKind::Dribbling) => {
+                return Err(invalid(
+                    "env.dribbling",
+                    "kind = \"dribbling\" needs it".into(),
+                ));
+            }
+            (Some(d), EnvKind::Dribbling) => {
+                if !(0.0..=1.0).contains(&d.receive_probability) {
+                    return Err(invalid(
+                        "env.dribbling.receive_probability",
+                        format!("{} is not a probability", d.receive_probability),
+                    ));
+                }
+                if d.ball_distance_m[0] <= 0.0 || d.ball_distance_m[1] < d.ball_distance_m[0] {
+                    return Err(invalid(
+                        "env.dribbling.ball_distance_m",
+                        format!("{:?} is not a range above 0", d.ball_distance_m),
+                    ));
+                }
+            }
+            (Some(_), _) => {
+                return Err(invalid(
+                    "env.dribbling",
+                    "only kind = \"dribbling\" has a ball".into(),
+                ));
+            }
+            (None, _) => {}
         }
         Ok(())
     }

@@ -7,14 +7,15 @@
 //! training and for the robot. The critic sees the actor's newest frame plus privileged sim
 //! state (true body velocities, height, contacts, the randomised parameters, the push).
 
-use crate::config::{EnvConfig, RewardConfig};
+use crate::config::{DribblingConfig, EnvConfig, EnvKind, RewardConfig};
 use crate::curriculum::{LevelMove, Odometer};
+use crate::dribbling::{BallTruth, BallView};
 use crate::reward::{StepTruth, TERMS, Terms, desired_stance};
 use crate::rollout::{EpisodeStats, Rollout, StepBatch};
 use dribble_hal::{JOINT_COUNT, JointArray, LowCommand, RobotIo, RobotKind, SimulatedRobot};
 use dribble_hal_sim::faults::{FaultPlan, Push, SensorNoise};
 use dribble_hal_sim::terrain::{TerrainKind, TerrainParams};
-use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot, rotate_inverse};
+use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot, rotate, rotate_inverse};
 use dribble_skills::{ActionDecoder, JointAction, JointMap, Manifest, ObservationPlan, Signals};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -22,6 +23,9 @@ use rand_chacha::ChaCha8Rng;
 /// Privileged critic inputs after the actor's newest frame: body velocity 3, angular velocity
 /// 3, gravity 3, height 1, foot contacts 4, the six randomised parameters, push force 3.
 pub const PRIVILEGED_LEN: usize = 23;
+
+/// More privileged critic inputs with a ball: its true position and velocity in the body frame.
+pub const BALL_PRIVILEGED_LEN: usize = 6;
 
 /// Physics steps between policy steps are taken in this many-ns increments (2 ms).
 const PHYSICS_DT_S: f64 = 0.002;
@@ -56,12 +60,16 @@ pub struct Contract {
     pub plan: ObservationPlan,
     /// Action decoder.
     pub decoder: ActionDecoder,
-    /// High-level command dims the skill reads (vx, vy, yaw rate in order).
+    /// High-level command dims the skill reads: body vx, vy, yaw rate (locomotion) or the
+    /// ball's world vx, vy (dribbling).
     pub command_dims: Vec<usize>,
     /// Policy period, s.
     pub period_s: f64,
     /// The SDK foot (FR, FL, RR, RL) of each policy leg (the gait clock's foot order).
     pub sdk_foot_of_policy_leg: [usize; 4],
+    /// The dribbling rewards' kicking point, the front-right shoulder (thigh joint origin) in
+    /// the body frame, m.
+    pub kicking_point_m: [f64; 3],
 }
 
 impl Contract {
@@ -87,9 +95,14 @@ impl Contract {
             .command
             .as_ref()
             .map_or(Vec::new(), |c| c.dims.clone());
-        if command_dims.len() != 3 {
-            return Err(bad("[command] dims must name vx, vy and yaw rate (3 dims)"));
+        if !matches!(command_dims.len(), 2 | 3) {
+            return Err(bad(
+                "[command] dims must name body vx, vy and yaw rate (3 dims, locomotion) or the \
+                 ball's vx, vy (2 dims, dribbling)",
+            ));
         }
+        let spec = robot.spec();
+        let hip = spec.hip_origin_m[0];
         Ok(Self {
             manifest: manifest.clone(),
             robot,
@@ -98,6 +111,7 @@ impl Contract {
             command_dims,
             period_s: 1.0 / manifest.skill.rate_hz,
             sdk_foot_of_policy_leg: core::array::from_fn(|leg| map.policy_to_sdk[3 * leg] / 3),
+            kicking_point_m: [hip[0], hip[1] - spec.thigh_offset_y_m, hip[2]],
         })
     }
 
@@ -125,8 +139,8 @@ struct Episode {
     steps: usize,
     seconds: f64,
     terms: [f64; TERMS.len()],
-    lin_error_m_s: f64,
-    yaw_error_rad_s: f64,
+    /// Mean errors after settling ([`tracking_errors`]).
+    tracking: [f64; 2],
     fell: bool,
     level: usize,
 }
@@ -150,6 +164,8 @@ struct World {
     air_time_s: [f64; 4],
     last_contact: [bool; 4],
     odometer: Odometer,
+    /// How the skill sees the ball (dribbling only).
+    ball_view: Option<BallView>,
     ret: f64,
     terms: [f64; TERMS.len()],
     tracking: (f64, f64, usize),
@@ -161,13 +177,55 @@ struct World {
 }
 
 /// The batch of locomotion worlds.
-pub struct LocomotionEnv {
+pub struct RobotEnv {
     contract: Contract,
     config: EnvConfig,
     terms: Terms,
     threads: usize,
     worlds: Vec<World>,
     finished: Vec<Episode>,
+}
+
+/// What a step's tracking statistics measure: the body's planar velocity error (m/s) and
+/// yaw-rate error (rad/s) when walking; with a ball, the ball's velocity error (m/s) and the
+/// horizontal distance from the base to the ball (m).
+fn tracking_errors(truth: &StepTruth) -> (f64, f64) {
+    match &truth.ball {
+        Some(b) => (
+            (b.command_m_s[0] - b.ball_velocity_m_s[0])
+                .hypot(b.command_m_s[1] - b.ball_velocity_m_s[1]),
+            (b.ball_position_m[0] - b.base_position_m[0])
+                .hypot(b.ball_position_m[1] - b.base_position_m[1]),
+        ),
+        None => {
+            let (c, v) = (truth.command, truth.linear_velocity_m_s);
+            (
+                (c[0] - v[0]).hypot(c[1] - v[1]),
+                (c[2] - truth.angular_velocity_rad_s[2]).abs(),
+            )
+        }
+    }
+}
+
+/// A ball-velocity command (world frame): a uniform direction, a speed from the range, or
+/// zero with the configured probability.
+fn draw_ball_command(rng: &mut ChaCha8Rng, config: &EnvConfig, d: &DribblingConfig) -> [f64; 3] {
+    if rng.random_bool(config.command_zero_probability.clamp(0.0, 1.0)) {
+        return [0.0; 3];
+    }
+    let speed = uniform(rng, d.ball_speed_m_s);
+    let direction: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+    [speed * direction.cos(), speed * direction.sin(), 0.0]
+}
+
+/// The critic's observation length: the actor's newest frame and the privileged state.
+fn critic_len(contract: &Contract, config: &EnvConfig) -> usize {
+    let ball = if config.dribbling.is_some() {
+        BALL_PRIVILEGED_LEN
+    } else {
+        0
+    };
+    contract.plan.frame_len() + PRIVILEGED_LEN + ball
 }
 
 fn uniform(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
@@ -178,7 +236,7 @@ fn uniform(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
     }
 }
 
-impl LocomotionEnv {
+impl RobotEnv {
     /// `worlds` worlds of `contract`'s robot, stepped on `threads` threads, seeded by `seed`
     /// (world `i`'s streams depend only on `seed` and `i`, not on the thread count).
     pub fn new(
@@ -192,7 +250,7 @@ impl LocomotionEnv {
         Self::slice(contract, config, rewards, 0..worlds, threads, seed)
     }
 
-    /// Worlds `indices` of the batch [`LocomotionEnv::new`] would build (one rollout process's
+    /// Worlds `indices` of the batch [`RobotEnv::new`] would build (one rollout process's
     /// share): world `i` is the same world in either.
     pub fn slice(
         contract: Contract,
@@ -202,6 +260,19 @@ impl LocomotionEnv {
         threads: usize,
         seed: u64,
     ) -> Result<Self, EnvError> {
+        let wanted = if config.kind == EnvKind::Dribbling {
+            2
+        } else {
+            3
+        };
+        if contract.command_dims.len() != wanted {
+            return Err(EnvError::Manifest(format!(
+                "skill '{}': a {:?} environment needs {wanted} command dims, [command] names {}",
+                contract.manifest.skill.name,
+                config.kind,
+                contract.command_dims.len()
+            )));
+        }
         let worlds = indices.len();
         let kinds: Vec<TerrainKind> = config
             .terrain
@@ -234,10 +305,14 @@ impl LocomotionEnv {
                 air_time_s: [0.0; 4],
                 last_contact: [true; 4],
                 odometer: Odometer::start([0.0; 2]),
+                ball_view: config
+                    .dribbling
+                    .as_ref()
+                    .map(|d| BallView::new(d.receive_probability, d.ball_noise_m)),
                 ret: 0.0,
                 terms: [0.0; TERMS.len()],
                 tracking: (0.0, 0.0, 0),
-                critic: vec![0.0; contract.plan.frame_len() + PRIVILEGED_LEN],
+                critic: vec![0.0; critic_len(&contract, config)],
                 reward: 0.0,
                 done: false,
                 timeout: false,
@@ -316,7 +391,14 @@ impl World {
             robot: contract.robot,
             terrain: self.kind,
             terrain_params,
-            ball_placement: BallPlacement::At([-25.0, 15.0]),
+            ball_placement: match &config.dribbling {
+                Some(d) => BallPlacement::Around {
+                    distance_m: uniform(rng, d.ball_distance_m),
+                    bearing_rad: uniform(rng, d.ball_bearing_rad),
+                },
+                // Out of the way, on the apron.
+                None => BallPlacement::At([-25.0, 15.0]),
+            },
             seed: rng.random(),
             sensor_noise: if config.sensor_noise {
                 SensorNoise::default()
@@ -351,12 +433,20 @@ impl World {
         let _ = self.robot.write_command(&hold);
         self.draw_command(config);
         self.signals = Signals::ZERO;
+        if let (Some(view), Some(ball)) = (&mut self.ball_view, self.robot.ball_state()) {
+            view.reset(&mut self.rng, self.robot.world_to_base(ball.position_m));
+        }
         self.plan.reset();
         self.observe(contract)?;
         Ok(())
     }
 
     fn draw_command(&mut self, config: &EnvConfig) {
+        if let Some(d) = &config.dribbling {
+            self.command = draw_ball_command(&mut self.rng, config, d);
+            self.command_age_s = 0.0;
+            return;
+        }
         let rng = &mut self.rng;
         self.command = if rng.random_bool(config.command_zero_probability.clamp(0.0, 1.0)) {
             [0.0; 3]
@@ -396,6 +486,10 @@ impl World {
     fn observe(&mut self, contract: &Contract) -> Result<(), EnvError> {
         let state = self.robot.read_state()?;
         self.signals.update_from_low_state(&state);
+        if let (Some(view), Some(ball)) = (&mut self.ball_view, self.robot.ball_state()) {
+            let body = self.robot.world_to_base(ball.position_m);
+            self.signals.ball_position_m = view.observe(&mut self.rng, body).map(|x| x as f32);
+        }
         for (k, &dim) in contract.command_dims.iter().enumerate() {
             self.signals.high_level_command[dim] = self.command[k] as f32;
         }
@@ -436,12 +530,10 @@ impl World {
         self.steps += 1;
         self.command_age_s += contract.period_s;
         if self.command_age_s >= SETTLE_S {
-            let v = truth.linear_velocity_m_s;
-            let lin = (self.command[0] - v[0]).hypot(self.command[1] - v[1]);
-            let yaw = (self.command[2] - truth.angular_velocity_rad_s[2]).abs();
+            let (a, b) = tracking_errors(&truth);
             self.tracking = (
-                self.tracking.0 + lin,
-                self.tracking.1 + yaw,
+                self.tracking.0 + a,
+                self.tracking.1 + b,
                 self.tracking.2 + 1,
             );
         }
@@ -496,8 +588,7 @@ impl World {
             steps: self.steps,
             seconds: self.steps as f64 * period_s,
             terms: self.terms,
-            lin_error_m_s: self.tracking.0 / n,
-            yaw_error_rad_s: self.tracking.1 / n,
+            tracking: [self.tracking.0 / n, self.tracking.1 / n],
             fell,
             level: self.level,
         });
@@ -560,11 +651,39 @@ impl World {
             touchdown_air_time_s: touchdown,
             foot_contact: contact,
             desired_stance,
+            ball: self.ball_truth(contract),
             terminated: self.robot.base_height_m() < config.termination_height_m
                 || gravity[2] > -config.termination_tilt_rad.cos(),
         };
         self.previous_dq = dq;
         truth
+    }
+
+    /// The ball's ground truth for the rewards (dribbling only).
+    fn ball_truth(&self, contract: &Contract) -> Option<BallTruth> {
+        self.ball_view?;
+        let ball = self.robot.ball_state()?;
+        let base = self.robot.base_state();
+        let q = base.quaternion_wxyz;
+        let offset = rotate(q, contract.kicking_point_m);
+        let w = base.angular_velocity_rad_s;
+        let p = contract.kicking_point_m;
+        let spin_body = [
+            w[1] * p[2] - w[2] * p[1],
+            w[2] * p[0] - w[0] * p[2],
+            w[0] * p[1] - w[1] * p[0],
+        ];
+        let spin = rotate(q, spin_body);
+        Some(BallTruth {
+            command_m_s: [self.command[0], self.command[1]],
+            ball_position_m: ball.position_m,
+            ball_velocity_m_s: ball.linear_velocity_m_s,
+            base_position_m: base.position_m,
+            base_yaw_rad: (2.0 * (q[0] * q[3] + q[1] * q[2]))
+                .atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3])),
+            shoulder_position_m: core::array::from_fn(|k| base.position_m[k] + offset[k]),
+            shoulder_velocity_m_s: core::array::from_fn(|k| base.linear_velocity_m_s[k] + spin[k]),
+        })
     }
 
     fn fill_critic(&mut self) {
@@ -608,10 +727,23 @@ impl World {
         for (o, x) in self.critic[n..].iter_mut().zip(p) {
             *o = x as f32;
         }
+        if self.ball_view.is_some()
+            && let Some(ball) = self.robot.ball_state()
+        {
+            let position = self.robot.world_to_base(ball.position_m);
+            let velocity = rotate_inverse(base.quaternion_wxyz, ball.linear_velocity_m_s);
+            let at = n + PRIVILEGED_LEN;
+            for (o, x) in self.critic[at..]
+                .iter_mut()
+                .zip(position.iter().chain(&velocity))
+            {
+                *o = *x as f32;
+            }
+        }
     }
 }
 
-impl Rollout for LocomotionEnv {
+impl Rollout for RobotEnv {
     fn worlds(&self) -> usize {
         self.worlds.len()
     }
@@ -621,7 +753,7 @@ impl Rollout for LocomotionEnv {
     }
 
     fn critic_obs_len(&self) -> usize {
-        self.contract.plan.frame_len() + PRIVILEGED_LEN
+        critic_len(&self.contract, &self.config)
     }
 
     fn action_len(&self) -> usize {
@@ -677,15 +809,14 @@ impl Rollout for LocomotionEnv {
                 )
             })
             .collect();
+        let names = if self.config.dribbling.is_some() {
+            ["ball_velocity_error_m_s", "robot_ball_distance_m"]
+        } else {
+            ["tracking_error_lin_m_s", "tracking_error_yaw_rad_s"]
+        };
         let extras = vec![
-            (
-                "tracking_error_lin_m_s".to_string(),
-                mean(&|e: &Episode| e.lin_error_m_s),
-            ),
-            (
-                "tracking_error_yaw_rad_s".to_string(),
-                mean(&|e: &Episode| e.yaw_error_rad_s),
-            ),
+            (names[0].to_string(), mean(&|e: &Episode| e.tracking[0])),
+            (names[1].to_string(), mean(&|e: &Episode| e.tracking[1])),
             (
                 "fall_fraction".to_string(),
                 mean(&|e: &Episode| f64::from(u8::from(e.fell))),

@@ -9,7 +9,7 @@
 //! `checkpoint.safetensors` + `checkpoint.json`, `curves.csv`, `curves.png` and the exported
 //! package `package/<skill>/`. `--resume` continues from DIR's checkpoint.
 //!
-//! - [`env::LocomotionEnv`]: many MuJoCo worlds — each the bench's `SimRobot` (ideal PD at
+//! - [`env::RobotEnv`]: many MuJoCo worlds — each the bench's `SimRobot` (ideal PD at
 //!   physics rate, 2 ms physics step, its sensor-noise model, its terrains, pushes through its
 //!   fault plan) — stepped in parallel on std scoped threads. The actor's observation is built
 //!   by [`dribble_skills::ObservationPlan`] compiled **from the manifest of the package being
@@ -22,6 +22,9 @@
 //!   action delay (whole physics steps), pushes, sensor noise. Terrain curriculum over levels as
 //!   legged_gym ([`curriculum`]: promote by distance from the start, demote on a fall or on a
 //!   walked path below half the commanded path).
+//! - [`dribbling`]: the dribbling task in the same worlds (`[env] kind = "dribbling"`): the
+//!   bench's ball placed near the robot, ball-velocity commands in the world frame, DribbleBot's
+//!   ball observation (received with probability 0.7, ±5 cm, else held) and its ball rewards.
 //! - [`reward`]: legged_gym / walk-these-ways terms (exponential tracking kernels; penalties on
 //!   vertical velocity, roll/pitch rates, orientation, torques, joint accelerations, action
 //!   rate, joint limits, standing still; feet air time), per-term episode sums logged.
@@ -56,7 +59,7 @@
 //!
 //! Rollouts sit behind [`rollout::Rollout`]. The PPO loop needs from a batch of worlds only
 //! observations, rewards and episode ends. Two batches ship: the in-process worlds on threads
-//! ([`env::LocomotionEnv`]) and the same worlds split over child processes of this binary
+//! ([`env::RobotEnv`]) and the same worlds split over child processes of this binary
 //! ([`worker::ProcessRollout`], `[run] processes = N`): the same seed gives the same run
 //! either way (tests/determinism.rs). On a cluster, use an existing engine behind the same
 //! seam: Ray actors (one actor per worker process, `ray.get` on their `step` futures) or Slurm
@@ -73,6 +76,7 @@
 pub mod config;
 pub mod curriculum;
 pub mod curves;
+pub mod dribbling;
 pub mod dsfpo;
 pub mod env;
 pub mod export;

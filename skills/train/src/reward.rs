@@ -1,12 +1,14 @@
-//! Locomotion reward terms as legged_gym and walk-these-ways define them. Each term is a
-//! function of one policy step's ground truth; the configuration weights them, and the total
-//! is `Σ weight · term · dt` (optionally clipped at zero).
+//! Locomotion reward terms as legged_gym and walk-these-ways define them, and the dribbling
+//! task's ball terms ([`crate::dribbling`]). Each term is a function of one policy step's ground
+//! truth; the configuration weights them, and the total is `Σ weight · term · dt` (optionally
+//! clipped at zero).
 
 use crate::config::RewardConfig;
+use crate::dribbling::{BALL_TERMS, BallTruth, ball_terms};
 use dribble_hal::JOINT_COUNT;
 
 /// Every term name a configuration may weight, in the order [`Terms::values`] returns them.
-pub const TERMS: [&str; 14] = [
+pub const TERMS: [&str; 20] = [
     "tracking_lin_vel",
     "tracking_ang_vel",
     "lin_vel_z",
@@ -20,6 +22,12 @@ pub const TERMS: [&str; 14] = [
     "dof_pos_limits",
     "stand_still",
     "gait_contact",
+    "dribbling_ball_vel",
+    "dribbling_ball_vel_norm",
+    "dribbling_ball_vel_angle",
+    "dribbling_robot_ball_pos",
+    "dribbling_robot_ball_vel",
+    "dribbling_robot_ball_yaw",
     "termination",
 ];
 
@@ -53,6 +61,8 @@ pub struct StepTruth {
     /// Per foot (FR, FL, RR, RL): how much the skill's gait clock wants it in stance, 0..1
     /// (`None` without a clock).
     pub desired_stance: Option<[f64; 4]>,
+    /// The ball and its command (`None` without a ball task: the ball terms are 0).
+    pub ball: Option<BallTruth>,
     /// The episode ended by a fall (not a timeout).
     pub terminated: bool,
 }
@@ -112,6 +122,9 @@ impl Terms {
             .map(|t| t - c.feet_air_time_target_s)
             .sum();
         let still = s.command[0].hypot(s.command[1]) < 0.1 && s.command[2].abs() < 0.1;
+        let ball = s.ball.map_or([0.0; BALL_TERMS.len()], |b| {
+            ball_terms(&b, c.tracking_sigma)
+        });
         [
             (-lin_error / c.tracking_sigma).exp(),
             (-yaw_error / c.tracking_sigma).exp(),
@@ -133,6 +146,12 @@ impl Terms {
                 let agree = |(&w, &c): (&f64, &bool)| if c { w } else { 1.0 - w };
                 want.iter().zip(&s.foot_contact).map(agree).sum::<f64>() / 4.0
             }),
+            ball[0],
+            ball[1],
+            ball[2],
+            ball[3],
+            ball[4],
+            ball[5],
             if s.terminated { 1.0 } else { 0.0 },
         ]
     }
@@ -158,6 +177,14 @@ impl Terms {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_ball_terms_sit_where_the_table_names_them() {
+        // `Terms::values` lists the ball terms in this order just before the termination.
+        let at = TERMS.len() - 1 - BALL_TERMS.len();
+        assert_eq!(&TERMS[at..TERMS.len() - 1], &BALL_TERMS);
+        assert_eq!(TERMS[TERMS.len() - 1], "termination");
+    }
 
     #[test]
     fn stance_is_wanted_in_the_first_half_of_the_cycle_only() {

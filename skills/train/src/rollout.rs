@@ -1,6 +1,6 @@
 //! The one interface rollouts sit behind: a batch of worlds that take actions and return
 //! observations, rewards and episode ends. The PPO loop sees nothing else, so a batch can be
-//! the MuJoCo robot ([`crate::env::LocomotionEnv`]), a toy task
+//! the MuJoCo robot ([`crate::env::RobotEnv`]), a toy task
 //! ([`crate::point_mass::PointMassEnv`]), or worlds stepped by other processes or machines.
 
 /// What one step of every world returned.

@@ -3,7 +3,7 @@
 
 use crate::config::{EnvKind, TrainConfig};
 use crate::curves;
-use crate::env::{Contract, LocomotionEnv};
+use crate::env::{Contract, RobotEnv};
 use crate::export;
 use crate::point_mass::PointMassEnv;
 use crate::rollout::Rollout;
@@ -88,18 +88,18 @@ pub fn load_config(options: &RunOptions) -> Result<(TrainConfig, String), RunErr
 }
 
 /// Build the configured environment's worlds.
-pub fn build_locomotion(config: &TrainConfig) -> Result<LocomotionEnv, RunError> {
-    build_locomotion_slice(config, 0..config.run.worlds)
+pub fn build_robot_env(config: &TrainConfig) -> Result<RobotEnv, RunError> {
+    build_robot_env_slice(config, 0..config.run.worlds)
 }
 
 /// Build worlds `indices` of the configured environment (a rollout process's share).
-pub fn build_locomotion_slice(
+pub fn build_robot_env_slice(
     config: &TrainConfig,
     indices: std::ops::Range<usize>,
-) -> Result<LocomotionEnv, RunError> {
+) -> Result<RobotEnv, RunError> {
     let manifest = Manifest::load(&config.package.manifest)?;
     let contract = Contract::compile(&manifest)?;
-    Ok(LocomotionEnv::slice(
+    Ok(RobotEnv::slice(
         contract,
         &config.env,
         &config.rewards,
@@ -123,7 +123,7 @@ fn override_args(options: &RunOptions) -> Vec<String> {
 pub fn train(options: &RunOptions) -> Result<String, RunError> {
     let (config, text) = load_config(options)?;
     match config.env.kind {
-        EnvKind::Locomotion if config.run.processes > 1 => {
+        EnvKind::Locomotion | EnvKind::Dribbling if config.run.processes > 1 => {
             let skill = Manifest::load(&config.package.manifest)?.skill.name;
             let exe = std::env::current_exe().map_err(io_at(&options.config))?;
             let env = ProcessRollout::spawn(
@@ -136,8 +136,8 @@ pub fn train(options: &RunOptions) -> Result<String, RunError> {
             .map_err(io_at(&exe))?;
             run_loop(env, &config, &text, options, &skill)
         }
-        EnvKind::Locomotion => {
-            let env = build_locomotion(&config)?;
+        EnvKind::Locomotion | EnvKind::Dribbling => {
+            let env = build_robot_env(&config)?;
             let skill = env.contract().manifest.skill.name.clone();
             run_loop(env, &config, &text, options, &skill)
         }
@@ -163,15 +163,26 @@ pub fn progress_line(row: &CurveRow, iterations: usize, eta_s: f64) -> String {
             .find(|t| t.0 == name)
             .map_or(f64::NAN, |t| t.1)
     };
+    let tracking = if row.terms.iter().any(|t| t.0 == "ball_velocity_error_m_s") {
+        format!(
+            "ball err {:.3} m/s  ball dist {:.2} m",
+            term("ball_velocity_error_m_s"),
+            term("robot_ball_distance_m")
+        )
+    } else {
+        format!(
+            "lin err {:.3} m/s  yaw err {:.3} rad/s",
+            term("tracking_error_lin_m_s"),
+            term("tracking_error_yaw_rad_s")
+        )
+    };
     format!(
-        "it {:>5}/{iterations}  steps {:>6.2} M  {:>6.0} steps/s  return {:>8.3}  ep len {:>6.1}  lin err {:.3} m/s  yaw err {:.3} rad/s  falls {:.2}  std {:.3}  lr {:.1e}  collect {:.1} s  learn {:.1} s  ETA {}",
+        "it {:>5}/{iterations}  steps {:>6.2} M  {:>6.0} steps/s  return {:>8.3}  ep len {:>6.1}  {tracking}  falls {:.2}  std {:.3}  lr {:.1e}  collect {:.1} s  learn {:.1} s  ETA {}",
         row.iteration,
         row.env_steps as f64 / 1e6,
         row.steps_per_s,
         row.mean_return,
         row.mean_episode_length,
-        term("tracking_error_lin_m_s"),
-        term("tracking_error_yaw_rad_s"),
         term("fall_fraction"),
         row.mean_std,
         row.update.learning_rate,
@@ -199,7 +210,7 @@ fn write_outputs<R: Rollout>(
     std::fs::write(&csv_path, curves::csv(&trainer.curves)).map_err(io_at(&csv_path))?;
     // A figure failure (no font, odd data) must not stop the run; the CSV holds the numbers.
     let _ = curves::draw(&out.join("curves.png"), &trainer.curves);
-    if config.env.kind == EnvKind::Locomotion {
+    if config.env.kind != EnvKind::PointMass {
         let provenance = export::provenance(
             config,
             skill,
@@ -234,7 +245,8 @@ fn run_loop<R: Rollout>(
             trainer.iteration, trainer.env_steps, trainer.wall_offset_s
         );
     } else if let Some(dir) = &config.package.warm_start {
-        trainer.warm_start(dir).map_err(io_at(dir))?;
+        let manifest = Manifest::load(&config.package.manifest)?;
+        trainer.warm_start(dir, &manifest).map_err(io_at(dir))?;
         println!("actor initialised from {}", dir.display());
     }
     let terminal = std::io::stdout().is_terminal();
@@ -291,7 +303,7 @@ pub fn serve_worker(options: &RunOptions, share: &str) -> Result<(), RunError> {
     let (first, count) = share.split_once(':').ok_or_else(bad)?;
     let first: usize = first.parse().map_err(|_| bad())?;
     let count: usize = count.parse().map_err(|_| bad())?;
-    let env = build_locomotion_slice(&config, first..first + count)?;
+    let env = build_robot_env_slice(&config, first..first + count)?;
     let (mut input, mut output) = (std::io::stdin().lock(), std::io::stdout().lock());
     crate::worker::serve(env, &mut input, &mut output).map_err(io_at(&options.config))
 }

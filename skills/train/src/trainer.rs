@@ -4,10 +4,13 @@
 //! thread count give the same run.
 
 use crate::config::TrainConfig;
+use crate::env::Contract;
 use crate::model::{ActorCritic, Result};
 use crate::ppo::{Ppo, Storage, UpdateStats};
 use crate::rollout::{Rollout, StepBatch};
 use candle_core::{Device, Tensor};
+use dribble_skills::Manifest;
+use dribble_skills::skill::MANIFEST_FILE;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Deserializer, Serialize};
@@ -306,29 +309,54 @@ impl<R: Rollout> Trainer<R> {
         std::fs::rename(dir.join("checkpoint.json.tmp"), dir.join("checkpoint.json"))
     }
 
-    /// Initialise the actor from the `policy.onnx` of the trained package `dir` (its layers must
-    /// have the actor's shapes); the critic, σ and the optimiser stay as they are.
-    pub fn warm_start(&mut self, dir: &Path) -> std::io::Result<()> {
+    /// Initialise the actor from the trained package `dir` (`policy.onnx` and its manifest)
+    /// for a skill observing per `manifest`. The hidden and output layers must have the
+    /// actor's shapes. The first layer's weights are carried over input by input through
+    /// [`dribble_skills::ObservationPlan::correspondence`]: an input the package also observes
+    /// keeps its weights (rescaled to this manifest's scale), a new one (the ball, another
+    /// command) starts at zero, so the warm-started skill first acts as the package did. The
+    /// critic, σ and the optimiser stay as they are.
+    pub fn warm_start(&mut self, dir: &Path, manifest: &Manifest) -> std::io::Result<()> {
         let path = dir.join(crate::export::POLICY_FILE);
+        let at = |p: &Path, m: String| std::io::Error::other(format!("{}: {m}", p.display()));
+        let source_path = dir.join(MANIFEST_FILE);
+        let source = Manifest::load(&source_path)
+            .map_err(|e| at(&source_path, e.to_string()))
+            .and_then(|m| Contract::compile(&m).map_err(|e| at(&source_path, e.to_string())))?;
+        let target = Contract::compile(manifest).map_err(std::io::Error::other)?;
+        let columns = target
+            .plan
+            .correspondence(&source.plan)
+            .map_err(|m| at(&source_path, m))?;
         let layers = dribble_onnx::gemm_layers(&path).map_err(std::io::Error::other)?;
-        let shape_error =
-            |message: String| std::io::Error::other(format!("{}: {message}", path.display()));
         if layers.len() != self.model.actor.layers.len() {
-            return Err(shape_error(format!(
-                "{} Gemm layers, the actor has {}",
-                layers.len(),
-                self.model.actor.layers.len()
-            )));
+            return Err(at(
+                &path,
+                format!(
+                    "{} Gemm layers, the actor has {}",
+                    layers.len(),
+                    self.model.actor.layers.len()
+                ),
+            ));
         }
         for (k, (layer, (w, b))) in layers.iter().zip(&self.model.actor.layers).enumerate() {
             let (fan_in, fan_out) = w.as_tensor().dims2().map_err(std::io::Error::other)?;
-            if (layer.in_features, layer.out_features) != (fan_in, fan_out) {
-                return Err(shape_error(format!(
-                    "layer {k} is {} -> {}, the actor's is {fan_in} -> {fan_out}",
-                    layer.in_features, layer.out_features
-                )));
+            let expected_in = if k == 0 { source.actor_len() } else { fan_in };
+            if (layer.in_features, layer.out_features) != (expected_in, fan_out) {
+                return Err(at(
+                    &path,
+                    format!(
+                        "layer {k} is {} -> {}, the actor's is {expected_in} -> {fan_out}",
+                        layer.in_features, layer.out_features
+                    ),
+                ));
             }
-            let weight = Tensor::from_vec(layer.weight.clone(), (fan_out, fan_in), &Device::Cpu)
+            let weight = if k == 0 {
+                carry_columns(&layer.weight, layer.in_features, fan_out, &columns)
+            } else {
+                layer.weight.clone()
+            };
+            let weight = Tensor::from_vec(weight, (fan_out, fan_in), &Device::Cpu)
                 .and_then(|t| t.t()?.contiguous())
                 .map_err(std::io::Error::other)?;
             let bias = Tensor::from_vec(layer.bias.clone(), fan_out, &Device::Cpu)
@@ -376,4 +404,19 @@ impl<R: Rollout> Trainer<R> {
         self.curves = meta.curves;
         Ok(())
     }
+}
+
+/// A first layer's weights (`fan_out` rows of `source_in`) laid out for new inputs: column `i`
+/// is source column `j` times `ratio` where `columns[i]` is `Some((j, ratio))`, else zero.
+fn carry_columns(
+    weight: &[f32],
+    source_in: usize,
+    fan_out: usize,
+    columns: &[Option<(usize, f32)>],
+) -> Vec<f32> {
+    let mut out = Vec::with_capacity(fan_out * columns.len());
+    for row in weight.chunks_exact(source_in).take(fan_out) {
+        out.extend(columns.iter().map(|c| c.map_or(0.0, |(j, r)| row[j] * r)));
+    }
+    out
 }

@@ -5,7 +5,7 @@ mod common;
 
 use dribble_train::point_mass::PointMassEnv;
 use dribble_train::rollout::Rollout;
-use dribble_train::run::build_locomotion;
+use dribble_train::run::build_robot_env;
 use dribble_train::trainer::Trainer;
 use dribble_train::worker::ProcessRollout;
 
@@ -53,7 +53,7 @@ fn point_mass_runs_repeat_exactly() {
 fn locomotion_runs_repeat_exactly() {
     let config = common::loco_fast(6, 8, 2);
     let run = || {
-        let env = build_locomotion(&config).unwrap();
+        let env = build_robot_env(&config).unwrap();
         let mut t = Trainer::new(env, &config).unwrap();
         let r = returns(&mut t, 2);
         let steps = t.env.physics_steps();
@@ -72,7 +72,7 @@ fn locomotion_on_two_rollout_processes_equals_one_process() {
     let dir = dribble_test_support::scratch("train-processes");
     let path = dir.join("loco_fast.toml");
     std::fs::write(&path, toml::to_string(&config).unwrap()).unwrap();
-    let env = build_locomotion(&config).unwrap();
+    let env = build_robot_env(&config).unwrap();
     let mut one = Trainer::new(env, &config).unwrap();
     let a = (returns(&mut one, 2), weights(&one));
     let exe = std::path::Path::new(env!("CARGO_BIN_EXE_dribble-train"));

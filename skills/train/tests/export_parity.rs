@@ -8,7 +8,7 @@ mod common;
 use dribble_hal::JOINT_COUNT;
 use dribble_skills::{ObservationPlan, Signals, Skill, SkillOutput};
 use dribble_train::export::{self, POLICY_FILE, PROVENANCE_FILE};
-use dribble_train::run::build_locomotion;
+use dribble_train::run::build_robot_env;
 use dribble_train::trainer::Trainer;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 #[test]
 fn exported_package_reproduces_training_actions() {
     let config = common::loco_fast(2, 4, 1);
-    let env = build_locomotion(&config).unwrap();
+    let env = build_robot_env(&config).unwrap();
     let contract = env.contract().clone();
     let mut trainer = Trainer::new(env, &config).unwrap();
     trainer.iterate().unwrap();
@@ -85,16 +85,19 @@ fn exported_package_reproduces_training_actions() {
     // through ONNX as f32); its critic is its own.
     let mut other = config.clone();
     other.run.seed = 99;
-    let mut warm = Trainer::new(build_locomotion(&other).unwrap(), &other).unwrap();
+    let mut warm = Trainer::new(build_robot_env(&other).unwrap(), &other).unwrap();
     let before = warm.act_mean(plan.history()).unwrap();
-    warm.warm_start(&package).unwrap();
+    warm.warm_start(&package, &contract.manifest).unwrap();
     let after = warm.act_mean(plan.history()).unwrap();
     assert_eq!(after, trainer.act_mean(plan.history()).unwrap());
     assert_ne!(before, after);
     // A package of another shape is refused, naming the layer.
     other.network.actor_hidden = vec![16, 16];
-    let mut narrow = Trainer::new(build_locomotion(&other).unwrap(), &other).unwrap();
-    let err = narrow.warm_start(&package).unwrap_err().to_string();
+    let mut narrow = Trainer::new(build_robot_env(&other).unwrap(), &other).unwrap();
+    let err = narrow
+        .warm_start(&package, &contract.manifest)
+        .unwrap_err()
+        .to_string();
     assert!(
         err.contains("layer 0 is 147 -> 32, the actor's is 147 -> 16"),
         "{err}"

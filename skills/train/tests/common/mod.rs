@@ -30,3 +30,17 @@ pub fn point_mass(seed: u64) -> TrainConfig {
     c.run.seed = seed;
     c
 }
+
+/// The dribble_1 configuration, shrunk like [`loco_fast`], with the trained flat skill's
+/// actor layers (its warm start).
+pub fn dribble_1(worlds: usize, steps: usize, iterations: usize) -> TrainConfig {
+    let mut c = TrainConfig::load(&crate_dir().join("configs/dribble_1.toml")).expect("config");
+    c.run.worlds = worlds;
+    c.run.steps_per_iteration = steps;
+    c.run.iterations = iterations;
+    c.run.threads = 2;
+    c.ppo.mini_batches = 2;
+    c.ppo.learning_epochs = 2;
+    c.network.critic_hidden = vec![32, 32];
+    c
+}
