@@ -436,7 +436,19 @@ fn crossing_task_counts_a_trial_crossed_where_the_base_is_five_metres_out() {
         assert!((speed - vx).abs() < 0.3, "{speed} m/s against {vx} m/s");
     }
     assert_eq!(r["crossed"].as_u64(), Some(2));
+    // The base's mean height while running: between a lying robot's (0.12 m) and a standing
+    // Go2's (0.28 m), and the table's last column.
+    let height = trials
+        .iter()
+        .map(|t| t["mean_base_height_m"].as_f64().unwrap())
+        .sum::<f64>()
+        / 2.0;
+    assert!(
+        (0.12..0.32).contains(&height),
+        "mean base height {height} m"
+    );
     let table = std::fs::read_to_string(out.join("crossing.md")).unwrap();
+    assert!(table.contains(&format!("| {height:.3} |")), "{table}");
     assert!(
         table.contains("| flat | 2 | 2 | 100.0 | 34.2–100.0 | 0 |"),
         "{table}"

@@ -238,6 +238,10 @@ pub struct LocomotionTrial {
     pub running_s: f64,
     /// Distance from where Running started, m.
     pub distance_m: f64,
+    /// Mean height of the base above the terrain while running, m (a Go2 stands near 0.27 m;
+    /// a skill that tracks its commands while crouching shows here, not in the errors).
+    #[serde(default)]
+    pub mean_base_height_m: f64,
     /// Crossing protocol: running time when the base was `cross_m` from the start (before
     /// any fall), s.
     #[serde(default)]
@@ -252,6 +256,8 @@ struct Tracking {
     lin_sum: f64,
     yaw_sum: f64,
     samples: usize,
+    height_sum_m: f64,
+    height_samples: usize,
     fell: bool,
     running_from_ns: Option<u64>,
     last_ns: u64,
@@ -297,6 +303,8 @@ impl Tracking {
             self.fell = true;
             return ControlFlow::Break(());
         }
+        self.height_sum_m += view.robot.base_height_m();
+        self.height_samples += 1;
         let t_s = (view.now_ns - lead_in_ns) as f64 / 1e9;
         if let Some(cross_m) = p.cross_m {
             let [x0, y0] = self.start_xy;
@@ -375,6 +383,7 @@ fn run_trial(
             fell: tracking.fell || tracking.running_from_ns.is_none(),
             running_s,
             distance_m: (b[0] - a[0]).hypot(b[1] - a[1]),
+            mean_base_height_m: tracking.height_sum_m / tracking.height_samples.max(1) as f64,
             crossed_at_s: tracking.crossed_at_s,
             commands,
         },
@@ -477,9 +486,9 @@ pub fn table_markdown(r: &LocomotionResults) -> String {
          {} trials of {} s running, seed {}; a command every {} s from vx {:?} m/s, vy {:?} m/s, \
          yaw rate {:?} rad/s; a {} N push for {} s every {} s; errors after {} s of settling, \
          body frame, simulator ground truth.{note}\n\n\
-         | trials | linear error (m/s) | yaw-rate error (rad/s) | falls | mean distance (m) |\n\
-         |---|---|---|---|---|\n\
-         | {} | {:.3} | {:.3} | {} | {:.2} |\n",
+         | trials | linear error (m/s) | yaw-rate error (rad/s) | falls | mean distance (m) | mean base height (m) |\n\
+         |---|---|---|---|---|---|\n\
+         | {} | {:.3} | {:.3} | {} | {:.2} | {:.3} |\n",
         p.skill,
         p.terrain.name(),
         p.robot.name(),
@@ -499,7 +508,13 @@ pub fn table_markdown(r: &LocomotionResults) -> String {
         r.yaw_error_rad_s,
         r.falls,
         r.trials.iter().map(|t| t.distance_m).sum::<f64>() / r.trials.len().max(1) as f64,
+        mean_base_height_m(r),
     )
+}
+
+/// The mean over trials of each trial's mean base height, m.
+pub fn mean_base_height_m(r: &LocomotionResults) -> f64 {
+    r.trials.iter().map(|t| t.mean_base_height_m).sum::<f64>() / r.trials.len().max(1) as f64
 }
 
 /// The crossing protocol's table over `results` (one per terrain): crossed, the rate with its
@@ -514,8 +529,8 @@ pub fn crossing_table(results: &[LocomotionResults]) -> String {
          {} trials per terrain, seed {}: one forward command from vx {:?} m/s, no pushes, on a \
          {} m tile; crossed = the base {} m from where Running started before any fall, within \
          {} s. Simulator ground truth.\n\n\
-         | terrain | trials | crossed | rate (%) | 95 % interval (%) | falls | mean time to cross (s) |\n\
-         |---|---|---|---|---|---|---|\n",
+         | terrain | trials | crossed | rate (%) | 95 % interval (%) | falls | mean time to cross (s) | mean base height (m) |\n\
+         |---|---|---|---|---|---|---|---|\n",
         p.skill,
         p.robot.name(),
         p.trials,
@@ -531,14 +546,15 @@ pub fn crossing_table(results: &[LocomotionResults]) -> String {
         let times: Vec<f64> = r.trials.iter().filter_map(|t| t.crossed_at_s).collect();
         let mean_time = times.iter().sum::<f64>() / times.len().max(1) as f64;
         md.push_str(&format!(
-            "| {} | {n} | {} | {:.1} | {:.1}–{:.1} | {} | {:.1} |\n",
+            "| {} | {n} | {} | {:.1} | {:.1}–{:.1} | {} | {:.1} | {:.3} |\n",
             r.protocol.terrain.name(),
             r.crossed,
             100.0 * r.crossed as f64 / n.max(1) as f64,
             100.0 * low,
             100.0 * high,
             r.falls,
-            mean_time
+            mean_time,
+            mean_base_height_m(r)
         ));
     }
     if results.iter().any(|r| r.placeholder) {
