@@ -25,6 +25,9 @@
 //! - [`dribbling`]: the dribbling task in the same worlds (`[env] kind = "dribbling"`): the
 //!   bench's ball placed near the robot, ball-velocity commands in the world frame, DribbleBot's
 //!   ball observation (received with probability 0.7, ±5 cm, else held) and its ball rewards.
+//! - [`high_level_reward`] and [`box_curriculum`]: the high level's reward (the paper's nine
+//!   terms and weights) and its box-adaptive curriculum over ball commands and terrain levels,
+//!   for the high-level environment (not built yet) beside [`dsfpo`].
 //! - [`reward`]: legged_gym / walk-these-ways terms (exponential tracking kernels; penalties on
 //!   vertical velocity, roll/pitch rates, orientation, torques, joint accelerations, action
 //!   rate, joint limits, standing still; feet air time), per-term episode sums logged.
@@ -73,6 +76,7 @@
 //! count give the same run (tested). A resumed run restarts the worlds and reseeds from the
 //! checkpoint's iteration: reproducible itself, not bit-identical to an uninterrupted run.
 
+pub mod box_curriculum;
 pub mod config;
 pub mod curriculum;
 pub mod curves;
@@ -80,6 +84,7 @@ pub mod dribbling;
 pub mod dsfpo;
 pub mod env;
 pub mod export;
+pub mod high_level_reward;
 pub mod model;
 pub mod point_mass;
 pub mod ppo;
