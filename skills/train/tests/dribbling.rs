@@ -4,10 +4,9 @@
 
 mod common;
 
-use dribble_skills::{Signals, Skill, SkillOutput};
+use dribble_skills::Skill;
 use dribble_train::config::TrainConfig;
 use dribble_train::env::{BALL_PRIVILEGED_LEN, PRIVILEGED_LEN};
-use dribble_train::export;
 use dribble_train::rollout::{Rollout, StepBatch};
 use dribble_train::run::build_robot_env;
 use dribble_train::trainer::Trainer;
@@ -155,42 +154,9 @@ fn a_dribbling_run_needs_its_ball_and_a_two_dim_command() {
 #[test]
 fn the_exported_dribbling_package_runs_in_the_runtime_as_in_training() {
     let config = common::dribble_1(2, 4, 1);
-    let env = build_robot_env(&config).unwrap();
-    let contract = env.contract().clone();
-    let mut trainer = Trainer::new(env, &config).unwrap();
-    trainer.iterate().unwrap();
     let dir = dribble_test_support::scratch("train-dribble-export");
-    let provenance = export::provenance(&config, "dribble_1", None, 1.0, 0, "test");
-    let package = export::write_package(
-        &dir.join("dribble_1"),
-        &trainer.model.actor,
-        &config,
-        "# test\n",
-        &provenance,
-    )
-    .unwrap();
-    let mut skill = Skill::load(&package).unwrap();
+    let (_, package, worst) = common::export_and_compare(&config, &dir);
+    let skill = Skill::load(&package).unwrap();
     assert_eq!(skill.manifest().command.as_ref().unwrap().dims, vec![0, 1]);
-    let mut plan = contract.plan.clone();
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut signals = Signals::ZERO;
-    let mut worst = 0.0f32;
-    for _ in 0..10 {
-        signals.ball_position_m = [rng.random_range(0.2..1.0), rng.random_range(-0.5..0.5), 0.1];
-        signals.yaw_rad = [rng.random_range(-3.0..3.0)];
-        signals.high_level_command[0] = rng.random_range(-1.0..1.0);
-        signals.high_level_command[1] = rng.random_range(-1.0..1.0);
-        plan.step(&signals);
-        let mean = trainer.act_mean(plan.history()).unwrap();
-        let mut expected = dribble_skills::JointAction::ZERO;
-        contract.decoder.decode(&mean, &mut expected).unwrap();
-        let SkillOutput::Action(got) = skill.step(&signals).unwrap() else {
-            panic!("a dribbling skill returns an action");
-        };
-        for i in 0..dribble_hal::JOINT_COUNT {
-            worst = worst.max((got.raw_sdk[i] - expected.raw_sdk[i]).abs());
-        }
-        signals.push_action(&expected.raw_sdk);
-    }
     assert!(worst <= 1e-5, "largest difference {worst}");
 }

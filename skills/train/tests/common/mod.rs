@@ -1,7 +1,15 @@
 //! Configurations shared by the training tests (each test binary uses some of them).
 #![allow(dead_code)]
 
+use dribble_hal::JOINT_COUNT;
+use dribble_skills::{JointAction, Signals, Skill, SkillOutput};
 use dribble_train::config::TrainConfig;
+use dribble_train::env::RobotEnv;
+use dribble_train::export;
+use dribble_train::run::build_robot_env;
+use dribble_train::trainer::Trainer;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 
 /// The crate's folder.
@@ -11,14 +19,28 @@ pub fn crate_dir() -> PathBuf {
 
 /// The loco_fast configuration, shrunk to `worlds` worlds × `steps` steps.
 pub fn loco_fast(worlds: usize, steps: usize, iterations: usize) -> TrainConfig {
-    let mut c = TrainConfig::load(&crate_dir().join("configs/loco_fast.toml")).expect("config");
+    let mut c = shrunk("loco_fast", worlds, steps, iterations);
+    c.network.actor_hidden = vec![32, 32];
+    c
+}
+
+/// The dribble_1 configuration, shrunk like [`loco_fast`], with the trained flat skill's
+/// actor layers (its warm start).
+pub fn dribble_1(worlds: usize, steps: usize, iterations: usize) -> TrainConfig {
+    shrunk("dribble_1", worlds, steps, iterations)
+}
+
+/// `configs/<name>.toml` with `worlds` worlds × `steps` steps, 2 threads, 2 epochs of 2
+/// minibatches and a small critic.
+fn shrunk(name: &str, worlds: usize, steps: usize, iterations: usize) -> TrainConfig {
+    let path = crate_dir().join(format!("configs/{name}.toml"));
+    let mut c = TrainConfig::load(&path).expect("config");
     c.run.worlds = worlds;
     c.run.steps_per_iteration = steps;
     c.run.iterations = iterations;
     c.run.threads = 2;
     c.ppo.mini_batches = 2;
     c.ppo.learning_epochs = 2;
-    c.network.actor_hidden = vec![32, 32];
     c.network.critic_hidden = vec![32, 32];
     c
 }
@@ -31,16 +53,60 @@ pub fn point_mass(seed: u64) -> TrainConfig {
     c
 }
 
-/// The dribble_1 configuration, shrunk like [`loco_fast`], with the trained flat skill's
-/// actor layers (its warm start).
-pub fn dribble_1(worlds: usize, steps: usize, iterations: usize) -> TrainConfig {
-    let mut c = TrainConfig::load(&crate_dir().join("configs/dribble_1.toml")).expect("config");
-    c.run.worlds = worlds;
-    c.run.steps_per_iteration = steps;
-    c.run.iterations = iterations;
-    c.run.threads = 2;
-    c.ppo.mini_batches = 2;
-    c.ppo.learning_epochs = 2;
-    c.network.critic_hidden = vec![32, 32];
-    c
+/// One training iteration of `config`, exported to `dir/<skill>`, then stepped through the
+/// runtime's `Skill` (manifest, sha256, tract) beside the training side's mean action on 20
+/// random signal sets. Returns the trainer, the package and the largest action difference.
+pub fn export_and_compare(config: &TrainConfig, dir: &Path) -> (Trainer<RobotEnv>, PathBuf, f32) {
+    let env = build_robot_env(config).unwrap();
+    let contract = env.contract().clone();
+    let skill_name = contract.manifest.skill.name.clone();
+    let mut trainer = Trainer::new(env, config).unwrap();
+    trainer.iterate().unwrap();
+    let provenance = export::provenance(
+        config,
+        &skill_name,
+        trainer.curves.last(),
+        1.0,
+        trainer.env_steps,
+        "test",
+    );
+    let package = export::write_package(
+        &dir.join(&skill_name),
+        &trainer.model.actor,
+        config,
+        "# test\n",
+        &provenance,
+    )
+    .unwrap();
+    let mut skill = Skill::load(&package).unwrap();
+    let mut plan = contract.plan.clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut signals = Signals::ZERO;
+    let mut worst = 0.0f32;
+    for _ in 0..20 {
+        for v in signals
+            .joint_position_rad
+            .iter_mut()
+            .chain(&mut signals.joint_velocity_rad_s)
+        {
+            *v = rng.random_range(-2.0..2.0);
+        }
+        signals.base_angular_velocity_rad_s = [rng.random_range(-1.0..1.0); 3];
+        signals.high_level_command = core::array::from_fn(|_| rng.random_range(-1.0..1.0));
+        signals.ball_position_m = [rng.random_range(0.2..1.0), rng.random_range(-0.5..0.5), 0.1];
+        signals.yaw_rad = [rng.random_range(-3.0..3.0)];
+        plan.step(&signals);
+        let mean = trainer.act_mean(plan.history()).unwrap();
+        let mut expected = JointAction::ZERO;
+        contract.decoder.decode(&mean, &mut expected).unwrap();
+        let SkillOutput::Action(got) = skill.step(&signals).unwrap() else {
+            panic!("{skill_name} returns an action");
+        };
+        for i in 0..JOINT_COUNT {
+            worst = worst.max((got.raw_sdk[i] - expected.raw_sdk[i]).abs());
+            worst = worst.max((got.position_rad[i] - expected.position_rad[i]).abs() as f32);
+        }
+        signals.push_action(&expected.raw_sdk);
+    }
+    (trainer, package, worst)
 }
