@@ -7,7 +7,7 @@
 //! training and for the robot. The critic sees the actor's newest frame plus privileged sim
 //! state (true body velocities, height, contacts, the randomised parameters, the push).
 
-use crate::config::{DribblingConfig, EnvConfig, EnvKind, RewardConfig};
+use crate::config::{DribblingConfig, EnvConfig, EnvKind, Randomisation, RewardConfig};
 use crate::curriculum::{LevelMove, Odometer};
 use crate::dribbling::{BallTruth, BallView};
 use crate::reward::{StepTruth, TERMS, Terms, desired_stance};
@@ -228,6 +228,40 @@ fn critic_len(contract: &Contract, config: &EnvConfig) -> usize {
     contract.plan.frame_len() + PRIVILEGED_LEN + ball
 }
 
+/// One episode's randomised parameters.
+fn draw_parameters(rng: &mut ChaCha8Rng, r: &Randomisation) -> Draw {
+    Draw {
+        friction: uniform(rng, r.friction),
+        added_mass_kg: uniform(rng, r.added_mass_kg),
+        motor_strength: uniform(rng, r.motor_strength),
+        kp_factor: uniform(rng, r.kp_factor),
+        kd_factor: uniform(rng, r.kd_factor),
+        delay_ns: ((uniform(rng, r.action_delay_s) / PHYSICS_DT_S).round() * PHYSICS_DT_S * 1e9)
+            as u64,
+    }
+}
+
+/// Pushes every `push_interval_s` (±25 %, the first after half to one interval) in a random
+/// direction, over an episode of `episode_s`.
+fn push_schedule(rng: &mut ChaCha8Rng, r: &Randomisation, episode_s: f64) -> Vec<Push> {
+    let mut pushes = Vec::new();
+    if r.push_interval_s <= 0.0 {
+        return pushes;
+    }
+    let mut t = r.push_interval_s * rng.random_range(0.5..1.0);
+    while t < episode_s {
+        let heading: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+        let force = uniform(rng, r.push_force_n);
+        pushes.push(Push {
+            at_s: t,
+            duration_s: r.push_duration_s,
+            force_n: [force * heading.cos(), force * heading.sin(), 0.0],
+        });
+        t += r.push_interval_s * rng.random_range(0.75..1.25);
+    }
+    pushes
+}
+
 fn uniform(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
     if range[1] > range[0] {
         rng.random_range(range[0]..range[1])
@@ -349,70 +383,8 @@ impl RobotEnv {
 impl World {
     /// A new episode: a freshly built world with newly drawn terrain and parameters.
     fn reset(&mut self, contract: &Contract, config: &EnvConfig) -> Result<(), EnvError> {
-        let r = &config.randomisation;
-        let rng = &mut self.rng;
-        self.draw = Draw {
-            friction: uniform(rng, r.friction),
-            added_mass_kg: uniform(rng, r.added_mass_kg),
-            motor_strength: uniform(rng, r.motor_strength),
-            kp_factor: uniform(rng, r.kp_factor),
-            kd_factor: uniform(rng, r.kd_factor),
-            delay_ns: ((uniform(rng, r.action_delay_s) / PHYSICS_DT_S).round() * PHYSICS_DT_S * 1e9)
-                as u64,
-        };
-        let fraction = (self.level + 1) as f64 / config.terrain.levels as f64;
-        let paper = TerrainParams::default();
-        let terrain_params = TerrainParams {
-            tile_size_m: 40.0,
-            apron_m: 30.0,
-            ramp_slope: paper.ramp_slope * 1.5 * fraction,
-            rough_elevation_range_m: paper.rough_elevation_range_m * 1.5 * fraction,
-            rough_seed: rng.random(),
-            stair_height_m: paper.stair_height_m * 1.5 * fraction,
-            friction: self.draw.friction,
-            ..paper
-        };
-        let episode_s = config.episode_s;
-        let mut pushes = Vec::new();
-        if r.push_interval_s > 0.0 {
-            let mut t = r.push_interval_s * rng.random_range(0.5..1.0);
-            while t < episode_s {
-                let heading: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-                let force = uniform(rng, r.push_force_n);
-                pushes.push(Push {
-                    at_s: t,
-                    duration_s: r.push_duration_s,
-                    force_n: [force * heading.cos(), force * heading.sin(), 0.0],
-                });
-                t += r.push_interval_s * rng.random_range(0.75..1.25);
-            }
-        }
-        let sim = SimConfig {
-            robot: contract.robot,
-            terrain: self.kind,
-            terrain_params,
-            ball_placement: match &config.dribbling {
-                Some(d) => BallPlacement::Around {
-                    distance_m: uniform(rng, d.ball_distance_m),
-                    bearing_rad: uniform(rng, d.ball_bearing_rad),
-                },
-                // Out of the way, on the apron.
-                None => BallPlacement::At([-25.0, 15.0]),
-            },
-            seed: rng.random(),
-            sensor_noise: if config.sensor_noise {
-                SensorNoise::default()
-            } else {
-                SensorNoise::NONE
-            },
-            faults: FaultPlan {
-                pushes,
-                ..FaultPlan::default()
-            },
-            start_offset_m: [0.0, 0.0],
-            start_yaw_rad: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
-            ..SimConfig::default()
-        };
+        self.draw = draw_parameters(&mut self.rng, &config.randomisation);
+        let sim = self.episode_sim_config(contract, config);
         self.robot = SimRobot::new(sim)?;
         self.robot.add_base_mass_kg(self.draw.added_mass_kg);
         let base = self.robot.base_state();
@@ -439,6 +411,52 @@ impl World {
         self.plan.reset();
         self.observe(contract)?;
         Ok(())
+    }
+
+    /// The episode's simulated world: this level's terrain, the drawn friction, a push
+    /// schedule, the ball's start and a random heading.
+    fn episode_sim_config(&mut self, contract: &Contract, config: &EnvConfig) -> SimConfig {
+        let r = &config.randomisation;
+        let rng = &mut self.rng;
+        let fraction = (self.level + 1) as f64 / config.terrain.levels as f64;
+        let paper = TerrainParams::default();
+        let terrain_params = TerrainParams {
+            tile_size_m: 40.0,
+            apron_m: 30.0,
+            ramp_slope: paper.ramp_slope * 1.5 * fraction,
+            rough_elevation_range_m: paper.rough_elevation_range_m * 1.5 * fraction,
+            rough_seed: rng.random(),
+            stair_height_m: paper.stair_height_m * 1.5 * fraction,
+            friction: self.draw.friction,
+            ..paper
+        };
+        let pushes = push_schedule(rng, r, config.episode_s);
+        SimConfig {
+            robot: contract.robot,
+            terrain: self.kind,
+            terrain_params,
+            ball_placement: match &config.dribbling {
+                Some(d) => BallPlacement::Around {
+                    distance_m: uniform(rng, d.ball_distance_m),
+                    bearing_rad: uniform(rng, d.ball_bearing_rad),
+                },
+                // Out of the way, on the apron.
+                None => BallPlacement::At([-25.0, 15.0]),
+            },
+            seed: rng.random(),
+            sensor_noise: if config.sensor_noise {
+                SensorNoise::default()
+            } else {
+                SensorNoise::NONE
+            },
+            faults: FaultPlan {
+                pushes,
+                ..FaultPlan::default()
+            },
+            start_offset_m: [0.0, 0.0],
+            start_yaw_rad: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            ..SimConfig::default()
+        }
     }
 
     fn draw_command(&mut self, config: &EnvConfig) {
@@ -497,14 +515,9 @@ impl World {
         Ok(())
     }
 
-    /// One policy step: decode, deliver after the action delay, step physics, observe,
-    /// reward, and reset at the episode's end.
-    fn step(&mut self, contract: &Contract, config: &EnvConfig, terms: &Terms, policy: &[f32]) {
-        let previous_action = self.previous_policy_action;
-        if contract.decoder.decode(policy, &mut self.action).is_err() {
-            // A non-finite action: hold the previous targets (the runtime does the same).
-        }
-        let period_ns = (contract.period_s * 1e9).round() as u64;
+    /// Send the decoded action, `delay_ns` late, and step the physics through one policy
+    /// period of `period_ns` (the motors get each command at the first physics step due).
+    fn deliver(&mut self, period_ns: u64) {
         let start_ns = self.robot.now_ns();
         let command = self.low_command();
         self.pending.push((start_ns + self.draw.delay_ns, command));
@@ -519,36 +532,25 @@ impl World {
             t += dt_ns;
             self.robot.step_to(t);
         }
+    }
+
+    /// One policy step: decode, deliver after the action delay, step physics, observe,
+    /// reward, and reset at the episode's end.
+    fn step(&mut self, contract: &Contract, config: &EnvConfig, terms: &Terms, policy: &[f32]) {
+        let previous_action = self.previous_policy_action;
+        if contract.decoder.decode(policy, &mut self.action).is_err() {
+            // A non-finite action: hold the previous targets (the runtime does the same).
+        }
+        self.deliver((contract.period_s * 1e9).round() as u64);
         let raw = self.action.raw_sdk;
         self.signals.push_action(&raw);
         let policy_action: [f32; JOINT_COUNT] =
             core::array::from_fn(|i| policy.get(i).copied().unwrap_or(0.0).clamp(-100.0, 100.0));
         self.previous_policy_action = policy_action;
         let truth = self.truth(contract, config, &previous_action, &policy_action);
-        let mut contributions = [0.0; TERMS.len()];
-        let reward = terms.evaluate(&truth, contract.period_s, &mut contributions);
-        self.steps += 1;
-        self.command_age_s += contract.period_s;
-        if self.command_age_s >= SETTLE_S {
-            let (a, b) = tracking_errors(&truth);
-            self.tracking = (
-                self.tracking.0 + a,
-                self.tracking.1 + b,
-                self.tracking.2 + 1,
-            );
-        }
-        self.ret += reward;
-        for (sum, c) in self.terms.iter_mut().zip(contributions) {
-            *sum += c;
-        }
-        self.reward = reward as f32;
+        self.record(&truth, terms, contract.period_s);
         let elapsed_s = self.steps as f64 * contract.period_s;
         let base = self.robot.base_state();
-        self.odometer.advance(
-            [base.position_m[0], base.position_m[1]],
-            self.command[0].hypot(self.command[1]),
-            contract.period_s,
-        );
         let half = 0.5 * 40.0 - 1.0;
         let out_of_bounds = base.position_m[1].abs() > half
             || base.position_m[0] < -28.0
@@ -566,6 +568,33 @@ impl World {
             let _ = self.observe(contract);
         }
         self.fill_critic();
+    }
+
+    /// Score one step: its reward, the episode's sums, tracking errors and odometer.
+    fn record(&mut self, truth: &StepTruth, terms: &Terms, period_s: f64) {
+        let mut contributions = [0.0; TERMS.len()];
+        let reward = terms.evaluate(truth, period_s, &mut contributions);
+        self.steps += 1;
+        self.command_age_s += period_s;
+        if self.command_age_s >= SETTLE_S {
+            let (a, b) = tracking_errors(truth);
+            self.tracking = (
+                self.tracking.0 + a,
+                self.tracking.1 + b,
+                self.tracking.2 + 1,
+            );
+        }
+        self.ret += reward;
+        for (sum, c) in self.terms.iter_mut().zip(contributions) {
+            *sum += c;
+        }
+        self.reward = reward as f32;
+        let base = self.robot.base_state();
+        self.odometer.advance(
+            [base.position_m[0], base.position_m[1]],
+            self.command[0].hypot(self.command[1]),
+            period_s,
+        );
     }
 
     fn finish(&mut self, config: &EnvConfig, period_s: f64, fell: bool) {
