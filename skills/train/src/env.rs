@@ -7,16 +7,16 @@
 //! training and for the robot. The critic sees the actor's newest frame plus privileged sim
 //! state (true body velocities, height, contacts, the randomised parameters, the push).
 
-use crate::config::{DribblingConfig, EnvConfig, EnvKind, Randomisation, RewardConfig};
+use crate::body::{Body, uniform};
+use crate::config::{DribblingConfig, EnvConfig, EnvKind, RewardConfig};
 use crate::curriculum::{LevelMove, Odometer};
 use crate::dribbling::{BallTruth, BallView};
 use crate::reward::{StepTruth, TERMS, Terms, desired_stance};
 use crate::rollout::{EpisodeStats, Rollout, StepBatch};
-use dribble_hal::{JOINT_COUNT, JointArray, LowCommand, RobotIo, RobotKind, SimulatedRobot};
-use dribble_hal_sim::faults::{FaultPlan, Push, SensorNoise};
-use dribble_hal_sim::terrain::{TerrainKind, TerrainParams};
-use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot, rotate, rotate_inverse};
-use dribble_skills::{ActionDecoder, JointAction, JointMap, Manifest, ObservationPlan, Signals};
+use dribble_hal::{JOINT_COUNT, JointArray, RobotIo, RobotKind, SimulatedRobot};
+use dribble_hal_sim::terrain::TerrainKind;
+use dribble_hal_sim::{rotate, rotate_inverse};
+use dribble_skills::{ActionDecoder, JointMap, Manifest, ObservationPlan};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -26,9 +26,6 @@ pub const PRIVILEGED_LEN: usize = 23;
 
 /// More privileged critic inputs with a ball: its true position and velocity in the body frame.
 pub const BALL_PRIVILEGED_LEN: usize = 6;
-
-/// Physics steps between policy steps are taken in this many-ns increments (2 ms).
-const PHYSICS_DT_S: f64 = 0.002;
 
 /// Seconds after a command change excluded from the tracking error (settling).
 const SETTLE_S: f64 = 1.0;
@@ -121,17 +118,6 @@ impl Contract {
     }
 }
 
-/// Parameters drawn per episode.
-#[derive(Clone, Copy, Debug, Default)]
-struct Draw {
-    friction: f64,
-    added_mass_kg: f64,
-    motor_strength: f64,
-    kp_factor: f64,
-    kd_factor: f64,
-    delay_ns: u64,
-}
-
 /// A finished episode.
 #[derive(Clone, Debug)]
 struct Episode {
@@ -147,25 +133,16 @@ struct Episode {
 
 /// One world: a simulated robot, its observation plan and episode state.
 struct World {
-    robot: SimRobot,
+    body: Body,
     plan: ObservationPlan,
-    signals: Signals,
-    rng: ChaCha8Rng,
-    draw: Draw,
-    kind: TerrainKind,
-    level: usize,
     command: [f64; 3],
     command_age_s: f64,
     steps: usize,
-    pending: Vec<(u64, LowCommand)>,
-    action: JointAction,
     previous_policy_action: [f32; JOINT_COUNT],
     previous_dq: JointArray,
     air_time_s: [f64; 4],
     last_contact: [bool; 4],
     odometer: Odometer,
-    /// How the skill sees the ball (dribbling only).
-    ball_view: Option<BallView>,
     ret: f64,
     terms: [f64; TERMS.len()],
     tracking: (f64, f64, usize),
@@ -228,48 +205,6 @@ fn critic_len(contract: &Contract, config: &EnvConfig) -> usize {
     contract.plan.frame_len() + PRIVILEGED_LEN + ball
 }
 
-/// One episode's randomised parameters.
-fn draw_parameters(rng: &mut ChaCha8Rng, r: &Randomisation) -> Draw {
-    Draw {
-        friction: uniform(rng, r.friction),
-        added_mass_kg: uniform(rng, r.added_mass_kg),
-        motor_strength: uniform(rng, r.motor_strength),
-        kp_factor: uniform(rng, r.kp_factor),
-        kd_factor: uniform(rng, r.kd_factor),
-        delay_ns: ((uniform(rng, r.action_delay_s) / PHYSICS_DT_S).round() * PHYSICS_DT_S * 1e9)
-            as u64,
-    }
-}
-
-/// Pushes every `push_interval_s` (±25 %, the first after half to one interval) in a random
-/// direction, over an episode of `episode_s`.
-fn push_schedule(rng: &mut ChaCha8Rng, r: &Randomisation, episode_s: f64) -> Vec<Push> {
-    let mut pushes = Vec::new();
-    if r.push_interval_s <= 0.0 {
-        return pushes;
-    }
-    let mut t = r.push_interval_s * rng.random_range(0.5..1.0);
-    while t < episode_s {
-        let heading: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-        let force = uniform(rng, r.push_force_n);
-        pushes.push(Push {
-            at_s: t,
-            duration_s: r.push_duration_s,
-            force_n: [force * heading.cos(), force * heading.sin(), 0.0],
-        });
-        t += r.push_interval_s * rng.random_range(0.75..1.25);
-    }
-    pushes
-}
-
-fn uniform(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
-    if range[1] > range[0] {
-        rng.random_range(range[0]..range[1])
-    } else {
-        range[0]
-    }
-}
-
 impl RobotEnv {
     /// `worlds` worlds of `contract`'s robot, stepped on `threads` threads, seeded by `seed`
     /// (world `i`'s streams depend only on `seed` and `i`, not on the thread count).
@@ -320,29 +255,22 @@ impl RobotEnv {
                 seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );
             let level = rng.random_range(0..=config.terrain.start_level);
-            let robot = SimRobot::new(SimConfig::default())?;
+            let ball_view = config
+                .dribbling
+                .as_ref()
+                .map(|d| BallView::new(d.receive_probability, d.ball_noise_m));
+            let body = Body::new(rng, kinds[index % kinds.len()], level, ball_view)?;
             let mut world = World {
-                robot,
+                body,
                 plan: contract.plan.clone(),
-                signals: Signals::ZERO,
-                rng,
-                draw: Draw::default(),
-                kind: kinds[index % kinds.len()],
-                level,
                 command: [0.0; 3],
                 command_age_s: 0.0,
                 steps: 0,
-                pending: Vec::with_capacity(4),
-                action: JointAction::ZERO,
                 previous_policy_action: [0.0; JOINT_COUNT],
                 previous_dq: [0.0; JOINT_COUNT],
                 air_time_s: [0.0; 4],
                 last_contact: [true; 4],
                 odometer: Odometer::start([0.0; 2]),
-                ball_view: config
-                    .dribbling
-                    .as_ref()
-                    .map(|d| BallView::new(d.receive_probability, d.ball_noise_m)),
                 ret: 0.0,
                 terms: [0.0; TERMS.len()],
                 tracking: (0.0, 0.0, 0),
@@ -375,7 +303,7 @@ impl RobotEnv {
     pub fn physics_steps(&self) -> u64 {
         self.worlds
             .iter()
-            .map(|w| w.robot.stats().physics_steps)
+            .map(|w| w.body.robot.stats().physics_steps)
             .sum()
     }
 }
@@ -383,89 +311,36 @@ impl RobotEnv {
 impl World {
     /// A new episode: a freshly built world with newly drawn terrain and parameters.
     fn reset(&mut self, contract: &Contract, config: &EnvConfig) -> Result<(), EnvError> {
-        self.draw = draw_parameters(&mut self.rng, &config.randomisation);
-        let sim = self.episode_sim_config(contract, config);
-        self.robot = SimRobot::new(sim)?;
-        self.robot.add_base_mass_kg(self.draw.added_mass_kg);
-        let base = self.robot.base_state();
+        self.body.begin_episode(contract.robot, config)?;
+        let base = self.body.robot.base_state();
         self.odometer = Odometer::start([base.position_m[0], base.position_m[1]]);
         self.steps = 0;
         self.ret = 0.0;
         self.terms = [0.0; TERMS.len()];
         self.tracking = (0.0, 0.0, 0);
-        self.pending.clear();
         self.air_time_s = [0.0; 4];
         self.last_contact = [true; 4];
         self.previous_policy_action = [0.0; JOINT_COUNT];
         self.previous_dq = [0.0; JOINT_COUNT];
         // The default pose held at the episode's gains until the first action.
         let zero = [0.0f32; JOINT_COUNT];
-        let _ = contract.decoder.decode(&zero, &mut self.action);
-        let hold = self.low_command();
-        let _ = self.robot.write_command(&hold);
+        let _ = contract.decoder.decode(&zero, &mut self.body.action);
+        let hold = self.body.low_command();
+        let _ = self.body.robot.write_command(&hold);
         self.draw_command(config);
-        self.signals = Signals::ZERO;
-        if let (Some(view), Some(ball)) = (&mut self.ball_view, self.robot.ball_state()) {
-            view.reset(&mut self.rng, self.robot.world_to_base(ball.position_m));
-        }
+        self.body.clear_signals();
         self.plan.reset();
         self.observe(contract)?;
         Ok(())
     }
 
-    /// The episode's simulated world: this level's terrain, the drawn friction, a push
-    /// schedule, the ball's start and a random heading.
-    fn episode_sim_config(&mut self, contract: &Contract, config: &EnvConfig) -> SimConfig {
-        let r = &config.randomisation;
-        let rng = &mut self.rng;
-        let fraction = (self.level + 1) as f64 / config.terrain.levels as f64;
-        let paper = TerrainParams::default();
-        let terrain_params = TerrainParams {
-            tile_size_m: 40.0,
-            apron_m: 30.0,
-            ramp_slope: paper.ramp_slope * 1.5 * fraction,
-            rough_elevation_range_m: paper.rough_elevation_range_m * 1.5 * fraction,
-            rough_seed: rng.random(),
-            stair_height_m: paper.stair_height_m * 1.5 * fraction,
-            friction: self.draw.friction,
-            ..paper
-        };
-        let pushes = push_schedule(rng, r, config.episode_s);
-        SimConfig {
-            robot: contract.robot,
-            terrain: self.kind,
-            terrain_params,
-            ball_placement: match &config.dribbling {
-                Some(d) => BallPlacement::Around {
-                    distance_m: uniform(rng, d.ball_distance_m),
-                    bearing_rad: uniform(rng, d.ball_bearing_rad),
-                },
-                // Out of the way, on the apron.
-                None => BallPlacement::At([-25.0, 15.0]),
-            },
-            seed: rng.random(),
-            sensor_noise: if config.sensor_noise {
-                SensorNoise::default()
-            } else {
-                SensorNoise::NONE
-            },
-            faults: FaultPlan {
-                pushes,
-                ..FaultPlan::default()
-            },
-            start_offset_m: [0.0, 0.0],
-            start_yaw_rad: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
-            ..SimConfig::default()
-        }
-    }
-
     fn draw_command(&mut self, config: &EnvConfig) {
         if let Some(d) = &config.dribbling {
-            self.command = draw_ball_command(&mut self.rng, config, d);
+            self.command = draw_ball_command(&mut self.body.rng, config, d);
             self.command_age_s = 0.0;
             return;
         }
-        let rng = &mut self.rng;
+        let rng = &mut self.body.rng;
         self.command = if rng.random_bool(config.command_zero_probability.clamp(0.0, 1.0)) {
             [0.0; 3]
         } else {
@@ -482,75 +357,37 @@ impl World {
         self.command_age_s = 0.0;
     }
 
-    /// The decoded action as motor commands, with this episode's gain factors.
-    fn low_command(&self) -> LowCommand {
-        let d = &self.draw;
-        LowCommand {
-            position_rad: self.action.position_rad,
-            velocity_rad_s: [0.0; JOINT_COUNT],
-            kp_nm_rad: self
-                .action
-                .kp_nm_rad
-                .map(|k| k * d.kp_factor * d.motor_strength),
-            kd_nm_s_rad: self
-                .action
-                .kd_nm_s_rad
-                .map(|k| k * d.kd_factor * d.motor_strength),
-            torque_ff_nm: [0.0; JOINT_COUNT],
-        }
-    }
-
     /// Read the sensors into the signals and build the observation (the runtime's path).
     fn observe(&mut self, contract: &Contract) -> Result<(), EnvError> {
-        let state = self.robot.read_state()?;
-        self.signals.update_from_low_state(&state);
-        if let (Some(view), Some(ball)) = (&mut self.ball_view, self.robot.ball_state()) {
-            let body = self.robot.world_to_base(ball.position_m);
-            self.signals.ball_position_m = view.observe(&mut self.rng, body).map(|x| x as f32);
-        }
+        self.body.sense()?;
         for (k, &dim) in contract.command_dims.iter().enumerate() {
-            self.signals.high_level_command[dim] = self.command[k] as f32;
+            self.body.signals.high_level_command[dim] = self.command[k] as f32;
         }
-        self.plan.step(&self.signals);
+        self.plan.step(&self.body.signals);
         Ok(())
-    }
-
-    /// Send the decoded action, `delay_ns` late, and step the physics through one policy
-    /// period of `period_ns` (the motors get each command at the first physics step due).
-    fn deliver(&mut self, period_ns: u64) {
-        let start_ns = self.robot.now_ns();
-        let command = self.low_command();
-        self.pending.push((start_ns + self.draw.delay_ns, command));
-        let dt_ns = self.robot.physics_dt_ns();
-        let mut t = start_ns;
-        while t < start_ns + period_ns {
-            if let Some(i) = self.pending.iter().rposition(|(at, _)| *at <= t) {
-                let (_, due) = self.pending[i];
-                let _ = self.robot.write_command(&due);
-                self.pending.drain(..=i);
-            }
-            t += dt_ns;
-            self.robot.step_to(t);
-        }
     }
 
     /// One policy step: decode, deliver after the action delay, step physics, observe,
     /// reward, and reset at the episode's end.
     fn step(&mut self, contract: &Contract, config: &EnvConfig, terms: &Terms, policy: &[f32]) {
         let previous_action = self.previous_policy_action;
-        if contract.decoder.decode(policy, &mut self.action).is_err() {
+        if contract
+            .decoder
+            .decode(policy, &mut self.body.action)
+            .is_err()
+        {
             // A non-finite action: hold the previous targets (the runtime does the same).
         }
-        self.deliver((contract.period_s * 1e9).round() as u64);
-        let raw = self.action.raw_sdk;
-        self.signals.push_action(&raw);
+        self.body.deliver((contract.period_s * 1e9).round() as u64);
+        let raw = self.body.action.raw_sdk;
+        self.body.signals.push_action(&raw);
         let policy_action: [f32; JOINT_COUNT] =
             core::array::from_fn(|i| policy.get(i).copied().unwrap_or(0.0).clamp(-100.0, 100.0));
         self.previous_policy_action = policy_action;
         let truth = self.truth(contract, config, &previous_action, &policy_action);
         self.record(&truth, terms, contract.period_s);
         let elapsed_s = self.steps as f64 * contract.period_s;
-        let base = self.robot.base_state();
+        let base = self.body.robot.base_state();
         let half = 0.5 * 40.0 - 1.0;
         let out_of_bounds = base.position_m[1].abs() > half
             || base.position_m[0] < -28.0
@@ -589,7 +426,7 @@ impl World {
             *sum += c;
         }
         self.reward = reward as f32;
-        let base = self.robot.base_state();
+        let base = self.body.robot.base_state();
         self.odometer.advance(
             [base.position_m[0], base.position_m[1]],
             self.command[0].hypot(self.command[1]),
@@ -598,17 +435,17 @@ impl World {
     }
 
     fn finish(&mut self, config: &EnvConfig, period_s: f64, fell: bool) {
-        let base = self.robot.base_state();
+        let base = self.body.robot.base_state();
         let c = &config.terrain;
         match self
             .odometer
             .judge([base.position_m[0], base.position_m[1]], fell, c)
         {
-            LevelMove::Up if self.level + 1 >= c.levels => {
-                self.level = self.rng.random_range(0..c.levels)
+            LevelMove::Up if self.body.level + 1 >= c.levels => {
+                self.body.level = self.body.rng.random_range(0..c.levels)
             }
-            LevelMove::Up => self.level += 1,
-            LevelMove::Down => self.level = self.level.saturating_sub(1),
+            LevelMove::Up => self.body.level += 1,
+            LevelMove::Down => self.body.level = self.body.level.saturating_sub(1),
             LevelMove::Stay => {}
         }
         let n = self.tracking.2.max(1) as f64;
@@ -619,7 +456,7 @@ impl World {
             terms: self.terms,
             tracking: [self.tracking.0 / n, self.tracking.1 / n],
             fell,
-            level: self.level,
+            level: self.body.level,
         });
     }
 
@@ -631,8 +468,8 @@ impl World {
         previous_action: &[f32; JOINT_COUNT],
         action: &[f32; JOINT_COUNT],
     ) -> StepTruth {
-        let base = self.robot.base_state();
-        let clean = SimulatedRobot::state(&self.robot);
+        let base = self.body.robot.base_state();
+        let clean = SimulatedRobot::state(&self.body.robot);
         let gravity = clean.imu.projected_gravity();
         let spec = contract.robot.spec();
         let dq = clean.joint_velocity_rad_s;
@@ -664,7 +501,7 @@ impl World {
             linear_velocity_m_s: rotate_inverse(base.quaternion_wxyz, base.linear_velocity_m_s),
             angular_velocity_rad_s: base.angular_velocity_rad_s,
             projected_gravity: gravity,
-            base_height_m: self.robot.base_height_m(),
+            base_height_m: self.body.robot.base_height_m(),
             torque_nm: clean.joint_torque_estimate_nm,
             joint_acceleration_rad_s2: core::array::from_fn(|i| {
                 (dq[i] - self.previous_dq[i]) / contract.period_s
@@ -681,7 +518,7 @@ impl World {
             foot_contact: contact,
             desired_stance,
             ball: self.ball_truth(contract),
-            terminated: self.robot.base_height_m() < config.termination_height_m
+            terminated: self.body.robot.base_height_m() < config.termination_height_m
                 || gravity[2] > -config.termination_tilt_rad.cos(),
         };
         self.previous_dq = dq;
@@ -690,9 +527,9 @@ impl World {
 
     /// The ball's ground truth for the rewards (dribbling only).
     fn ball_truth(&self, contract: &Contract) -> Option<BallTruth> {
-        self.ball_view?;
-        let ball = self.robot.ball_state()?;
-        let base = self.robot.base_state();
+        self.body.ball_view?;
+        let ball = self.body.robot.ball_state()?;
+        let base = self.body.robot.base_state();
         let q = base.quaternion_wxyz;
         let offset = rotate(q, contract.kicking_point_m);
         let w = base.angular_velocity_rad_s;
@@ -719,15 +556,15 @@ impl World {
         let frame = self.plan.frame();
         let n = frame.len();
         self.critic[..n].copy_from_slice(frame);
-        let base = self.robot.base_state();
-        let clean = SimulatedRobot::state(&self.robot);
+        let base = self.body.robot.base_state();
+        let clean = SimulatedRobot::state(&self.body.robot);
         let v = rotate_inverse(base.quaternion_wxyz, base.linear_velocity_m_s);
         let w = base.angular_velocity_rad_s;
         let g = clean.imu.projected_gravity();
         let contact = clean.foot_contact.unwrap_or([true; 4]);
-        let d = &self.draw;
-        let t_s = self.robot.now_ns() as f64 * 1e-9;
-        let push = self.robot.config().faults.push_force_n(t_s);
+        let d = &self.body.draw;
+        let t_s = self.body.robot.now_ns() as f64 * 1e-9;
+        let push = self.body.robot.config().faults.push_force_n(t_s);
         let p = [
             2.0 * v[0],
             2.0 * v[1],
@@ -738,7 +575,7 @@ impl World {
             g[0],
             g[1],
             g[2],
-            self.robot.base_height_m(),
+            self.body.robot.base_height_m(),
             f64::from(u8::from(contact[0])),
             f64::from(u8::from(contact[1])),
             f64::from(u8::from(contact[2])),
@@ -756,10 +593,10 @@ impl World {
         for (o, x) in self.critic[n..].iter_mut().zip(p) {
             *o = x as f32;
         }
-        if self.ball_view.is_some()
-            && let Some(ball) = self.robot.ball_state()
+        if self.body.ball_view.is_some()
+            && let Some(ball) = self.body.robot.ball_state()
         {
-            let position = self.robot.world_to_base(ball.position_m);
+            let position = self.body.robot.world_to_base(ball.position_m);
             let velocity = rotate_inverse(base.quaternion_wxyz, ball.linear_velocity_m_s);
             let at = n + PRIVILEGED_LEN;
             for (o, x) in self.critic[at..]

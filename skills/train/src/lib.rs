@@ -76,6 +76,7 @@
 //! count give the same run (tested). A resumed run restarts the worlds and reseeds from the
 //! checkpoint's iteration: reproducible itself, not bit-identical to an uninterrupted run.
 
+mod body;
 pub mod box_curriculum;
 pub mod config;
 pub mod curriculum;
