@@ -4,11 +4,11 @@
 //! the high level) owns one per world and adds its observation, command and reward.
 
 use crate::config::{EnvConfig, Randomisation};
-use crate::dribbling::BallView;
+use crate::dribbling::{BallTruth, BallView};
 use dribble_hal::{HalError, JOINT_COUNT, LowCommand, RobotIo, RobotKind};
 use dribble_hal_sim::faults::{FaultPlan, Push, SensorNoise};
 use dribble_hal_sim::terrain::{TerrainKind, TerrainParams};
-use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot};
+use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot, rotate};
 use dribble_skills::{JointAction, Signals};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -177,6 +177,37 @@ impl Body {
             self.signals.ball_position_m = view.observe(&mut self.rng, body).map(|x| x as f32);
         }
         Ok(())
+    }
+
+    /// The ball's ground truth for the rewards under a world-frame ball-velocity command,
+    /// with the kicking point at `kicking_point_m` in the body frame (`None` without a ball).
+    pub(crate) fn ball_truth(
+        &self,
+        kicking_point_m: [f64; 3],
+        command_m_s: [f64; 2],
+    ) -> Option<BallTruth> {
+        let ball = self.robot.ball_state()?;
+        let base = self.robot.base_state();
+        let q = base.quaternion_wxyz;
+        let offset = rotate(q, kicking_point_m);
+        let w = base.angular_velocity_rad_s;
+        let p = kicking_point_m;
+        let spin_body = [
+            w[1] * p[2] - w[2] * p[1],
+            w[2] * p[0] - w[0] * p[2],
+            w[0] * p[1] - w[1] * p[0],
+        ];
+        let spin = rotate(q, spin_body);
+        Some(BallTruth {
+            command_m_s,
+            ball_position_m: ball.position_m,
+            ball_velocity_m_s: ball.linear_velocity_m_s,
+            base_position_m: base.position_m,
+            base_yaw_rad: (2.0 * (q[0] * q[3] + q[1] * q[2]))
+                .atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3])),
+            shoulder_position_m: core::array::from_fn(|k| base.position_m[k] + offset[k]),
+            shoulder_velocity_m_s: core::array::from_fn(|k| base.linear_velocity_m_s[k] + spin[k]),
+        })
     }
 
     /// A new episode's signals: all zero, the ball view's first reading received.

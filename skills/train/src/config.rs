@@ -111,6 +111,9 @@ pub enum EnvKind {
     /// The MuJoCo robot dribbling the bench's ball to ball-velocity commands
     /// ([`crate::dribbling`]; needs `[env.dribbling]`).
     Dribbling,
+    /// The high level choosing among frozen skills at 10 Hz ([`crate::high_level`]; needs
+    /// `[env.high_level]` and `[env.dribbling]`).
+    HighLevel,
     /// A point mass driven to the origin (a seconds-long task for tests).
     PointMass,
 }
@@ -143,9 +146,30 @@ pub struct EnvConfig {
     pub randomisation: Randomisation,
     /// Sensor noise (the bench's noise model) on every state read; false: clean.
     pub sensor_noise: bool,
-    /// The ball, its commands and how the skill sees it (dribbling only).
+    /// The ball, its commands and how the skill sees it (dribbling and the high level).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dribbling: Option<DribblingConfig>,
+    /// The frozen skills and the decisions (the high level only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub high_level: Option<HighLevelConfig>,
+}
+
+/// The high level's environment: which skills it runs and how its episodes are judged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HighLevelConfig {
+    /// Folder of the skill packages the manifest's `[high_level] skills` name (relative to
+    /// the configuration file).
+    pub skills_dir: PathBuf,
+    /// Skill periods each decision is held for (the paper: 5, 10 Hz over 50 Hz skills).
+    pub decision_periods: usize,
+    /// The curriculum's largest target ball speed per axis, m/s.
+    pub ball_speed_max_m_s: f64,
+    /// The episode ends when the ball is farther than this from the base, m.
+    pub ball_lost_m: f64,
+    /// An episode succeeds (for the curriculum) without a fall and with at least this mean
+    /// ball-velocity kernel, 0..1.
+    pub success_ball_velocity: f64,
 }
 
 /// The dribbling task: commands are the ball's velocity in the world frame, drawn with a
@@ -274,6 +298,14 @@ impl TrainConfig {
             let base = path.parent().unwrap_or(Path::new("."));
             config.package.manifest = base.join(&config.package.manifest);
         }
+        if let Some(h) = config
+            .env
+            .high_level
+            .as_mut()
+            .filter(|h| h.skills_dir.is_relative())
+        {
+            h.skills_dir = path.parent().unwrap_or(Path::new(".")).join(&h.skills_dir);
+        }
         if let Some(dir) = config
             .package
             .warm_start
@@ -353,14 +385,36 @@ impl TrainConfig {
         if self.env.terrain.kinds.is_empty() {
             return Err(invalid("env.terrain.kinds", "name at least one".into()));
         }
-        match (&self.env.dribbling, self.env.kind) {
-            (None, EnvKind::Dribbling) => {
+        match (&self.env.high_level, self.env.kind) {
+            (None, EnvKind::HighLevel) => {
                 return Err(invalid(
-                    "env.dribbling",
-                    "kind = \"dribbling\" needs it".into(),
+                    "env.high_level",
+                    "kind = \"high_level\" needs it".into(),
                 ));
             }
-            (Some(d), EnvKind::Dribbling) => {
+            (Some(h), EnvKind::HighLevel) if h.decision_periods == 0 => {
+                return Err(invalid(
+                    "env.high_level.decision_periods",
+                    "must be at least 1".into(),
+                ));
+            }
+            (Some(_), kind) if kind != EnvKind::HighLevel => {
+                return Err(invalid(
+                    "env.high_level",
+                    "only kind = \"high_level\" runs frozen skills".into(),
+                ));
+            }
+            _ => {}
+        }
+        let has_ball = matches!(self.env.kind, EnvKind::Dribbling | EnvKind::HighLevel);
+        match (&self.env.dribbling, has_ball) {
+            (None, true) => {
+                return Err(invalid(
+                    "env.dribbling",
+                    format!("kind = {:?} needs the ball", self.env.kind),
+                ));
+            }
+            (Some(d), true) => {
                 if !(0.0..=1.0).contains(&d.receive_probability) {
                     return Err(invalid(
                         "env.dribbling.receive_probability",
@@ -374,13 +428,13 @@ impl TrainConfig {
                     ));
                 }
             }
-            (Some(_), _) => {
+            (Some(_), false) => {
                 return Err(invalid(
                     "env.dribbling",
-                    "only kind = \"dribbling\" has a ball".into(),
+                    "only kind = \"dribbling\" or \"high_level\" has a ball".into(),
                 ));
             }
-            (None, _) => {}
+            (None, false) => {}
         }
         Ok(())
     }

@@ -14,8 +14,8 @@ use crate::dribbling::{BallTruth, BallView};
 use crate::reward::{StepTruth, TERMS, Terms, desired_stance};
 use crate::rollout::{EpisodeStats, Rollout, StepBatch};
 use dribble_hal::{JOINT_COUNT, JointArray, RobotIo, RobotKind, SimulatedRobot};
+use dribble_hal_sim::rotate_inverse;
 use dribble_hal_sim::terrain::TerrainKind;
-use dribble_hal_sim::{rotate, rotate_inverse};
 use dribble_skills::{ActionDecoder, JointMap, Manifest, ObservationPlan};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -528,28 +528,8 @@ impl World {
     /// The ball's ground truth for the rewards (dribbling only).
     fn ball_truth(&self, contract: &Contract) -> Option<BallTruth> {
         self.body.ball_view?;
-        let ball = self.body.robot.ball_state()?;
-        let base = self.body.robot.base_state();
-        let q = base.quaternion_wxyz;
-        let offset = rotate(q, contract.kicking_point_m);
-        let w = base.angular_velocity_rad_s;
-        let p = contract.kicking_point_m;
-        let spin_body = [
-            w[1] * p[2] - w[2] * p[1],
-            w[2] * p[0] - w[0] * p[2],
-            w[0] * p[1] - w[1] * p[0],
-        ];
-        let spin = rotate(q, spin_body);
-        Some(BallTruth {
-            command_m_s: [self.command[0], self.command[1]],
-            ball_position_m: ball.position_m,
-            ball_velocity_m_s: ball.linear_velocity_m_s,
-            base_position_m: base.position_m,
-            base_yaw_rad: (2.0 * (q[0] * q[3] + q[1] * q[2]))
-                .atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3])),
-            shoulder_position_m: core::array::from_fn(|k| base.position_m[k] + offset[k]),
-            shoulder_velocity_m_s: core::array::from_fn(|k| base.linear_velocity_m_s[k] + spin[k]),
-        })
+        self.body
+            .ball_truth(contract.kicking_point_m, [self.command[0], self.command[1]])
     }
 
     fn fill_critic(&mut self) {

@@ -25,9 +25,12 @@
 //! - [`dribbling`]: the dribbling task in the same worlds (`[env] kind = "dribbling"`): the
 //!   bench's ball placed near the robot, ball-velocity commands in the world frame, DribbleBot's
 //!   ball observation (received with probability 0.7, ±5 cm, else held) and its ball rewards.
-//! - [`high_level_reward`] and [`box_curriculum`]: the high level's reward (the paper's nine
-//!   terms and weights) and its box-adaptive curriculum over ball commands and terrain levels,
-//!   for the high-level environment (not built yet) beside [`dsfpo`].
+//! - [`high_level`]: the high level's worlds (`[env] kind = "high_level"`): the four frozen
+//!   skills run through the runtime's `Skill` (tract) at 50 Hz, one chosen with a 5-d command
+//!   every 5 periods; [`high_level_reward`] is the paper's nine-term reward and
+//!   [`box_curriculum`] its box-adaptive curriculum over the target ball velocity and terrain
+//!   level. Its trainer (DSF-PO, [`dsfpo`], and the PPO baseline over a softmax skill head and a
+//!   Gaussian command head) is not built yet.
 //! - [`reward`]: legged_gym / walk-these-ways terms (exponential tracking kernels; penalties on
 //!   vertical velocity, roll/pitch rates, orientation, torques, joint accelerations, action
 //!   rate, joint limits, standing still; feet air time), per-term episode sums logged.
@@ -85,6 +88,7 @@ pub mod dribbling;
 pub mod dsfpo;
 pub mod env;
 pub mod export;
+pub mod high_level;
 pub mod high_level_reward;
 pub mod model;
 pub mod point_mass;

@@ -5,6 +5,7 @@ use crate::config::{EnvKind, TrainConfig};
 use crate::curves;
 use crate::env::{Contract, RobotEnv};
 use crate::export;
+use crate::high_level::{HighLevelContract, HighLevelEnv};
 use crate::point_mass::PointMassEnv;
 use crate::rollout::Rollout;
 use crate::trainer::{CurveRow, Trainer};
@@ -57,6 +58,9 @@ pub enum RunError {
     /// Export.
     #[error(transparent)]
     Export(#[from] export::ExportError),
+    /// A configuration this binary cannot train yet.
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 /// Threads to use for `requested` (0: all cores).
@@ -85,6 +89,20 @@ pub fn load_config(options: &RunOptions) -> Result<(TrainConfig, String), RunErr
         config.run.worlds = n;
     }
     Ok((config, text))
+}
+
+/// Build the configured high-level environment's worlds.
+pub fn build_high_level_env(config: &TrainConfig) -> Result<HighLevelEnv, RunError> {
+    let manifest = Manifest::load(&config.package.manifest)?;
+    let contract = HighLevelContract::compile(&manifest)?;
+    Ok(HighLevelEnv::new(
+        contract,
+        &config.env,
+        config.rewards.tracking_sigma,
+        config.run.worlds,
+        thread_count(config.run.threads),
+        config.run.seed,
+    )?)
 }
 
 /// Build the configured environment's worlds.
@@ -141,6 +159,11 @@ pub fn train(options: &RunOptions) -> Result<String, RunError> {
             let skill = env.contract().manifest.skill.name.clone();
             run_loop(env, &config, &text, options, &skill)
         }
+        EnvKind::HighLevel => Err(RunError::Unsupported(format!(
+            "{}: the high-level environment is built (dribble_train::high_level), but its \
+             trainer (a softmax skill head and a Gaussian command head, DSF-PO or PPO) is not yet",
+            options.config.display()
+        ))),
         EnvKind::PointMass => {
             let env = PointMassEnv::new(config.run.worlds, config.run.seed);
             run_loop(env, &config, &text, options, "point_mass")

@@ -5,7 +5,7 @@ mod common;
 
 use dribble_train::config::{EnvKind, TrainConfig};
 use dribble_train::rollout::Rollout;
-use dribble_train::run::build_robot_env;
+use dribble_train::run::{build_high_level_env, build_robot_env};
 
 #[test]
 fn every_configuration_builds_its_worlds() {
@@ -18,13 +18,18 @@ fn every_configuration_builds_its_worlds() {
             continue;
         }
         let mut config = TrainConfig::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
-        if config.env.kind == EnvKind::PointMass {
-            continue;
-        }
         config.run.worlds = 2;
-        let env = build_robot_env(&config).unwrap_or_else(|e| panic!("{name}: {e}"));
-        assert_eq!(env.worlds(), 2);
-        assert_eq!(env.action_len(), 12, "{name}");
+        match config.env.kind {
+            EnvKind::PointMass => continue,
+            EnvKind::HighLevel => {
+                let env = build_high_level_env(&config).unwrap_or_else(|e| panic!("{name}: {e}"));
+                assert_eq!((env.worlds(), env.action_len()), (2, 6), "{name}");
+            }
+            EnvKind::Locomotion | EnvKind::Dribbling => {
+                let env = build_robot_env(&config).unwrap_or_else(|e| panic!("{name}: {e}"));
+                assert_eq!((env.worlds(), env.action_len()), (2, 12), "{name}");
+            }
+        }
         built.push(name);
     }
     built.sort();
@@ -33,6 +38,7 @@ fn every_configuration_builds_its_worlds() {
         [
             "dribble_1.toml",
             "dribble_2.toml",
+            "high_level.toml",
             "loco_fast.toml",
             "loco_rough.toml"
         ]
