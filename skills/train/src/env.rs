@@ -1,8 +1,9 @@
-//! The locomotion environment: many MuJoCo worlds (the bench's [`SimRobot`]: PD at physics
-//! rate, sensor noise, terrains, pushes) stepped in parallel on worker threads.
+//! The low-level skills' environment (locomotion and dribbling): many MuJoCo worlds (the
+//! bench's [`dribble_hal_sim::SimRobot`] in a `Body`: PD at physics rate, sensor
+//! noise, terrains, pushes, the ball) stepped in parallel on worker threads.
 //!
 //! The actor's observation is built by the `skills` crate's [`ObservationPlan`] compiled from
-//! the manifest of the package being trained, from the same [`Signals`] the runtime fills, and
+//! the manifest of the package being trained, from the same [`dribble_skills::Signals`] the runtime fills, and
 //! its action is decoded by the same [`ActionDecoder`]: the manifest is the one contract for
 //! training and for the robot. The critic sees the actor's newest frame plus privileged sim
 //! state (true body velocities, height, contacts, the randomised parameters, the push).
