@@ -6,8 +6,8 @@
 //! once the KL passes twice its target (see [`Ppo::update`]).
 
 use crate::config::PpoConfig;
-use crate::model::{ActorCritic, Adam, Result, gaussian_log_prob};
-use candle_core::{D, DType, Device, Tensor};
+use crate::model::{ActorCritic, Adam, Mlp, Result, gaussian_log_prob};
+use candle_core::{D, DType, Device, Tensor, Var};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -208,15 +208,7 @@ pub fn ppo_loss(model: &ActorCritic, mb: &Minibatch, cfg: &PpoConfig) -> Result<
         .mul(&mb.advantages)?
         .neg()?;
     let surrogate_loss = surrogate.maximum(&clipped)?.mean_all()?;
-    let value = model.critic.forward(&mb.critic_obs)?.squeeze(D::Minus1)?;
-    let value_loss = if cfg.use_clipped_value_loss {
-        let v_clipped = (&mb.old_values + (value.sub(&mb.old_values)?.clamp(-clip, clip))?)?;
-        let a = value.sub(&mb.returns)?.sqr()?;
-        let b = v_clipped.sub(&mb.returns)?.sqr()?;
-        a.maximum(&b)?.mean_all()?
-    } else {
-        value.sub(&mb.returns)?.sqr()?.mean_all()?
-    };
+    let value_loss = value_loss(&model.critic, mb, cfg)?;
     let entropy = log_std
         .affine(1.0, 0.5 + 0.5 * (2.0 * std::f64::consts::PI).ln())?
         .sum_all()?;
@@ -232,7 +224,23 @@ pub fn ppo_loss(model: &ActorCritic, mb: &Minibatch, cfg: &PpoConfig) -> Result<
     })
 }
 
-fn scalar(t: &Tensor) -> Result<f64> {
+/// rsl_rl's value loss: squared error to the returns, optionally clipped like the surrogate
+/// around the values the rollout stored.
+pub fn value_loss(critic: &Mlp, mb: &Minibatch, cfg: &PpoConfig) -> Result<Tensor> {
+    let clip = cfg.clip_param;
+    let value = critic.forward(&mb.critic_obs)?.squeeze(D::Minus1)?;
+    if cfg.use_clipped_value_loss {
+        let v_clipped = (&mb.old_values + (value.sub(&mb.old_values)?.clamp(-clip, clip))?)?;
+        let a = value.sub(&mb.returns)?.sqr()?;
+        let b = v_clipped.sub(&mb.returns)?.sqr()?;
+        a.maximum(&b)?.mean_all()
+    } else {
+        value.sub(&mb.returns)?.sqr()?.mean_all()
+    }
+}
+
+/// A tensor's single value.
+pub fn scalar(t: &Tensor) -> Result<f64> {
     t.to_dtype(DType::F64)?.to_scalar::<f64>()
 }
 
@@ -282,8 +290,13 @@ pub struct Ppo {
 impl Ppo {
     /// PPO over `model`'s variables, minibatches shuffled from `seed`.
     pub fn new(model: &ActorCritic, config: &PpoConfig, seed: u64) -> Result<Self> {
+        Self::over(model.named_vars(), config, seed)
+    }
+
+    /// PPO's optimiser over any named variables (the high level's two-headed network).
+    pub fn over(vars: Vec<(String, Var)>, config: &PpoConfig, seed: u64) -> Result<Self> {
         Ok(Self {
-            adam: Adam::new(model.named_vars(), config.learning_rate)?,
+            adam: Adam::new(vars, config.learning_rate)?,
             config: config.clone(),
             rng: ChaCha8Rng::seed_from_u64(seed),
         })
@@ -297,9 +310,23 @@ impl Ppo {
     /// One update over `storage`: up to `learning_epochs` passes of `mini_batches` steps,
     /// ending early once the KL passes twice its target.
     pub fn update(&mut self, model: &ActorCritic, storage: &Storage) -> Result<UpdateStats> {
-        let n = storage.steps * storage.worlds;
+        let vars: Vec<Var> = model.named_vars().into_iter().map(|(_, v)| v).collect();
+        let config = self.config.clone();
+        self.epochs(&vars, storage.steps * storage.worlds, |chunk| {
+            ppo_loss(model, &storage.minibatch(chunk)?, &config)
+        })
+    }
+
+    /// The update loop over `n` stored transitions for any loss of a minibatch's indices:
+    /// shuffled minibatches, gradient-norm clipping, Adam on `vars`, the early stop and the
+    /// once-per-update rate rule.
+    pub fn epochs(
+        &mut self,
+        vars: &[Var],
+        n: usize,
+        mut loss_of: impl FnMut(&[usize]) -> Result<Loss>,
+    ) -> Result<UpdateStats> {
         let size = n / self.config.mini_batches;
-        let vars: Vec<_> = model.named_vars().into_iter().map(|(_, v)| v).collect();
         let mut stats = UpdateStats::default();
         let mut count = 0.0;
         let mut moved_kl = 0.0;
@@ -310,8 +337,7 @@ impl Ppo {
                 order.swap(i, j);
             }
             for chunk in order.chunks(size).take(self.config.mini_batches) {
-                let mb = storage.minibatch(chunk)?;
-                let loss = ppo_loss(model, &mb, &self.config)?;
+                let loss = loss_of(chunk)?;
                 moved_kl = loss.kl;
                 if self.kl_too_far(loss.kl) && count > 0.0 {
                     break 'epochs;
@@ -319,7 +345,7 @@ impl Ppo {
                 let grads = loss.total.backward()?;
                 let mut list = Vec::with_capacity(vars.len());
                 let mut square = 0.0f64;
-                for v in &vars {
+                for v in vars {
                     // A variable's gradient still records the ops that built it (candle detaches
                     // only intermediate gradients); detached, the optimiser state does not chain
                     // every earlier minibatch's graph.
