@@ -232,6 +232,13 @@ impl HighLevelEnv {
         )
     }
 
+    /// The command dims each skill reads, in the skills' order (DSF-PO's groups).
+    pub fn command_groups(&self) -> Vec<Vec<usize>> {
+        self.worlds.first().map_or_else(Vec::new, |w| {
+            w.skills.iter().map(|s| s.command_dims().to_vec()).collect()
+        })
+    }
+
     /// The terrain kinds the worlds are spread over.
     pub fn terrain_kinds(&self) -> &[TerrainKind] {
         &self.kinds

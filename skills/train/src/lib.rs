@@ -29,8 +29,10 @@
 //!   skills run through the runtime's `Skill` (tract) at 50 Hz, one chosen with a 5-d command
 //!   every 5 periods; [`high_level_reward`] is the paper's nine-term reward and
 //!   [`box_curriculum`] its box-adaptive curriculum over the target ball velocity and terrain
-//!   level. Its trainer (DSF-PO, [`dsfpo`], and the PPO baseline over a softmax skill head and a
-//!   Gaussian command head) is not built yet.
+//!   level. [`high_level_ppo`] trains it: the paper's two-headed actor (softmax over the skills,
+//!   tanh command with a learned σ) updated by DSF-PO ([`dsfpo`]) or the PPO baseline through
+//!   the same update loop as the skills. Checkpoints, export and the `dribble-train` wiring for
+//!   it are not built yet.
 //! - [`reward`]: legged_gym / walk-these-ways terms (exponential tracking kernels; penalties on
 //!   vertical velocity, roll/pitch rates, orientation, torques, joint accelerations, action
 //!   rate, joint limits, standing still; feet air time), per-term episode sums logged.
@@ -89,6 +91,7 @@ pub mod dsfpo;
 pub mod env;
 pub mod export;
 pub mod high_level;
+pub mod high_level_ppo;
 pub mod high_level_reward;
 pub mod model;
 pub mod point_mass;

@@ -160,8 +160,8 @@ pub fn train(options: &RunOptions) -> Result<String, RunError> {
             run_loop(env, &config, &text, options, &skill)
         }
         EnvKind::HighLevel => Err(RunError::Unsupported(format!(
-            "{}: the high-level environment is built (dribble_train::high_level), but its \
-             trainer (a softmax skill head and a Gaussian command head, DSF-PO or PPO) is not yet",
+            "{}: the high level's worlds and update are built (dribble_train::high_level, \
+             high_level_ppo), but its checkpoints, export and command line are not yet",
             options.config.display()
         ))),
         EnvKind::PointMass => {

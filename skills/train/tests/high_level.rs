@@ -7,6 +7,7 @@ mod common;
 
 use dribble_train::config::TrainConfig;
 use dribble_train::high_level::HighLevelEnv;
+use dribble_train::high_level_ppo::{HighLevelTrainer, Update};
 use dribble_train::rollout::{Rollout, StepBatch};
 use dribble_train::run::build_high_level_env;
 use std::path::Path;
@@ -133,4 +134,34 @@ fn the_same_seed_gives_the_same_worlds() {
         (actor, critic)
     };
     assert_eq!(observe(), observe());
+}
+
+#[test]
+fn a_dsf_po_iteration_runs_on_the_worlds() {
+    let dir = dribble_test_support::scratch("train-high-level-iterate");
+    skill_set(&dir);
+    let mut c = config(&dir, 2, 20.0);
+    c.run.steps_per_iteration = 4;
+    c.ppo.mini_batches = 2;
+    c.network.actor_hidden = vec![32, 32];
+    c.network.critic_hidden = vec![32, 32];
+    let env = build_high_level_env(&c).unwrap();
+    let groups = env.command_groups();
+    assert_eq!(
+        groups,
+        vec![vec![0, 1], vec![0, 1], vec![2, 3, 4], vec![2, 3, 4]]
+    );
+    let groups: Vec<&[usize]> = groups.iter().map(Vec::as_slice).collect();
+    let update = Update::DsfPo {
+        detach_weights: true,
+    };
+    let mut t = HighLevelTrainer::new(env, &groups, &c, update).unwrap();
+    let (reward, stats) = t.iterate().unwrap();
+    assert!(reward.is_finite() && stats.value.is_finite() && stats.kl >= 0.0);
+    assert_eq!(t.env_steps, 8);
+    let (_, _, seconds) = t.env.world_state(0);
+    assert!(
+        (seconds - 0.4).abs() < 1e-6,
+        "4 decisions are 0.4 s: {seconds}"
+    );
 }
