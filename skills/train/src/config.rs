@@ -170,6 +170,20 @@ pub struct HighLevelConfig {
     /// An episode succeeds (for the curriculum) without a fall and with at least this mean
     /// ball-velocity kernel, 0..1.
     pub success_ball_velocity: f64,
+    /// The policy update: DSF-PO or the PPO baseline.
+    pub update: HighLevelUpdate,
+    /// DSF-PO: detach the skill probabilities that weight the command ratios.
+    pub detach_weights: bool,
+}
+
+/// The high level's policy update.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HighLevelUpdate {
+    /// The paper's DSF-PO.
+    DsfPo,
+    /// Standard PPO on the joint action (the baseline).
+    Ppo,
 }
 
 /// The dribbling task: commands are the ball's velocity in the world frame, drawn with a

@@ -81,6 +81,33 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ExportError + '_ {
     }
 }
 
+/// The high level's actor as an ONNX graph: input `obs` `[1, in]`, the shared ELU MLP, then
+/// `skill_probs` (softmax) and `command` (tanh), as the runtime's `[high_level]` reads them.
+pub fn high_level_graph(
+    model: &crate::high_level_ppo::HighLevelActorCritic,
+    name: &str,
+) -> Result<OnnxGraph, ExportError> {
+    let trunk = model.trunk.export_layers()?;
+    let mut g = OnnxGraph::new(name, 0, BatchAxis::Fixed);
+    let in_features = trunk[0].0.len() / trunk[0].1.len();
+    let mut h = g.input("obs", in_features);
+    for (w, b) in trunk {
+        h = g.linear_with(&h, w, b, LinearStyle::Gemm);
+        h = g.elu(&h);
+    }
+    let head = |g: &mut OnnxGraph, mlp: &Mlp, x| -> Result<_, ExportError> {
+        let (w, b) = mlp.export_layers()?.remove(0);
+        Ok(g.linear_with(x, w, b, LinearStyle::Gemm))
+    };
+    let logits = head(&mut g, &model.skill_head, &h)?;
+    let probs = g.softmax(&logits);
+    g.output("skill_probs", &probs);
+    let pre = head(&mut g, &model.command_head, &h)?;
+    let command = g.tanh(&pre);
+    g.output("command", &command);
+    Ok(g)
+}
+
 /// The actor as an ONNX graph: input `obs` `[1, in]`, output `actions` `[1, out]`.
 pub fn actor_graph(actor: &Mlp, name: &str) -> Result<OnnxGraph, ExportError> {
     let layers = actor.export_layers()?;
@@ -133,10 +160,11 @@ pub fn fill_template(template: &str, sha256: &str, version: &str) -> Result<Stri
     Ok(out)
 }
 
-/// Write the package `dir`: `policy.onnx`, `skill.toml`, `provenance.toml`, `train.toml`.
+/// Write the package `dir`: the policy `graph` as `model_file` (the file its manifest
+/// template names), `skill.toml`, `provenance.toml`, `train.toml`.
 pub fn write_package(
     dir: &Path,
-    actor: &Mlp,
+    (graph, model_file): (&OnnxGraph, &str),
     config: &TrainConfig,
     config_text: &str,
     provenance: &Provenance,
@@ -144,8 +172,7 @@ pub fn write_package(
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let template_path = &config.package.manifest;
     let template = std::fs::read_to_string(template_path).map_err(io(template_path))?;
-    let graph = actor_graph(actor, &provenance.skill)?;
-    let model_path = dir.join(POLICY_FILE);
+    let model_path = dir.join(model_file);
     graph
         .write(&model_path, WeightStorage::Embedded)
         .map_err(io(&model_path))?;

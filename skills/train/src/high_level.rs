@@ -93,6 +93,7 @@ struct HighLevelEpisode {
     fell: bool,
     success: bool,
     ball_error_m_s: f64,
+    ball_distance_m: f64,
     skill_decisions: [usize; 4],
 }
 
@@ -110,6 +111,7 @@ struct HighLevelWorld {
     terms: [f64; HIGH_LEVEL_TERMS.len()],
     ball_kernel_sum: f64,
     ball_error_sum_m_s: f64,
+    ball_distance_sum_m: f64,
     skill_decisions: [usize; 4],
     critic: Vec<f32>,
     reward: f32,
@@ -189,6 +191,7 @@ impl HighLevelEnv {
                 terms: [0.0; HIGH_LEVEL_TERMS.len()],
                 ball_kernel_sum: 0.0,
                 ball_error_sum_m_s: 0.0,
+                ball_distance_sum_m: 0.0,
                 skill_decisions: [0; 4],
                 critic: vec![0.0; contract.plan.frame_len() + HIGH_LEVEL_PRIVILEGED_LEN],
                 reward: 0.0,
@@ -265,6 +268,7 @@ impl HighLevelWorld {
         self.terms = [0.0; HIGH_LEVEL_TERMS.len()];
         self.ball_kernel_sum = 0.0;
         self.ball_error_sum_m_s = 0.0;
+        self.ball_distance_sum_m = 0.0;
         self.skill_decisions = [0; 4];
         for skill in &mut self.skills {
             skill.reset();
@@ -393,6 +397,8 @@ impl HighLevelWorld {
         self.ball_kernel_sum += ball_kernel;
         self.ball_error_sum_m_s += (ball.command_m_s[0] - ball.ball_velocity_m_s[0])
             .hypot(ball.command_m_s[1] - ball.ball_velocity_m_s[1]);
+        self.ball_distance_sum_m += (ball.ball_position_m[0] - ball.base_position_m[0])
+            .hypot(ball.ball_position_m[1] - ball.base_position_m[1]);
         if let Some(n) = self.skill_decisions.get_mut(chosen) {
             *n += 1;
         }
@@ -409,6 +415,7 @@ impl HighLevelWorld {
             fell,
             success: !fell && self.ball_kernel_sum / n >= success_ball_velocity,
             ball_error_m_s: self.ball_error_sum_m_s / n,
+            ball_distance_m: self.ball_distance_sum_m / n,
             skill_decisions: self.skill_decisions,
         });
     }
@@ -565,6 +572,10 @@ impl Rollout for HighLevelEnv {
             (
                 "ball_velocity_error_m_s".to_string(),
                 mean(&|e: &HighLevelEpisode| e.ball_error_m_s),
+            ),
+            (
+                "robot_ball_distance_m".to_string(),
+                mean(&|e: &HighLevelEpisode| e.ball_distance_m),
             ),
             (
                 "curriculum_open_bins".to_string(),

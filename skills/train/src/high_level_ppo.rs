@@ -9,17 +9,25 @@
 //! skill's index and the sampled command in tanh units (the environment clips it to ±1). The
 //! entropy bonus is the skill distribution's entropy plus the command Gaussian's.
 //!
-//! Not yet here: checkpoints, resume, export and the `dribble-train` wiring (the low-level
-//! [`crate::trainer::Trainer`] has them for its Gaussian policy).
+//! [`HighLevelTrainer`] is a [`Learner`]: `dribble-train` runs it with the same loop, curves,
+//! checkpoints, resume and package export as the skills; its package's `actor.onnx` gives the
+//! runtime `skill_probs` (softmax) and `command` (tanh).
 
 use crate::config::{PpoConfig, TrainConfig};
 use crate::dsfpo::{HighLevelBatch, clipped_surrogate, group_mask, log_ratio, skill_log_probs};
+use crate::export::{ExportError, high_level_graph};
 use crate::model::{Mlp, Result};
 use crate::ppo::{Loss, Minibatch, Ppo, Storage, UpdateStats, scalar, value_loss};
 use crate::rollout::{Rollout, StepBatch};
+use crate::trainer::{
+    CheckpointMeta, CurveRow, Learner, read_checkpoint, resumed_seed, write_checkpoint,
+};
 use candle_core::{D, DType, Device, Tensor, Var};
+use dribble_onnx::author::OnnxGraph;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+use std::time::Instant;
 
 /// Which policy update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -213,6 +221,11 @@ pub struct HighLevelTrainer<R: Rollout> {
     lam: f32,
     /// Environment steps (decisions) so far.
     pub env_steps: u64,
+    seed: u64,
+    iteration: usize,
+    curves: Vec<CurveRow>,
+    wall_offset_s: f64,
+    started: Instant,
 }
 
 impl<R: Rollout> HighLevelTrainer<R> {
@@ -255,6 +268,11 @@ impl<R: Rollout> HighLevelTrainer<R> {
             lam: ppo.lam as f32,
             env,
             env_steps: 0,
+            seed,
+            iteration: 0,
+            curves: Vec::new(),
+            wall_offset_s: 0.0,
+            started: Instant::now(),
         })
     }
 
@@ -356,10 +374,8 @@ impl<R: Rollout> HighLevelTrainer<R> {
         Ok(reward_sum / n as f64)
     }
 
-    /// One iteration: collect, then update; returns the mean reward per decision of the
-    /// rollout and the update's statistics.
-    pub fn iterate(&mut self) -> Result<(f64, UpdateStats)> {
-        let reward = self.collect()?;
+    /// One update over the stored rollout.
+    fn learn(&mut self) -> Result<UpdateStats> {
         let vars: Vec<Var> = self
             .model
             .named_vars()
@@ -370,11 +386,89 @@ impl<R: Rollout> HighLevelTrainer<R> {
         let (model, mask, update) = (&self.model, &self.mask, self.update);
         let cfg = self.ppo.config.clone();
         let n = s.storage.steps * s.storage.worlds;
-        let stats = self.ppo.epochs(&vars, n, |chunk| {
+        self.ppo.epochs(&vars, n, |chunk| {
             let mb = s.storage.minibatch(chunk)?;
             let batch = s.batch(chunk, &mb.advantages)?;
             high_level_loss(model, &mb, &batch, mask, update, &cfg)
-        })?;
-        Ok((reward, stats))
+        })
     }
 }
+
+impl<R: Rollout> Learner for HighLevelTrainer<R> {
+    fn iterate(&mut self) -> Result<&CurveRow> {
+        let t0 = Instant::now();
+        let mean_step_reward = self.collect()?;
+        let collect_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let update = self.learn()?;
+        let learn_s = t1.elapsed().as_secs_f64();
+        self.iteration += 1;
+        let std: Vec<f32> = self.model.log_std.as_tensor().exp()?.to_vec1()?;
+        let transitions = self.env.worlds() * self.storage.storage.steps;
+        let row = CurveRow {
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            wall_s: self.wall_s(),
+            steps_per_s: transitions as f64 / collect_s.max(1e-9),
+            mean_step_reward,
+            update,
+            mean_std: std.iter().map(|&s| f64::from(s)).sum::<f64>() / std.len() as f64,
+            collect_s,
+            learn_s,
+            ..CurveRow::default()
+        }
+        .with_episodes(self.env.take_episode_stats());
+        self.curves.push(row);
+        Ok(self.curves.last().expect("just pushed"))
+    }
+
+    fn iteration(&self) -> usize {
+        self.iteration
+    }
+
+    fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    fn wall_s(&self) -> f64 {
+        self.wall_offset_s + self.started.elapsed().as_secs_f64()
+    }
+
+    fn curves(&self) -> &[CurveRow] {
+        &self.curves
+    }
+
+    fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()> {
+        let meta = CheckpointMeta {
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            wall_s: self.wall_s(),
+            learning_rate: self.ppo.adam.learning_rate,
+            adam_steps: self.ppo.adam.steps(),
+            curves: self.curves.clone(),
+        };
+        write_checkpoint(dir, self.model.named_vars(), &self.ppo.adam, &meta)
+    }
+
+    fn resume(&mut self, dir: &Path) -> std::io::Result<()> {
+        let meta = read_checkpoint(dir, self.model.named_vars(), &mut self.ppo.adam)?;
+        self.ppo.reseed(resumed_seed(self.seed, 2, meta.iteration));
+        self.noise = ChaCha8Rng::seed_from_u64(resumed_seed(self.seed, 3, meta.iteration));
+        self.iteration = meta.iteration;
+        self.env_steps = meta.env_steps;
+        self.wall_offset_s = meta.wall_s;
+        self.started = Instant::now();
+        self.curves = meta.curves;
+        Ok(())
+    }
+
+    fn policy_graph(
+        &self,
+        name: &str,
+    ) -> std::result::Result<(OnnxGraph, &'static str), ExportError> {
+        Ok((high_level_graph(&self.model, name)?, HIGH_LEVEL_POLICY_FILE))
+    }
+}
+
+/// The high level's model file (the manifest template's `actor.onnx`).
+pub const HIGH_LEVEL_POLICY_FILE: &str = "actor.onnx";

@@ -31,8 +31,9 @@
 //!   [`box_curriculum`] its box-adaptive curriculum over the target ball velocity and terrain
 //!   level. [`high_level_ppo`] trains it: the paper's two-headed actor (softmax over the skills,
 //!   tanh command with a learned σ) updated by DSF-PO ([`dsfpo`]) or the PPO baseline through
-//!   the same update loop as the skills. Checkpoints, export and the `dribble-train` wiring for
-//!   it are not built yet.
+//!   the same update loop as the skills, and `dribble-train` runs it like a skill (curves,
+//!   checkpoints, `--resume`, the package with `actor.onnx` giving `skill_probs` and
+//!   `command`). [`trainer::Learner`] is what the loop drives.
 //! - [`reward`]: legged_gym / walk-these-ways terms (exponential tracking kernels; penalties on
 //!   vertical velocity, roll/pitch rates, orientation, torques, joint accelerations, action
 //!   rate, joint limits, standing still; feet air time), per-term episode sums logged.

@@ -1,14 +1,15 @@
 //! A whole run from a configuration file: the environment, the loop with progress lines,
 //! checkpoints, curves and the exported package.
 
-use crate::config::{EnvKind, TrainConfig};
+use crate::config::{EnvKind, HighLevelUpdate, TrainConfig};
 use crate::curves;
 use crate::env::{Contract, RobotEnv};
 use crate::export;
 use crate::high_level::{HighLevelContract, HighLevelEnv};
+use crate::high_level_ppo::{HighLevelTrainer, Update};
 use crate::point_mass::PointMassEnv;
 use crate::rollout::Rollout;
-use crate::trainer::{CurveRow, Trainer};
+use crate::trainer::{CurveRow, Learner, Trainer};
 use crate::worker::ProcessRollout;
 use dribble_skills::Manifest;
 use std::io::{IsTerminal, Write as _};
@@ -58,9 +59,6 @@ pub enum RunError {
     /// Export.
     #[error(transparent)]
     Export(#[from] export::ExportError),
-    /// A configuration this binary cannot train yet.
-    #[error("{0}")]
-    Unsupported(String),
 }
 
 /// Threads to use for `requested` (0: all cores).
@@ -152,21 +150,31 @@ pub fn train(options: &RunOptions) -> Result<String, RunError> {
                 &override_args(options),
             )
             .map_err(io_at(&exe))?;
-            run_loop(env, &config, &text, options, &skill)
+            run_skill(env, &config, &text, options, &skill)
         }
         EnvKind::Locomotion | EnvKind::Dribbling => {
             let env = build_robot_env(&config)?;
             let skill = env.contract().manifest.skill.name.clone();
-            run_loop(env, &config, &text, options, &skill)
+            run_skill(env, &config, &text, options, &skill)
         }
-        EnvKind::HighLevel => Err(RunError::Unsupported(format!(
-            "{}: the high level's worlds and update are built (dribble_train::high_level, \
-             high_level_ppo), but its checkpoints, export and command line are not yet",
-            options.config.display()
-        ))),
+        EnvKind::HighLevel => {
+            let env = build_high_level_env(&config)?;
+            let skill = env.contract().manifest.skill.name.clone();
+            let groups = env.command_groups();
+            let groups: Vec<&[usize]> = groups.iter().map(Vec::as_slice).collect();
+            let h = config.env.high_level.as_ref().expect("validated");
+            let update = match h.update {
+                HighLevelUpdate::DsfPo => Update::DsfPo {
+                    detach_weights: h.detach_weights,
+                },
+                HighLevelUpdate::Ppo => Update::Ppo,
+            };
+            let trainer = HighLevelTrainer::new(env, &groups, &config, update)?;
+            run_loop(trainer, &config, &text, options, &skill)
+        }
         EnvKind::PointMass => {
             let env = PointMassEnv::new(config.run.worlds, config.run.seed);
-            run_loop(env, &config, &text, options, "point_mass")
+            run_skill(env, &config, &text, options, "point_mass")
         }
     }
 }
@@ -220,31 +228,32 @@ fn format_duration(s: f64) -> String {
     format!("{}:{:02}:{:02}", s / 3600, (s / 60) % 60, s % 60)
 }
 
-fn write_outputs<R: Rollout>(
-    trainer: &Trainer<R>,
+fn write_outputs<L: Learner>(
+    learner: &L,
     config: &TrainConfig,
     text: &str,
     options: &RunOptions,
     skill: &str,
 ) -> Result<(), RunError> {
     let out = &options.out;
-    trainer.save_checkpoint(out).map_err(io_at(out))?;
+    learner.save_checkpoint(out).map_err(io_at(out))?;
     let csv_path = out.join("curves.csv");
-    std::fs::write(&csv_path, curves::csv(&trainer.curves)).map_err(io_at(&csv_path))?;
+    std::fs::write(&csv_path, curves::csv(learner.curves())).map_err(io_at(&csv_path))?;
     // A figure failure (no font, odd data) must not stop the run; the CSV holds the numbers.
-    let _ = curves::draw(&out.join("curves.png"), &trainer.curves);
+    let _ = curves::draw(&out.join("curves.png"), learner.curves());
     if config.env.kind != EnvKind::PointMass {
         let provenance = export::provenance(
             config,
             skill,
-            trainer.curves.last(),
-            trainer.wall_s(),
-            trainer.env_steps,
+            learner.curves().last(),
+            learner.wall_s(),
+            learner.env_steps(),
             &options.config.display().to_string(),
         );
+        let (graph, file) = learner.policy_graph(skill)?;
         export::write_package(
             &out.join("package").join(skill),
-            &trainer.model.actor,
+            (&graph, file),
             config,
             text,
             &provenance,
@@ -253,7 +262,75 @@ fn write_outputs<R: Rollout>(
     Ok(())
 }
 
-fn run_loop<R: Rollout>(
+/// Resume when asked, then iterate to the configured count or the wall-time limit, printing
+/// progress and writing checkpoints, curves and the package every `checkpoint_every`.
+fn run_loop<L: Learner>(
+    mut learner: L,
+    config: &TrainConfig,
+    text: &str,
+    options: &RunOptions,
+    skill: &str,
+) -> Result<String, RunError> {
+    if options.resume {
+        learner.resume(&options.out).map_err(io_at(&options.out))?;
+        println!(
+            "resumed at iteration {} ({} env steps, {:.0} s)",
+            learner.iteration(),
+            learner.env_steps(),
+            learner.wall_s()
+        );
+    }
+    let terminal = std::io::stdout().is_terminal();
+    let total = config.run.iterations;
+    let started = Instant::now();
+    let first = learner.iteration();
+    let limit = config.run.wall_time_limit_s;
+    while learner.iteration() < total {
+        if limit > 0.0 && learner.wall_s() >= limit {
+            println!("wall-time limit of {limit:.0} s reached");
+            break;
+        }
+        let row = learner.iterate()?.clone();
+        let done = learner.iteration() - first;
+        let per_iteration = started.elapsed().as_secs_f64() / done as f64;
+        let mut eta = per_iteration * (total - learner.iteration()) as f64;
+        if limit > 0.0 {
+            eta = eta.min(limit - learner.wall_s());
+        }
+        let line = progress_line(&row, total, eta);
+        if terminal {
+            print!("\r{line}");
+            let _ = std::io::stdout().flush();
+        } else if learner.iteration().is_multiple_of(config.run.log_every)
+            || learner.iteration() == 1
+        {
+            println!("{line}");
+        }
+        if learner
+            .iteration()
+            .is_multiple_of(config.run.checkpoint_every)
+        {
+            write_outputs(&learner, config, text, options, skill)?;
+        }
+    }
+    if terminal {
+        println!();
+    }
+    write_outputs(&learner, config, text, options, skill)?;
+    let last = learner.curves().last().cloned().unwrap_or_default();
+    Ok(format!(
+        "done: {} iterations, {} env steps, {} wall; last return {:.3}; outputs in {}",
+        learner.iteration(),
+        learner.env_steps(),
+        format_duration(learner.wall_s()),
+        last.mean_return,
+        options.out.display()
+    ))
+}
+
+/// A low-level skill's run: a fresh [`Trainer`], its actor warm-started from the configured
+/// package unless the run resumes.
+fn run_skill<R: Rollout>(
     env: R,
     config: &TrainConfig,
     text: &str,
@@ -261,58 +338,12 @@ fn run_loop<R: Rollout>(
     skill: &str,
 ) -> Result<String, RunError> {
     let mut trainer = Trainer::new(env, config)?;
-    if options.resume {
-        trainer.resume(&options.out).map_err(io_at(&options.out))?;
-        println!(
-            "resumed at iteration {} ({} env steps, {:.0} s)",
-            trainer.iteration, trainer.env_steps, trainer.wall_offset_s
-        );
-    } else if let Some(dir) = &config.package.warm_start {
+    if let (false, Some(dir)) = (options.resume, &config.package.warm_start) {
         let manifest = Manifest::load(&config.package.manifest)?;
         trainer.warm_start(dir, &manifest).map_err(io_at(dir))?;
         println!("actor initialised from {}", dir.display());
     }
-    let terminal = std::io::stdout().is_terminal();
-    let total = config.run.iterations;
-    let started = Instant::now();
-    let first = trainer.iteration;
-    let limit = config.run.wall_time_limit_s;
-    while trainer.iteration < total {
-        if limit > 0.0 && trainer.wall_s() >= limit {
-            println!("wall-time limit of {limit:.0} s reached");
-            break;
-        }
-        let row = trainer.iterate()?.clone();
-        let done = trainer.iteration - first;
-        let per_iteration = started.elapsed().as_secs_f64() / done as f64;
-        let mut eta = per_iteration * (total - trainer.iteration) as f64;
-        if limit > 0.0 {
-            eta = eta.min(limit - trainer.wall_s());
-        }
-        let line = progress_line(&row, total, eta);
-        if terminal {
-            print!("\r{line}");
-            let _ = std::io::stdout().flush();
-        } else if trainer.iteration % config.run.log_every == 0 || trainer.iteration == 1 {
-            println!("{line}");
-        }
-        if trainer.iteration % config.run.checkpoint_every == 0 {
-            write_outputs(&trainer, config, text, options, skill)?;
-        }
-    }
-    if terminal {
-        println!();
-    }
-    write_outputs(&trainer, config, text, options, skill)?;
-    let last = trainer.curves.last().cloned().unwrap_or_default();
-    Ok(format!(
-        "done: {} iterations, {} env steps, {} wall; last return {:.3}; outputs in {}",
-        trainer.iteration,
-        trainer.env_steps,
-        format_duration(trainer.wall_s()),
-        last.mean_return,
-        options.out.display()
-    ))
+    run_loop(trainer, config, text, options, skill)
 }
 
 /// `dribble-train --worker FIRST:COUNT`: serve worlds `FIRST..FIRST+COUNT` of `options.config`

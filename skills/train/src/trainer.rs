@@ -5,10 +5,12 @@
 
 use crate::config::TrainConfig;
 use crate::env::Contract;
-use crate::model::{ActorCritic, Result};
+use crate::export::{ExportError, POLICY_FILE, actor_graph};
+use crate::model::{ActorCritic, Adam, Result};
 use crate::ppo::{Ppo, Storage, UpdateStats};
 use crate::rollout::{Rollout, StepBatch};
-use candle_core::{Device, Tensor};
+use candle_core::{Device, Tensor, Var};
+use dribble_onnx::author::OnnxGraph;
 use dribble_skills::Manifest;
 use dribble_skills::skill::MANIFEST_FILE;
 use rand::{RngExt, SeedableRng};
@@ -67,6 +69,20 @@ pub struct CurveRow {
     pub collect_s: f64,
     /// Seconds in the PPO update.
     pub learn_s: f64,
+}
+
+impl CurveRow {
+    /// The row with the iteration's finished episodes: their count, mean return and length
+    /// (NaN when none finished), then the per-term sums and the extras.
+    pub fn with_episodes(mut self, episodes: crate::rollout::EpisodeStats) -> Self {
+        let some = episodes.count > 0;
+        self.episodes = episodes.count;
+        self.mean_return = if some { episodes.mean_return } else { f64::NAN };
+        self.mean_episode_length = if some { episodes.mean_length } else { f64::NAN };
+        self.terms = episodes.terms;
+        self.terms.extend(episodes.extras);
+        self
+    }
 }
 
 /// State saved beside the weights.
@@ -252,61 +268,22 @@ impl<R: Rollout> Trainer<R> {
         let stats = self.ppo.update(&self.model, &self.storage)?;
         let learn_s = t1.elapsed().as_secs_f64();
         self.iteration += 1;
-        let episodes = self.env.take_episode_stats();
         let std = self.model.std()?;
-        let mut terms = episodes.terms.clone();
-        terms.extend(episodes.extras.iter().cloned());
-        self.curves.push(CurveRow {
+        let row = CurveRow {
             iteration: self.iteration,
             env_steps: self.env_steps,
             wall_s: self.wall_s(),
             steps_per_s: (self.env.worlds() * self.storage.steps) as f64 / collect_s.max(1e-9),
             mean_step_reward,
-            mean_return: if episodes.count > 0 {
-                episodes.mean_return
-            } else {
-                f64::NAN
-            },
-            mean_episode_length: if episodes.count > 0 {
-                episodes.mean_length
-            } else {
-                f64::NAN
-            },
-            episodes: episodes.count,
             update: stats,
             mean_std: std.iter().map(|&s| f64::from(s)).sum::<f64>() / std.len() as f64,
-            terms,
             collect_s,
             learn_s,
-        });
+            ..CurveRow::default()
+        }
+        .with_episodes(self.env.take_episode_stats());
+        self.curves.push(row);
         Ok(self.curves.last().expect("just pushed"))
-    }
-
-    /// Write the weights, optimiser state and curves to `dir/checkpoint.*`.
-    pub fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()> {
-        std::fs::create_dir_all(dir)?;
-        let mut tensors: HashMap<String, Tensor> = self
-            .model
-            .named_vars()
-            .into_iter()
-            .map(|(n, v)| (n, v.as_tensor().clone()))
-            .collect();
-        tensors.extend(self.ppo.adam.state());
-        let weights = dir.join("checkpoint.safetensors");
-        let tmp = dir.join("checkpoint.safetensors.tmp");
-        candle_core::safetensors::save(&tensors, &tmp).map_err(std::io::Error::other)?;
-        std::fs::rename(&tmp, &weights)?;
-        let meta = CheckpointMeta {
-            iteration: self.iteration,
-            env_steps: self.env_steps,
-            wall_s: self.wall_s(),
-            learning_rate: self.ppo.adam.learning_rate,
-            adam_steps: self.ppo.adam.steps(),
-            curves: self.curves.clone(),
-        };
-        let text = serde_json::to_string(&meta).map_err(std::io::Error::other)?;
-        std::fs::write(dir.join("checkpoint.json.tmp"), text)?;
-        std::fs::rename(dir.join("checkpoint.json.tmp"), dir.join("checkpoint.json"))
     }
 
     /// Initialise the actor from the trained package `dir` (`policy.onnx` and its manifest)
@@ -366,43 +343,143 @@ impl<R: Rollout> Trainer<R> {
         }
         Ok(())
     }
+}
 
-    /// Continue from `dir`'s checkpoint: weights, optimiser, counters and curves. The worlds
-    /// start new episodes and the minibatch shuffle is reseeded from the iteration, so a
-    /// resumed run is itself reproducible (not bit-identical to an uninterrupted one).
-    pub fn resume(&mut self, dir: &Path) -> std::io::Result<()> {
-        let meta_text = std::fs::read_to_string(dir.join("checkpoint.json"))?;
-        let meta: CheckpointMeta = serde_json::from_str(&meta_text).map_err(|e| {
-            std::io::Error::other(format!("{}: {e}", dir.join("checkpoint.json").display()))
+/// What `dribble-train`'s loop drives: a run that iterates, checkpoints, resumes and exports
+/// (the skills' [`Trainer`] and the high level's
+/// [`crate::high_level_ppo::HighLevelTrainer`]).
+pub trait Learner {
+    /// One iteration: collect, update, record a curve row.
+    fn iterate(&mut self) -> Result<&CurveRow>;
+    /// Iterations done.
+    fn iteration(&self) -> usize;
+    /// Environment steps so far.
+    fn env_steps(&self) -> u64;
+    /// Wall time of the run so far (earlier sessions included), s.
+    fn wall_s(&self) -> f64;
+    /// The curves so far.
+    fn curves(&self) -> &[CurveRow];
+    /// Write the weights, optimiser state and curves to `dir/checkpoint.*`.
+    fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()>;
+    /// Continue from `dir`'s checkpoint.
+    fn resume(&mut self, dir: &Path) -> std::io::Result<()>;
+    /// The trained policy as its package's ONNX graph and the model file its manifest names.
+    fn policy_graph(
+        &self,
+        name: &str,
+    ) -> std::result::Result<(OnnxGraph, &'static str), ExportError>;
+}
+
+/// Write `vars` and `adam`'s state to `dir/checkpoint.safetensors` and `meta` to
+/// `dir/checkpoint.json`, each through a temporary file and a rename.
+pub(crate) fn write_checkpoint(
+    dir: &Path,
+    vars: Vec<(String, Var)>,
+    adam: &Adam,
+    meta: &CheckpointMeta,
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let mut tensors: HashMap<String, Tensor> = vars
+        .into_iter()
+        .map(|(n, v)| (n, v.as_tensor().clone()))
+        .collect();
+    tensors.extend(adam.state());
+    let weights = dir.join("checkpoint.safetensors");
+    let tmp = dir.join("checkpoint.safetensors.tmp");
+    candle_core::safetensors::save(&tensors, &tmp).map_err(std::io::Error::other)?;
+    std::fs::rename(&tmp, &weights)?;
+    let text = serde_json::to_string(meta).map_err(std::io::Error::other)?;
+    std::fs::write(dir.join("checkpoint.json.tmp"), text)?;
+    std::fs::rename(dir.join("checkpoint.json.tmp"), dir.join("checkpoint.json"))
+}
+
+/// Read `dir`'s checkpoint into `vars` and `adam` (its moments, step count and rate); returns
+/// the saved counters and curves.
+pub(crate) fn read_checkpoint(
+    dir: &Path,
+    vars: Vec<(String, Var)>,
+    adam: &mut Adam,
+) -> std::io::Result<CheckpointMeta> {
+    let meta_text = std::fs::read_to_string(dir.join("checkpoint.json"))?;
+    let meta: CheckpointMeta = serde_json::from_str(&meta_text).map_err(|e| {
+        std::io::Error::other(format!("{}: {e}", dir.join("checkpoint.json").display()))
+    })?;
+    let path = dir.join("checkpoint.safetensors");
+    let tensors = candle_core::safetensors::load(&path, &Device::Cpu)
+        .map_err(|e| std::io::Error::other(format!("{}: {e}", path.display())))?;
+    for (name, var) in vars {
+        let t = tensors.get(&name).ok_or_else(|| {
+            std::io::Error::other(format!("{}: no tensor '{name}'", path.display()))
         })?;
-        let path = dir.join("checkpoint.safetensors");
-        let tensors = candle_core::safetensors::load(&path, &Device::Cpu)
-            .map_err(|e| std::io::Error::other(format!("{}: {e}", path.display())))?;
-        for (name, var) in self.model.named_vars() {
-            let t = tensors.get(&name).ok_or_else(|| {
-                std::io::Error::other(format!("{}: no tensor '{name}'", path.display()))
-            })?;
-            var.set(t).map_err(|e| {
-                std::io::Error::other(format!("{}: tensor '{name}': {e}", path.display()))
-            })?;
-        }
-        self.ppo.adam.restore(&tensors, meta.adam_steps);
-        self.ppo.adam.learning_rate = meta.learning_rate;
+        var.set(t).map_err(|e| {
+            std::io::Error::other(format!("{}: tensor '{name}': {e}", path.display()))
+        })?;
+    }
+    adam.restore(&tensors, meta.adam_steps);
+    adam.learning_rate = meta.learning_rate;
+    Ok(meta)
+}
+
+/// The stream a resumed run continues from: `offset` past the seed, moved on by the iteration
+/// (so a resumed run is itself reproducible, not bit-identical to an uninterrupted one).
+pub(crate) fn resumed_seed(seed: u64, offset: u64, iteration: usize) -> u64 {
+    seed.wrapping_add(offset)
+        .wrapping_add(iteration as u64 * 7919)
+}
+
+impl<R: Rollout> Learner for Trainer<R> {
+    fn iterate(&mut self) -> Result<&CurveRow> {
+        Trainer::iterate(self)
+    }
+
+    fn iteration(&self) -> usize {
+        self.iteration
+    }
+
+    fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    fn wall_s(&self) -> f64 {
+        Trainer::wall_s(self)
+    }
+
+    fn curves(&self) -> &[CurveRow] {
+        &self.curves
+    }
+
+    fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()> {
+        let meta = CheckpointMeta {
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            wall_s: self.wall_s(),
+            learning_rate: self.ppo.adam.learning_rate,
+            adam_steps: self.ppo.adam.steps(),
+            curves: self.curves.clone(),
+        };
+        write_checkpoint(dir, self.model.named_vars(), &self.ppo.adam, &meta)
+    }
+
+    /// Weights, optimiser, counters and curves; the worlds start new episodes and the
+    /// minibatch shuffle and the action noise continue from the seed moved on by the iteration.
+    fn resume(&mut self, dir: &Path) -> std::io::Result<()> {
+        let meta = read_checkpoint(dir, self.model.named_vars(), &mut self.ppo.adam)?;
         let seed = self.config.run.seed;
-        self.ppo.reseed(
-            seed.wrapping_add(2)
-                .wrapping_add(meta.iteration as u64 * 7919),
-        );
-        self.noise = ChaCha8Rng::seed_from_u64(
-            seed.wrapping_add(3)
-                .wrapping_add(meta.iteration as u64 * 7919),
-        );
+        self.ppo.reseed(resumed_seed(seed, 2, meta.iteration));
+        self.noise = ChaCha8Rng::seed_from_u64(resumed_seed(seed, 3, meta.iteration));
         self.iteration = meta.iteration;
         self.env_steps = meta.env_steps;
         self.wall_offset_s = meta.wall_s;
         self.started = Instant::now();
         self.curves = meta.curves;
         Ok(())
+    }
+
+    fn policy_graph(
+        &self,
+        name: &str,
+    ) -> std::result::Result<(OnnxGraph, &'static str), ExportError> {
+        Ok((actor_graph(&self.model.actor, name)?, POLICY_FILE))
     }
 }
 

@@ -5,11 +5,16 @@
 
 mod common;
 
+use dribble_skills::{Signals, Skill, SkillOutput};
 use dribble_train::config::TrainConfig;
+use dribble_train::export;
 use dribble_train::high_level::HighLevelEnv;
 use dribble_train::high_level_ppo::{HighLevelTrainer, Update};
 use dribble_train::rollout::{Rollout, StepBatch};
 use dribble_train::run::build_high_level_env;
+use dribble_train::trainer::Learner;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
 /// The trained locomotion skills with the bundled (placeholder) dribbling skills, in `dir`.
@@ -156,12 +161,69 @@ fn a_dsf_po_iteration_runs_on_the_worlds() {
         detach_weights: true,
     };
     let mut t = HighLevelTrainer::new(env, &groups, &c, update).unwrap();
-    let (reward, stats) = t.iterate().unwrap();
-    assert!(reward.is_finite() && stats.value.is_finite() && stats.kl >= 0.0);
+    let row = t.iterate().unwrap().clone();
+    assert!(row.mean_step_reward.is_finite() && row.update.value.is_finite());
+    assert!(row.update.kl >= 0.0);
     assert_eq!(t.env_steps, 8);
     let (_, _, seconds) = t.env.world_state(0);
     assert!(
         (seconds - 0.4).abs() < 1e-6,
         "4 decisions are 0.4 s: {seconds}"
     );
+}
+
+#[test]
+fn the_exported_high_level_package_decides_in_the_runtime_as_in_training() {
+    let dir = dribble_test_support::scratch("train-high-level-export");
+    skill_set(&dir);
+    let mut c = config(&dir, 2, 20.0);
+    c.run.steps_per_iteration = 4;
+    c.ppo.mini_batches = 2;
+    let env = build_high_level_env(&c).unwrap();
+    let plan = env.contract().plan.clone();
+    let scale = env.contract().command_scale;
+    let groups = env.command_groups();
+    let groups: Vec<&[usize]> = groups.iter().map(Vec::as_slice).collect();
+    let update = Update::Ppo;
+    let mut t = HighLevelTrainer::new(env, &groups, &c, update).unwrap();
+    t.iterate().unwrap();
+    let provenance = export::provenance(&c, "high_level", t.curves().last(), 1.0, 8, "test");
+    let (graph, file) = t.policy_graph("high_level").unwrap();
+    let package = export::write_package(
+        &dir.join("package/high_level"),
+        (&graph, file),
+        &c,
+        "# test\n",
+        &provenance,
+    )
+    .unwrap();
+    let mut skill = Skill::load(&package).unwrap();
+    assert!(!skill.manifest().skill.placeholder);
+    let mut plan = plan;
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let mut signals = Signals::ZERO;
+    let mut worst = 0.0f32;
+    for _ in 0..10 {
+        for v in signals.joint_position_rad.iter_mut() {
+            *v = rng.random_range(-1.0..1.0);
+        }
+        signals.ball_position_m = [rng.random_range(0.2..1.0), rng.random_range(-0.5..0.5), 0.1];
+        signals.user_command = [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            0.0,
+        ];
+        plan.step(&signals);
+        let (probs, mean) = t.act(plan.history()).unwrap();
+        let SkillOutput::HighLevel(decision) = skill.step(&signals).unwrap() else {
+            panic!("the high level decides");
+        };
+        for (p, q) in decision.probabilities.iter().zip(&probs) {
+            worst = worst.max((p - q).abs());
+        }
+        for ((c, m), k) in decision.command.iter().zip(&mean).zip(scale) {
+            worst = worst.max((c - m * k as f32).abs());
+        }
+    }
+    assert!(worst <= 1e-5, "largest difference {worst}");
 }

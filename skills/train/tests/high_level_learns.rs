@@ -6,6 +6,7 @@ mod common;
 
 use dribble_train::high_level_ppo::{HighLevelTrainer, Update};
 use dribble_train::rollout::{EpisodeStats, Rollout, StepBatch};
+use dribble_train::trainer::Learner;
 
 /// Skill 2 with command dim 2 at 0.5 pays 1; skill 0 with dim 0 at −0.5 pays 0.5 (a local
 /// optimum); anything else pays little. Every step is a whole episode.
@@ -58,10 +59,10 @@ fn train(update: Update, seed: u64) -> (f64, f64, Vec<f32>) {
     config.ppo.mini_batches = 4;
     let env = SkillChoice { worlds: 64 };
     let mut t = HighLevelTrainer::new(env, &GROUPS, &config, update).unwrap();
-    let first = t.iterate().unwrap().0;
+    let first = t.iterate().unwrap().mean_step_reward;
     let mut last = first;
     for _ in 0..60 {
-        last = t.iterate().unwrap().0;
+        last = t.iterate().unwrap().mean_step_reward;
     }
     let (probs, mean) = t.act(&[1.0]).unwrap();
     (first, last, [probs, mean].concat())

@@ -7,7 +7,7 @@ use dribble_train::config::TrainConfig;
 use dribble_train::env::RobotEnv;
 use dribble_train::export;
 use dribble_train::run::build_robot_env;
-use dribble_train::trainer::Trainer;
+use dribble_train::trainer::{Learner, Trainer};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
@@ -70,9 +70,10 @@ pub fn export_and_compare(config: &TrainConfig, dir: &Path) -> (Trainer<RobotEnv
         trainer.env_steps,
         "test",
     );
+    let (graph, file) = trainer.policy_graph(&skill_name).unwrap();
     let package = export::write_package(
         &dir.join(&skill_name),
-        &trainer.model.actor,
+        (&graph, file),
         config,
         "# test\n",
         &provenance,
