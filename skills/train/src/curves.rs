@@ -1,5 +1,6 @@
 //! Training curves: a CSV with one row per iteration and a PNG of return, episode length,
-//! tracking errors and throughput.
+//! tracking errors and throughput; and the comparison of methods over seeds (DSF-PO against
+//! PPO: mean and spread of return and episode length per iteration).
 
 use crate::trainer::CurveRow;
 use plotters::prelude::*;
@@ -138,6 +139,126 @@ pub fn draw(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
         chart
             .draw_series(LineSeries::new(data, &BLUE))
             .map_err(|e| e.to_string())?;
+    }
+    root.present().map_err(|e| e.to_string())
+}
+
+/// One method's runs (one curve per seed).
+#[derive(Clone, Debug)]
+pub struct MethodRuns {
+    /// The method's name (a legend entry).
+    pub name: String,
+    /// Each seed's curves.
+    pub runs: Vec<Vec<CurveRow>>,
+}
+
+/// Per iteration over the seeds that finished episodes there: (iteration, mean, min, max).
+fn band(runs: &[Vec<CurveRow>], f: impl Fn(&CurveRow) -> f64) -> Vec<(f64, f64, f64, f64)> {
+    let longest = runs.iter().map(Vec::len).max().unwrap_or(0);
+    (0..longest)
+        .filter_map(|i| {
+            let values: Vec<f64> = runs
+                .iter()
+                .filter_map(|r| r.get(i).map(&f))
+                .filter(|v| v.is_finite())
+                .collect();
+            if values.is_empty() {
+                return None;
+            }
+            let mean = values.iter().sum::<f64>() / values.len() as f64;
+            let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            Some(((i + 1) as f64, mean, lo, hi))
+        })
+        .collect()
+}
+
+/// Each seed's mean return over its last `tail` iterations with finished episodes (NaN for a
+/// seed that finished none).
+pub fn final_returns(runs: &[Vec<CurveRow>], tail: usize) -> Vec<f64> {
+    runs.iter()
+        .map(|r| {
+            let finished: Vec<f64> = r
+                .iter()
+                .map(|row| row.mean_return)
+                .filter(|v| v.is_finite())
+                .collect();
+            let last = &finished[finished.len().saturating_sub(tail)..];
+            if last.is_empty() {
+                return f64::NAN;
+            }
+            last.iter().sum::<f64>() / last.len() as f64
+        })
+        .collect()
+}
+
+/// A curve row's plotted value.
+type Quantity = fn(&CurveRow) -> f64;
+
+/// Draw the methods' mean return and mean episode length against iterations, each the mean
+/// over seeds with the band from the lowest to the highest seed (PNG, 1200 × 500).
+pub fn draw_comparison(path: &Path, methods: &[MethodRuns]) -> Result<(), String> {
+    let root = BitMapBackend::new(path, (1200, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let panels = root.split_evenly((1, 2));
+    let font = register_font();
+    let colours = [BLUE, RED, GREEN, MAGENTA];
+    let quantities: [(&str, Quantity); 2] = [
+        ("average total reward", |r| r.mean_return),
+        ("average episode length (steps)", |r| r.mean_episode_length),
+    ];
+    for (area, (title, f)) in panels.iter().zip(quantities) {
+        let bands: Vec<_> = methods.iter().map(|m| band(&m.runs, f)).collect();
+        let points = bands.iter().flatten();
+        let x_max = points.clone().map(|p| p.0).fold(1.0, f64::max);
+        let lo = points.clone().map(|p| p.2).fold(f64::INFINITY, f64::min);
+        let hi = points.map(|p| p.3).fold(f64::NEG_INFINITY, f64::max);
+        let (lo, hi) = if lo.is_finite() && hi > lo {
+            (lo, hi)
+        } else {
+            (0.0, 1.0)
+        };
+        let mut builder = ChartBuilder::on(area);
+        builder
+            .margin(15)
+            .x_label_area_size(35)
+            .y_label_area_size(55);
+        if font {
+            builder.caption(title, ("sans-serif", 20));
+        }
+        let mut chart = builder
+            .build_cartesian_2d(0.0..x_max, lo..hi)
+            .map_err(|e| e.to_string())?;
+        if font {
+            chart
+                .configure_mesh()
+                .x_desc("iteration")
+                .draw()
+                .map_err(|e| e.to_string())?;
+        }
+        for ((method, band), colour) in methods.iter().zip(&bands).zip(colours.iter().cycle()) {
+            let mut outline: Vec<(f64, f64)> = band.iter().map(|p| (p.0, p.3)).collect();
+            outline.extend(band.iter().rev().map(|p| (p.0, p.2)));
+            chart
+                .draw_series(std::iter::once(Polygon::new(outline, colour.mix(0.2))))
+                .map_err(|e| e.to_string())?;
+            let line = chart
+                .draw_series(LineSeries::new(band.iter().map(|p| (p.0, p.1)), colour))
+                .map_err(|e| e.to_string())?;
+            if font {
+                let c = *colour;
+                line.label(method.name.clone())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c));
+            }
+        }
+        if font {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| e.to_string())?;
+        }
     }
     root.present().map_err(|e| e.to_string())
 }

@@ -2,7 +2,7 @@
 //! curves and the exported package under DIR.
 
 use clap::Parser;
-use dribble_train::run::{RunOptions, serve_worker, train};
+use dribble_train::run::{RunOptions, compare, serve_worker, train};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -11,11 +11,16 @@ use std::process::ExitCode;
 #[command(name = "dribble-train", version)]
 struct Args {
     /// The training configuration (TOML).
-    #[arg(long)]
-    config: PathBuf,
-    /// Output folder: checkpoint.*, curves.csv, curves.png, package/<skill>/.
+    #[arg(long, required_unless_present = "compare")]
+    config: Option<PathBuf>,
+    /// Output folder: checkpoint.*, curves.csv, curves.png, package/<skill>/ (with
+    /// `--compare`: the figure's file).
     #[arg(long, required_unless_present = "worker")]
     out: Option<PathBuf>,
+    /// Compare methods over seeds instead of training: NAME=RUN_DIR,RUN_DIR… (repeat per
+    /// method); draws mean return and episode length with their spread to `--out`.
+    #[arg(long)]
+    compare: Vec<String>,
     /// Continue from DIR's checkpoint.
     #[arg(long)]
     resume: bool,
@@ -49,8 +54,21 @@ fn fix_mmap_threshold() {
 fn main() -> ExitCode {
     fix_mmap_threshold();
     let args = Args::parse();
+    if !args.compare.is_empty() {
+        let out = args.out.unwrap_or_else(|| PathBuf::from("comparison.png"));
+        return match compare(&args.compare, &out) {
+            Ok(summary) => {
+                println!("{summary}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("dribble-train --compare: {e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     let options = RunOptions {
-        config: args.config,
+        config: args.config.unwrap_or_default(),
         out: args.out.unwrap_or_default(),
         resume: args.resume,
         iterations: args.iterations,

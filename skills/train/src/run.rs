@@ -9,7 +9,7 @@ use crate::high_level::{HighLevelContract, HighLevelEnv};
 use crate::high_level_ppo::{HighLevelTrainer, Update};
 use crate::point_mass::PointMassEnv;
 use crate::rollout::Rollout;
-use crate::trainer::{CurveRow, Learner, Trainer};
+use crate::trainer::{CheckpointMeta, CurveRow, Learner, Trainer};
 use crate::worker::ProcessRollout;
 use dribble_skills::Manifest;
 use std::io::{IsTerminal, Write as _};
@@ -344,6 +344,59 @@ fn run_skill<R: Rollout>(
         println!("actor initialised from {}", dir.display());
     }
     run_loop(trainer, config, text, options, skill)
+}
+
+/// `dribble-train --compare NAME=DIR,DIR… [--compare …] --out FIG.png`: each method's runs
+/// (their `checkpoint.json` curves) drawn as mean and spread over seeds; returns a summary of
+/// each method's final return (mean of its last 10 iterations with episodes, per seed).
+pub fn compare(specs: &[String], out: &Path) -> Result<String, RunError> {
+    let bad = |spec: &str, message: String| RunError::Io {
+        path: PathBuf::from(spec),
+        source: std::io::Error::other(message),
+    };
+    let mut methods = Vec::new();
+    for spec in specs {
+        let (name, dirs) = spec
+            .split_once('=')
+            .ok_or_else(|| bad(spec, "--compare takes NAME=DIR,DIR,...".into()))?;
+        let mut runs = Vec::new();
+        for dir in dirs.split(',').filter(|d| !d.is_empty()) {
+            let path = Path::new(dir).join("checkpoint.json");
+            let text = std::fs::read_to_string(&path).map_err(io_at(&path))?;
+            let meta: CheckpointMeta = serde_json::from_str(&text)
+                .map_err(|e| bad(&path.display().to_string(), e.to_string()))?;
+            runs.push(meta.curves);
+        }
+        if runs.is_empty() {
+            return Err(bad(spec, "names no run folder".into()));
+        }
+        methods.push(curves::MethodRuns {
+            name: name.to_string(),
+            runs,
+        });
+    }
+    curves::draw_comparison(out, &methods).map_err(|e| bad(&out.display().to_string(), e))?;
+    let mut summary = format!("wrote {}", out.display());
+    for m in &methods {
+        let finals: Vec<f64> = curves::final_returns(&m.runs, 10)
+            .into_iter()
+            .filter(|v| v.is_finite())
+            .collect();
+        if finals.is_empty() {
+            summary.push_str(&format!("\n{}: no run finished an episode", m.name));
+            continue;
+        }
+        let mean = finals.iter().sum::<f64>() / finals.len() as f64;
+        let lo = finals.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = finals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        summary.push_str(&format!(
+            "\n{}: final return {mean:.3} over {} of {} seeds (lowest {lo:.3}, highest {hi:.3})",
+            m.name,
+            finals.len(),
+            m.runs.len()
+        ));
+    }
+    Ok(summary)
 }
 
 /// `dribble-train --worker FIRST:COUNT`: serve worlds `FIRST..FIRST+COUNT` of `options.config`
