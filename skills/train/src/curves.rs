@@ -213,10 +213,11 @@ pub fn draw_comparison(path: &Path, methods: &[MethodRuns]) -> Result<(), String
         let x_max = points.clone().map(|p| p.0).fold(1.0, f64::max);
         let lo = points.clone().map(|p| p.2).fold(f64::INFINITY, f64::min);
         let hi = points.map(|p| p.3).fold(f64::NEG_INFINITY, f64::max);
-        let (lo, hi) = if lo.is_finite() && hi > lo {
-            (lo, hi)
-        } else {
-            (0.0, 1.0)
+        // A flat curve gets a unit-high window around it; no data, the unit interval.
+        let (lo, hi) = match (lo.is_finite(), hi > lo) {
+            (true, true) => (lo, hi),
+            (true, false) => (lo - 0.5, lo + 0.5),
+            _ => (0.0, 1.0),
         };
         let mut builder = ChartBuilder::on(area);
         builder
