@@ -1,7 +1,9 @@
 //! Environment steps per second of the training environment against bare MuJoCo stepping of
 //! the same worlds (the same generated Go2 scene, 10 physics steps of 2 ms per policy step,
 //! PD torques written straight into `qfrc_applied`), on the same threads; then the whole
-//! collection (policy inference, sampling and storage included).
+//! collection (policy inference, sampling and storage included); then the high level's worlds
+//! (the four bundled skills run through tract every skill period, one stepping, three
+//! observing), counted in skill periods.
 //!
 //! Rates are per CPU-second of the process (`CLOCK_PROCESS_CPUTIME_ID`), i.e. per core: on a
 //! machine shared with other work the wall-clock rate says more about the neighbours than
@@ -15,7 +17,7 @@ use dribble_hal_sim::mjcf;
 use dribble_hal_sim::terrain::{Terrain, TerrainKind, TerrainParams};
 use dribble_train::config::TrainConfig;
 use dribble_train::rollout::{Rollout, StepBatch};
-use dribble_train::run::build_robot_env;
+use dribble_train::run::{build_high_level_env, build_robot_env};
 use dribble_train::trainer::Trainer;
 use mujoco_rs::prelude::{MjData, MjModel};
 use std::path::Path;
@@ -123,6 +125,21 @@ fn main() {
             env.step(&zeros, &mut batch);
         }
     });
+    let hl_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/high_level.toml");
+    let mut hl_config = TrainConfig::load(&hl_path).expect("high-level config");
+    hl_config.run.worlds = worlds;
+    hl_config.run.threads = threads;
+    let mut hl = build_high_level_env(&hl_config).expect("high-level env");
+    let decisions = steps.div_ceil(5);
+    let walk: Vec<f32> = (0..worlds)
+        .flat_map(|_| [2.0, 0.0, 0.0, 0.3, 0.0, 0.0])
+        .collect();
+    let mut hl_batch = StepBatch::new(worlds);
+    let (hl_cpu, hl_wall) = rates(worlds * decisions * 5, || {
+        for _ in 0..decisions {
+            hl.step(&walk, &mut hl_batch);
+        }
+    });
     let mut trainer =
         Trainer::new(build_robot_env(&config).expect("env"), &config).expect("trainer");
     let c0 = cpu_s();
@@ -138,6 +155,10 @@ fn main() {
     println!(
         "training environment      {env_cpu:>10.0} steps/s  ratio {:.2}  {env_wall:>8.0} steps/s",
         env_cpu / bare_cpu
+    );
+    println!(
+        "high level's worlds       {hl_cpu:>10.0} periods/s ratio {:.2}  {hl_wall:>8.0} periods/s",
+        hl_cpu / bare_cpu
     );
     println!(
         "one PPO iteration (collect {:.2} s + update {:.2} s wall): {iteration_cpu_s:.2} CPU-s for {} steps",
