@@ -98,8 +98,10 @@ fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
             .unwrap()
             .is_none_or(|(_, m)| m != Mode::Running)
         {
+            // A liveness bound, not a timing claim: the 2 s stand-up on a shared, loaded host
+            // took longer than 10 s of wall time once.
             assert!(
-                asked.elapsed() < Duration::from_secs(10),
+                asked.elapsed() < Duration::from_secs(60),
                 "never Running; last status {:?}",
                 *latest.lock().unwrap()
             );
