@@ -73,6 +73,16 @@ fn register_font() -> bool {
     })
 }
 
+/// A panel's value axis over data from `lo` to `hi`: a flat curve gets a unit-high window
+/// around it; no data, the unit interval.
+fn y_range(lo: f64, hi: f64) -> (f64, f64) {
+    match (lo.is_finite(), hi > lo) {
+        (true, true) => (lo, hi),
+        (true, false) => (lo - 0.5, lo + 0.5),
+        _ => (0.0, 1.0),
+    }
+}
+
 fn series(rows: &[CurveRow], f: impl Fn(&CurveRow) -> f64) -> Vec<(f64, f64)> {
     rows.iter()
         .map(|r| (r.env_steps as f64 / 1e6, f(r)))
@@ -113,11 +123,7 @@ pub fn draw(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
                 (a.min(p.1), b.max(p.1))
             });
-        let (lo, hi) = if lo.is_finite() && hi > lo {
-            (lo, hi)
-        } else {
-            (0.0, 1.0)
-        };
+        let (lo, hi) = y_range(lo, hi);
         let mut builder = ChartBuilder::on(area);
         builder
             .margin(15)
@@ -213,12 +219,7 @@ pub fn draw_comparison(path: &Path, methods: &[MethodRuns]) -> Result<(), String
         let x_max = points.clone().map(|p| p.0).fold(1.0, f64::max);
         let lo = points.clone().map(|p| p.2).fold(f64::INFINITY, f64::min);
         let hi = points.map(|p| p.3).fold(f64::NEG_INFINITY, f64::max);
-        // A flat curve gets a unit-high window around it; no data, the unit interval.
-        let (lo, hi) = match (lo.is_finite(), hi > lo) {
-            (true, true) => (lo, hi),
-            (true, false) => (lo - 0.5, lo + 0.5),
-            _ => (0.0, 1.0),
-        };
+        let (lo, hi) = y_range(lo, hi);
         let mut builder = ChartBuilder::on(area);
         builder
             .margin(15)

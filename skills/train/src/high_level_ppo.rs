@@ -439,14 +439,13 @@ impl<R: Rollout> Learner for HighLevelTrainer<R> {
     }
 
     fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()> {
-        let meta = CheckpointMeta {
-            iteration: self.iteration,
-            env_steps: self.env_steps,
-            wall_s: self.wall_s(),
-            learning_rate: self.ppo.adam.learning_rate,
-            adam_steps: self.ppo.adam.steps(),
-            curves: self.curves.clone(),
-        };
+        let meta = CheckpointMeta::of(
+            self.iteration,
+            self.env_steps,
+            self.wall_s(),
+            &self.ppo.adam,
+            &self.curves,
+        );
         write_checkpoint(dir, self.model.named_vars(), &self.ppo.adam, &meta)
     }
 

@@ -102,6 +102,26 @@ pub struct CheckpointMeta {
     pub curves: Vec<CurveRow>,
 }
 
+impl CheckpointMeta {
+    /// A run's counters and curves with `adam`'s rate and step count.
+    pub(crate) fn of(
+        iteration: usize,
+        env_steps: u64,
+        wall_s: f64,
+        adam: &Adam,
+        curves: &[CurveRow],
+    ) -> Self {
+        Self {
+            iteration,
+            env_steps,
+            wall_s,
+            learning_rate: adam.learning_rate,
+            adam_steps: adam.steps(),
+            curves: curves.to_vec(),
+        }
+    }
+}
+
 /// A training run over a rollout.
 pub struct Trainer<R: Rollout> {
     /// The worlds.
@@ -449,14 +469,13 @@ impl<R: Rollout> Learner for Trainer<R> {
     }
 
     fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()> {
-        let meta = CheckpointMeta {
-            iteration: self.iteration,
-            env_steps: self.env_steps,
-            wall_s: self.wall_s(),
-            learning_rate: self.ppo.adam.learning_rate,
-            adam_steps: self.ppo.adam.steps(),
-            curves: self.curves.clone(),
-        };
+        let meta = CheckpointMeta::of(
+            self.iteration,
+            self.env_steps,
+            self.wall_s(),
+            &self.ppo.adam,
+            &self.curves,
+        );
         write_checkpoint(dir, self.model.named_vars(), &self.ppo.adam, &meta)
     }
 
