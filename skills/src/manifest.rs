@@ -187,7 +187,7 @@ pub enum ResetFill {
 }
 
 /// `[[observation.term]]`: one signal, transformed as `clamp((x − offset) · scale, −clip, clip)`.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Term {
     /// Signal name (see the signal table).
@@ -210,7 +210,7 @@ pub struct Term {
 }
 
 /// `[observation]`.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Observation {
     /// Frames kept (1 = no history).

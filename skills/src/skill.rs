@@ -368,6 +368,14 @@ impl Skill {
         &self.manifest
     }
 
+    /// Values in the estimate (an estimator's output; 0 for the other kinds).
+    pub fn estimate_len(&self) -> usize {
+        match &self.decoder {
+            Decoder::Estimate { source: (m, o) } => self.models[*m].output(*o).len(),
+            _ => 0,
+        }
+    }
+
     /// The package folder.
     pub fn dir(&self) -> &Path {
         &self.dir

@@ -589,6 +589,50 @@ impl SimRobot {
         }
     }
 
+    /// Start from `joint_position_rad` (clamped to the joint limits) at rest in the joints,
+    /// the base moving at `base_velocity_m_s` (world frame) and `base_angular_velocity_rad_s`
+    /// (base frame): a randomised episode start, as legged_gym's resets draw one. The base is
+    /// raised or lowered so the lowest foot is 1 cm above the ground, as in the default start;
+    /// without it a straighter leg would start inside the ground.
+    pub fn set_start_state(
+        &mut self,
+        joint_position_rad: &JointArray,
+        base_velocity_m_s: [f64; 3],
+        base_angular_velocity_rad_s: [f64; 3],
+    ) -> Result<(), HalError> {
+        if self.foot_geoms.iter().any(Option::is_none) {
+            return Err(HalError::Simulator(
+                "a randomised start needs the four foot geoms (sim.foot_geoms)".into(),
+            ));
+        }
+        let q = self.spec.clamp_position(joint_position_rad);
+        for (i, &q_rad) in q.iter().enumerate() {
+            self.data.qpos_mut()[self.joint_qpos[i]] = q_rad;
+            self.data.qvel_mut()[self.joint_qvel[i]] = 0.0;
+        }
+        self.data.forward();
+        let radius_m = self.spec.foot_radius_m;
+        let clearance_m = self
+            .foot_geoms
+            .iter()
+            .flatten()
+            .map(|&g| {
+                let p = self.data.geom_xpos()[g];
+                p[2] - radius_m - self.terrain.height_at(p[0], p[1])
+            })
+            .fold(f64::INFINITY, f64::min);
+        let base = self.base;
+        self.data.qpos_mut()[base.qpos + 2] += 0.01 - clearance_m;
+        let qvel = self.data.qvel_mut();
+        qvel[base.qvel..base.qvel + 3].copy_from_slice(&base_velocity_m_s);
+        qvel[base.qvel + 3..base.qvel + 6].copy_from_slice(&base_angular_velocity_rad_s);
+        self.data.forward();
+        self.previous_base_velocity_m_s = base_velocity_m_s;
+        self.history.clear();
+        self.record_state();
+        Ok(())
+    }
+
     /// The ray-cast height of the collision surface under (x, y), m: the geometry as MuJoCo
     /// sees it, used to check the built terrain.
     pub fn ray_height_m(&mut self, x_m: f64, y_m: f64) -> Option<f64> {

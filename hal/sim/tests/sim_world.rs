@@ -332,3 +332,91 @@ fn bad_mjcf_files_give_errors_naming_file_and_joints() {
         &["missing joints", "FR_thigh_joint", "RL_calf_joint"],
     );
 }
+
+/// Hold `q` at kp 40 / kd 1 for `seconds` (what the stand-up gains do).
+fn hold(robot: &mut SimRobot, q: [f64; 12], seconds: f64) {
+    let command = LowCommand {
+        position_rad: q,
+        velocity_rad_s: [0.0; 12],
+        kp_nm_rad: [40.0; 12],
+        kd_nm_s_rad: [1.0; 12],
+        torque_ff_nm: [0.0; 12],
+    };
+    robot.write_command(&command).expect("command");
+    let end_ns = robot.now_ns() + (seconds * 1e9) as u64;
+    robot.step_to(end_ns);
+}
+
+#[test]
+fn a_randomised_start_puts_the_lowest_foot_a_centimetre_above_the_ground() {
+    let spec = RobotKind::Go2.spec();
+    let default = spec.default_position_rad;
+    // Falling 1 cm takes 45 ms: no foot touches at 30 ms, one has by 60 ms.
+    let touching = |robot: &mut SimRobot| {
+        let contact = robot.read_state().expect("state").foot_contact;
+        contact.expect("foot contact").iter().any(|&c| c)
+    };
+    let mut robot = sim(TerrainKind::Flat);
+    let start_z = robot.base_state().position_m[2];
+    for scale in [0.6, 1.0, 1.4] {
+        let q: [f64; 12] = core::array::from_fn(|i| default[i] * scale);
+        robot
+            .set_start_state(&q, [0.0; 3], [0.0; 3])
+            .expect("start");
+        assert!(
+            !touching(&mut robot),
+            "scale {scale}: a foot starts in contact"
+        );
+        hold(&mut robot, q, 0.03);
+        assert!(!touching(&mut robot), "scale {scale}: touched within 30 ms");
+        hold(&mut robot, q, 0.03);
+        assert!(
+            touching(&mut robot),
+            "scale {scale}: no contact after 60 ms"
+        );
+    }
+    // Straighter legs stand taller, bent ones lower; joints out of range are clamped.
+    let scaled = |s: f64| -> [f64; 12] { core::array::from_fn(|i| default[i] * s) };
+    robot
+        .set_start_state(&scaled(0.6), [0.0; 3], [0.0; 3])
+        .expect("start");
+    let tall = robot.base_state().position_m[2];
+    robot
+        .set_start_state(&scaled(1.4), [0.0; 3], [0.0; 3])
+        .expect("start");
+    let low = robot.base_state().position_m[2];
+    assert!(
+        tall > start_z + 0.02 && low < start_z - 0.02,
+        "{tall} {start_z} {low}"
+    );
+    robot
+        .set_start_state(&scaled(3.0), [0.0; 3], [0.0; 3])
+        .expect("start");
+    let q = robot.read_state().expect("state").joint_position_rad;
+    let clamped = spec.clamp_position(&scaled(3.0));
+    let noise_rad = SimConfig::default().sensor_noise.joint_position_rad;
+    for i in 0..12 {
+        assert!(
+            (q[i] - clamped[i]).abs() <= 5.0 * noise_rad + 1e-9,
+            "joint {i}: {}",
+            q[i]
+        );
+    }
+    // On rough ground, a moving start is read back and lands without being launched: a foot
+    // started inside the ground would throw the base up at metres per second.
+    let mut robot = sim(TerrainKind::Rough);
+    let v = [0.4, -0.3, 0.2];
+    let w = [0.3, -0.2, 0.5];
+    robot.set_start_state(&scaled(0.6), v, w).expect("start");
+    let base = robot.base_state();
+    for k in 0..3 {
+        assert!((base.linear_velocity_m_s[k] - v[k]).abs() < 1e-9);
+        assert!((base.angular_velocity_rad_s[k] - w[k]).abs() < 1e-9);
+    }
+    hold(&mut robot, scaled(0.6), 0.05);
+    let vz = robot.base_state().linear_velocity_m_s[2];
+    assert!(vz.abs() < 1.0, "launched at {vz} m/s");
+    hold(&mut robot, default, 1.0);
+    let h = robot.base_height_m();
+    assert!((0.2..0.4).contains(&h), "standing at {h} m after the start");
+}

@@ -28,18 +28,10 @@ const ROUNDS: usize = 5;
 const LAYERS: usize = HIDDEN.len() + 1;
 
 fn config() -> PpoConfig {
+    // rsl_rl's defaults at a fixed rate: both libraries run the same number of steps.
     PpoConfig {
-        learning_rate: 1e-3,
         desired_kl: 0.0,
-        gamma: 0.99,
-        lam: 0.95,
-        clip_param: 0.2,
-        value_loss_coef: 1.0,
-        use_clipped_value_loss: true,
-        entropy_coef: 0.01,
-        learning_epochs: 5,
-        mini_batches: 4,
-        max_grad_norm: 1.0,
+        ..PpoConfig::default()
     }
 }
 

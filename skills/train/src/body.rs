@@ -5,7 +5,7 @@
 
 use crate::config::{EnvConfig, Randomisation};
 use crate::dribbling::{BallTruth, BallView};
-use dribble_hal::{HalError, JOINT_COUNT, LowCommand, RobotIo, RobotKind};
+use dribble_hal::{HalError, JOINT_COUNT, JointArray, LowCommand, RobotIo, RobotKind, RobotSpec};
 use dribble_hal_sim::faults::{FaultPlan, Push, SensorNoise};
 use dribble_hal_sim::terrain::{TerrainKind, TerrainParams};
 use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot, rotate};
@@ -81,8 +81,27 @@ impl Body {
         let sim = self.episode_sim_config(robot, config);
         self.robot = SimRobot::new(sim)?;
         self.robot.add_base_mass_kg(self.draw.added_mass_kg);
+        self.draw_start_state(robot.spec(), &config.randomisation)?;
         self.pending.clear();
         Ok(())
+    }
+
+    /// legged_gym's randomised start: scaled default joint angles and a moving base. The
+    /// default start draws nothing, so configurations without it keep their streams.
+    fn draw_start_state(&mut self, spec: &RobotSpec, r: &Randomisation) -> Result<(), HalError> {
+        let moving = r.start_base_velocity_m_s > 0.0 || r.start_base_angular_velocity_rad_s > 0.0;
+        if r.start_joint_scale == [1.0, 1.0] && !moving {
+            return Ok(());
+        }
+        let rng = &mut self.rng;
+        let q: JointArray = core::array::from_fn(|i| {
+            spec.default_position_rad[i] * uniform(rng, r.start_joint_scale)
+        });
+        let v = r.start_base_velocity_m_s;
+        let w = r.start_base_angular_velocity_rad_s;
+        let velocity = core::array::from_fn(|_| uniform(rng, [-v, v]));
+        let angular = core::array::from_fn(|_| uniform(rng, [-w, w]));
+        self.robot.set_start_state(&q, velocity, angular)
     }
 
     /// The episode's simulated world: this level's terrain, the drawn friction, a push

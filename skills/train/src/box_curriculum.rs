@@ -123,6 +123,11 @@ impl BoxCurriculum {
             .fold(0, |at, (&k, axis)| at * axis.bins + k)
     }
 
+    /// Weight 1 on every bin: tasks drawn uniformly from the whole grid (φ's data).
+    pub fn open_all(&mut self) {
+        self.weights.fill(1.0);
+    }
+
     /// Bins with a weight above zero (the region the curriculum samples).
     pub fn open_bins(&self) -> usize {
         self.weights.iter().filter(|w| **w > 0.0).count()

@@ -48,10 +48,39 @@ pub struct TrainConfig {
     pub env: EnvConfig,
     /// Reward terms and their weights.
     pub rewards: RewardConfig,
-    /// PPO hyperparameters.
+    /// PPO hyperparameters (rsl_rl's defaults when absent).
+    #[serde(default)]
     pub ppo: PpoConfig,
-    /// Network sizes.
+    /// Network sizes (legged_gym's when absent).
+    #[serde(default)]
     pub network: NetworkConfig,
+    /// Present: the run trains the context estimator φ supervised on the high-level worlds
+    /// ([`crate::context`]) instead of a policy; `[ppo]` and `[network]` are then unused.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub context: Option<ContextConfig>,
+}
+
+/// The context estimator's network and its supervised update.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContextConfig {
+    /// The high level's manifest template whose observation φ reads (relative to the
+    /// configuration file); the worlds are built from it, and `[package] manifest` (the
+    /// estimator's) must have the same `[observation]`.
+    pub high_level_manifest: PathBuf,
+    /// Hidden widths of φ's ELU MLP.
+    pub hidden: Vec<usize>,
+    /// Adam's learning rate (fixed).
+    pub learning_rate: f64,
+    /// Epochs over each iteration's fresh samples.
+    pub epochs: usize,
+    /// Minibatches per epoch.
+    pub mini_batches: usize,
+    /// Gradient-norm clip.
+    pub max_grad_norm: f64,
+    /// The behaviour that explores the worlds holds each random decision (a uniform skill and
+    /// command) for this long on average, s.
+    pub decision_hold_s: f64,
 }
 
 fn one() -> usize {
@@ -158,9 +187,10 @@ pub struct EnvConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HighLevelConfig {
-    /// Folder of the skill packages the manifest's `[high_level] skills` name (relative to
-    /// the configuration file).
-    pub skills_dir: PathBuf,
+    /// Folders searched in order for the skill packages the manifest's `[high_level] skills`
+    /// name (relative to the configuration file): the trained set first, the bundled
+    /// placeholders for the skills not trained yet.
+    pub skills_dirs: Vec<PathBuf>,
     /// Skill periods each decision is held for (the paper: 5, 10 Hz over 50 Hz skills).
     pub decision_periods: usize,
     /// The curriculum's largest target ball speed per axis, m/s.
@@ -174,6 +204,11 @@ pub struct HighLevelConfig {
     pub update: HighLevelUpdate,
     /// DSF-PO: detach the skill probabilities that weight the command ratios.
     pub detach_weights: bool,
+    /// The trained context estimator φ (a package of kind `estimator` reading the high level's
+    /// own observation), relative to the configuration file: its output z follows the history
+    /// in the actor's input, and its model is copied into the exported package.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub context_dir: Option<PathBuf>,
 }
 
 /// The high level's policy update.
@@ -241,6 +276,21 @@ pub struct Randomisation {
     pub push_force_n: [f64; 2],
     /// Push duration, s.
     pub push_duration_s: f64,
+    /// Start pose: each joint's default angle times a factor drawn from this range, clamped
+    /// to the joint limits (legged_gym draws 0.5–1.5); absent: the default pose. A skill
+    /// trained from one start pose only has fallen where the robot is handed to it otherwise.
+    #[serde(default = "unit_range")]
+    pub start_joint_scale: [f64; 2],
+    /// Start base velocity: each linear component drawn from ±this, m/s (legged_gym 0.5).
+    #[serde(default)]
+    pub start_base_velocity_m_s: f64,
+    /// Start base angular velocity: each component drawn from ±this, rad/s (legged_gym 0.5).
+    #[serde(default)]
+    pub start_base_angular_velocity_rad_s: f64,
+}
+
+fn unit_range() -> [f64; 2] {
+    [1.0, 1.0]
 }
 
 /// Reward terms: weight per term (0 disables it) and kernel widths. Terms are summed times the
@@ -288,6 +338,25 @@ pub struct PpoConfig {
     pub max_grad_norm: f64,
 }
 
+impl Default for PpoConfig {
+    /// rsl_rl's `PPO` defaults with legged_gym's learning rate.
+    fn default() -> Self {
+        Self {
+            learning_rate: 1e-3,
+            desired_kl: 0.01,
+            gamma: 0.99,
+            lam: 0.95,
+            clip_param: 0.2,
+            value_loss_coef: 1.0,
+            use_clipped_value_loss: true,
+            entropy_coef: 0.01,
+            learning_epochs: 5,
+            mini_batches: 4,
+            max_grad_norm: 1.0,
+        }
+    }
+}
+
 /// Network sizes (ELU MLPs).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -298,6 +367,17 @@ pub struct NetworkConfig {
     pub critic_hidden: Vec<usize>,
     /// Initial action standard deviation.
     pub init_std: f64,
+}
+
+impl Default for NetworkConfig {
+    /// legged_gym's actor and critic.
+    fn default() -> Self {
+        Self {
+            actor_hidden: vec![512, 256, 128],
+            critic_hidden: vec![512, 256, 128],
+            init_std: 1.0,
+        }
+    }
 }
 
 impl TrainConfig {
@@ -312,13 +392,27 @@ impl TrainConfig {
             let base = path.parent().unwrap_or(Path::new("."));
             config.package.manifest = base.join(&config.package.manifest);
         }
-        if let Some(h) = config
+        if let Some(h) = config.env.high_level.as_mut() {
+            for dir in h.skills_dirs.iter_mut().filter(|d| d.is_relative()) {
+                *dir = path.parent().unwrap_or(Path::new(".")).join(&*dir);
+            }
+        }
+        if let Some(file) = config
+            .context
+            .as_mut()
+            .map(|c| &mut c.high_level_manifest)
+            .filter(|f| f.is_relative())
+        {
+            *file = path.parent().unwrap_or(Path::new(".")).join(&*file);
+        }
+        if let Some(dir) = config
             .env
             .high_level
             .as_mut()
-            .filter(|h| h.skills_dir.is_relative())
+            .and_then(|h| h.context_dir.as_mut())
+            .filter(|d| d.is_relative())
         {
-            h.skills_dir = path.parent().unwrap_or(Path::new(".")).join(&h.skills_dir);
+            *dir = path.parent().unwrap_or(Path::new(".")).join(&*dir);
         }
         if let Some(dir) = config
             .package
@@ -361,15 +455,32 @@ impl TrainConfig {
                 return Err(invalid(field, "must be at least 1".into()));
             }
         }
-        if !(r.worlds * r.steps_per_iteration).is_multiple_of(self.ppo.mini_batches) {
+        let (field, mini_batches) = match &self.context {
+            Some(c) => ("context.mini_batches", c.mini_batches),
+            None => ("ppo.mini_batches", self.ppo.mini_batches),
+        };
+        if mini_batches == 0 || !(r.worlds * r.steps_per_iteration).is_multiple_of(mini_batches) {
             return Err(invalid(
-                "ppo.mini_batches",
+                field,
                 format!(
-                    "{} must divide worlds × steps_per_iteration = {}",
-                    self.ppo.mini_batches,
+                    "{mini_batches} must divide worlds × steps_per_iteration = {}",
                     r.worlds * r.steps_per_iteration
                 ),
             ));
+        }
+        if let Some(c) = &self.context {
+            if self.env.kind != EnvKind::HighLevel {
+                return Err(invalid(
+                    "context",
+                    "the context estimator learns on kind = \"high_level\" worlds".into(),
+                ));
+            }
+            if c.epochs == 0 || c.hidden.is_empty() || c.decision_hold_s <= 0.0 {
+                return Err(invalid(
+                    "context",
+                    "epochs, hidden and decision_hold_s must be above zero".into(),
+                ));
+            }
         }
         if self.env.terrain.start_level >= self.env.terrain.levels {
             return Err(invalid(

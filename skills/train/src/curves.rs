@@ -97,25 +97,41 @@ fn term(r: &CurveRow, name: &str) -> f64 {
         .map_or(f64::NAN, |t| t.1)
 }
 
-/// Draw the curves to `path` (PNG, 1200 × 800). Text needs DejaVu Sans where the bench's
+/// Draw the curves to `path` (PNG, 1200 × 800): a policy's return, episode length, tracking
+/// error and speed, or the context estimator's error and R². Text needs DejaVu Sans where the bench's
 /// figures find it; without the font the panels are drawn without labels.
 pub fn draw(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
     let root = BitMapBackend::new(path, (1200, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let panels = root.split_evenly((2, 2));
     let font = register_font();
-    let specs: [(&str, Vec<(f64, f64)>); 4] = [
-        ("mean return", series(rows, |r| r.mean_return)),
-        (
-            "episode length (steps)",
-            series(rows, |r| r.mean_episode_length),
-        ),
-        (
-            "tracking error lin (m/s)",
-            series(rows, |r| term(r, "tracking_error_lin_m_s")),
-        ),
-        ("env steps/s", series(rows, |r| r.steps_per_s)),
-    ];
+    let estimator = rows
+        .iter()
+        .any(|r| r.terms.iter().any(|t| t.0 == "validation_mse"));
+    let specs: [(&str, Vec<(f64, f64)>); 4] = if estimator {
+        [
+            (
+                "validation MSE (fresh samples)",
+                series(rows, |r| term(r, "validation_mse")),
+            ),
+            ("R² body velocity", series(rows, |r| term(r, "r2_velocity"))),
+            ("R² ball state", series(rows, |r| term(r, "r2_ball"))),
+            ("R² terrain type", series(rows, |r| term(r, "r2_terrain"))),
+        ]
+    } else {
+        [
+            ("mean return", series(rows, |r| r.mean_return)),
+            (
+                "episode length (steps)",
+                series(rows, |r| r.mean_episode_length),
+            ),
+            (
+                "tracking error lin (m/s)",
+                series(rows, |r| term(r, "tracking_error_lin_m_s")),
+            ),
+            ("env steps/s", series(rows, |r| r.steps_per_s)),
+        ]
+    };
     for (area, (title, data)) in panels.iter().zip(specs) {
         let x_max = data.iter().map(|p| p.0).fold(1e-3, f64::max);
         let (lo, hi) = data

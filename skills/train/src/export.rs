@@ -110,7 +110,13 @@ pub fn high_level_graph(
 
 /// The actor as an ONNX graph: input `obs` `[1, in]`, output `actions` `[1, out]`.
 pub fn actor_graph(actor: &Mlp, name: &str) -> Result<OnnxGraph, ExportError> {
-    let layers = actor.export_layers()?;
+    mlp_graph(actor, name, "actions")
+}
+
+/// An ELU MLP as an ONNX graph: input `obs` `[1, in]`, the layers as `Gemm` with `Elu`
+/// between them, the last one's result named `output`.
+pub fn mlp_graph(mlp: &Mlp, name: &str, output: &str) -> Result<OnnxGraph, ExportError> {
+    let layers = mlp.export_layers()?;
     let mut g = OnnxGraph::new(name, 0, BatchAxis::Fixed);
     let in_features = layers[0].0.len() / layers[0].1.len();
     let mut h = g.input("obs", in_features);
@@ -121,7 +127,7 @@ pub fn actor_graph(actor: &Mlp, name: &str) -> Result<OnnxGraph, ExportError> {
             h = g.elu(&h);
         }
     }
-    g.output("actions", &h);
+    g.output(output, &h);
     Ok(g)
 }
 
@@ -136,8 +142,13 @@ pub fn git_commit() -> String {
         .map_or_else(|| "unknown".to_string(), |s| s.trim().to_string())
 }
 
-/// Fill a manifest template: the policy's hash, `placeholder = false`, the version.
-pub fn fill_template(template: &str, sha256: &str, version: &str) -> Result<String, String> {
+/// Fill a manifest template: each model's hash (`shas`: file name and sha256; the placeholder
+/// of the `[[model]]` whose `file` it is), `placeholder = false`, the version.
+pub fn fill_template(
+    template: &str,
+    shas: &[(&str, String)],
+    version: &str,
+) -> Result<String, String> {
     if !template.contains(TEMPLATE_SHA256) {
         return Err(format!(
             "no model with sha256 = \"{TEMPLATE_SHA256}\" to fill"
@@ -145,15 +156,29 @@ pub fn fill_template(template: &str, sha256: &str, version: &str) -> Result<Stri
     }
     let mut out = String::with_capacity(template.len());
     let mut version_done = false;
+    let mut file: Option<String> = None;
     for line in template.lines() {
         let trimmed = line.trim_start();
+        if let Some(value) = trimmed.strip_prefix("file") {
+            file = value
+                .trim_start()
+                .strip_prefix('=')
+                .map(|v| v.trim().trim_matches('"').to_string());
+        }
         if trimmed.starts_with("placeholder") {
             out.push_str("placeholder = false");
         } else if !version_done && trimmed.starts_with("version") {
             out.push_str(&format!("version = \"{version}\""));
             version_done = true;
+        } else if line.contains(TEMPLATE_SHA256) {
+            let named = file.as_deref().unwrap_or("");
+            let sha = shas
+                .iter()
+                .find(|(f, _)| *f == named)
+                .ok_or_else(|| format!("no model file '{named}' exported for its sha256"))?;
+            out.push_str(&line.replace(TEMPLATE_SHA256, &sha.1));
         } else {
-            out.push_str(&line.replace(TEMPLATE_SHA256, sha256));
+            out.push_str(line);
         }
         out.push('\n');
     }
@@ -161,10 +186,12 @@ pub fn fill_template(template: &str, sha256: &str, version: &str) -> Result<Stri
 }
 
 /// Write the package `dir`: the policy `graph` as `model_file` (the file its manifest
-/// template names), `skill.toml`, `provenance.toml`, `train.toml`.
+/// template names), copies of the `frozen` model files it chains to (the high level's φ),
+/// `skill.toml`, `provenance.toml`, `train.toml`.
 pub fn write_package(
     dir: &Path,
     (graph, model_file): (&OnnxGraph, &str),
+    frozen: &[PathBuf],
     config: &TrainConfig,
     config_text: &str,
     provenance: &Provenance,
@@ -177,12 +204,20 @@ pub fn write_package(
         .write(&model_path, WeightStorage::Embedded)
         .map_err(io(&model_path))?;
     let bytes = std::fs::read(&model_path).map_err(io(&model_path))?;
-    let manifest = fill_template(&template, &sha256_hex(&bytes), &config.package.version).map_err(
-        |message| ExportError::Template {
+    let mut shas = vec![(model_file, sha256_hex(&bytes))];
+    for source in frozen {
+        let name = source.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        let bytes = std::fs::read(source).map_err(io(source))?;
+        let copy = dir.join(name);
+        std::fs::write(&copy, &bytes).map_err(io(&copy))?;
+        shas.push((name, sha256_hex(&bytes)));
+    }
+    let manifest = fill_template(&template, &shas, &config.package.version).map_err(|message| {
+        ExportError::Template {
             path: template_path.clone(),
             message,
-        },
-    )?;
+        }
+    })?;
     let manifest = format!(
         "# Trained by dribble-train (skills/train); provenance in {PROVENANCE_FILE}, the run's\n# configuration in {CONFIG_FILE}.\n{}",
         manifest

@@ -19,6 +19,7 @@
 use crate::body::Body;
 use crate::box_curriculum::BoxCurriculum;
 use crate::config::{EnvConfig, HighLevelConfig};
+use crate::context::CONTEXT_LEN;
 use crate::dribbling::BallView;
 use crate::env::EnvError;
 use crate::high_level_reward::{HIGH_LEVEL_TERMS, HighLevelTerms, HighLevelTruth};
@@ -29,6 +30,7 @@ use dribble_hal_sim::terrain::TerrainKind;
 use dribble_skills::{JointMap, Manifest, ObservationPlan, Skill, SkillKind, SkillOutput};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use std::path::{Path, PathBuf};
 
 /// Privileged critic inputs after the actor's newest frame: body velocity 3, angular velocity
 /// 3, base height 1, the ball's position and velocity in the body frame 6, the terrain level as
@@ -113,6 +115,10 @@ struct HighLevelWorld {
     ball_error_sum_m_s: f64,
     ball_distance_sum_m: f64,
     skill_decisions: [usize; 4],
+    /// The frozen context estimator φ, stepped with the high level's own history.
+    context: Option<Skill>,
+    /// φ's latest estimate (empty without φ).
+    z: Vec<f32>,
     critic: Vec<f32>,
     reward: f32,
     done: bool,
@@ -131,11 +137,12 @@ pub struct HighLevelEnv {
     threads: usize,
     worlds: Vec<HighLevelWorld>,
     finished: Vec<HighLevelEpisode>,
+    context_len: usize,
 }
 
 impl HighLevelEnv {
     /// `worlds` worlds of `contract`'s robot running the skills in `config`'s
-    /// `[env.high_level] skills_dir`, stepped on `threads` threads, seeded by `seed`.
+    /// `[env.high_level] skills_dirs`, stepped on `threads` threads, seeded by `seed`.
     pub fn new(
         contract: HighLevelContract,
         config: &EnvConfig,
@@ -169,7 +176,17 @@ impl HighLevelEnv {
             let body = Body::new(rng, kinds[index % kinds.len()], 0, Some(view))?;
             let mut skills = Vec::with_capacity(contract.skills.len());
             for name in &contract.skills {
-                let dir = settings.skills_dir.join(name);
+                let dir = settings
+                    .skills_dirs
+                    .iter()
+                    .map(|d| d.join(name))
+                    .find(|d| d.is_dir())
+                    .ok_or_else(|| {
+                        bad(format!(
+                            "skill '{name}' is in none of [env.high_level] skills_dirs {:?}",
+                            settings.skills_dirs
+                        ))
+                    })?;
                 let skill =
                     Skill::load(&dir).map_err(|e| bad(format!("{}: {e}", dir.display())))?;
                 skills.push(skill);
@@ -178,6 +195,11 @@ impl HighLevelEnv {
                 .iter()
                 .map(|s| s.kind() == SkillKind::Dribble)
                 .collect();
+            let context = match &settings.context_dir {
+                Some(dir) => Some(load_context(dir, &contract.manifest)?),
+                None => None,
+            };
+            let context_len = context.as_ref().map_or(0, Skill::estimate_len);
             let mut world = HighLevelWorld {
                 body,
                 plan: contract.plan.clone(),
@@ -193,6 +215,8 @@ impl HighLevelEnv {
                 ball_error_sum_m_s: 0.0,
                 ball_distance_sum_m: 0.0,
                 skill_decisions: [0; 4],
+                context,
+                z: vec![0.0; context_len],
                 critic: vec![0.0; contract.plan.frame_len() + HIGH_LEVEL_PRIVILEGED_LEN],
                 reward: 0.0,
                 done: false,
@@ -202,7 +226,9 @@ impl HighLevelEnv {
             world.reset(&contract, config, &curriculum)?;
             built.push(world);
         }
+        let context_len = built.first().map_or(0, |w: &HighLevelWorld| w.z.len());
         Ok(Self {
+            context_len,
             contract,
             config: config.clone(),
             settings,
@@ -246,6 +272,79 @@ impl HighLevelEnv {
     pub fn terrain_kinds(&self) -> &[TerrainKind] {
         &self.kinds
     }
+
+    /// Check that the manifest's actor reads what the worlds give it: the history, then φ's
+    /// estimate when the actor chains to φ.
+    pub fn check_actor_input(&self) -> Result<(), EnvError> {
+        let manifest = &self.contract.manifest;
+        let last = manifest.model.len().saturating_sub(1);
+        let reads = manifest.model_input_len(last);
+        let given = self.actor_obs_len();
+        if reads == given {
+            return Ok(());
+        }
+        Err(EnvError::Manifest(format!(
+            "skill '{}': its actor reads {reads} values, the worlds give {given} (the history \
+             and {} of φ's): name the context estimator it chains to in [env.high_level] \
+             context_dir",
+            manifest.skill.name, self.context_len
+        )))
+    }
+
+    /// Values of φ's estimate after the history in the actor's input (0 without φ).
+    pub fn context_len(&self) -> usize {
+        self.context_len
+    }
+
+    /// φ's model file, which the exported package carries (none without φ).
+    pub fn context_model(&self) -> Option<PathBuf> {
+        let dir = self.settings.context_dir.as_ref()?;
+        let skill = self.worlds.first()?.context.as_ref()?;
+        let file = &skill.manifest().model.first()?.file;
+        Some(dir.join(file))
+    }
+
+    /// Seconds of simulated time per decision.
+    pub fn decision_s(&self) -> f64 {
+        let rate_hz = self
+            .worlds
+            .first()
+            .and_then(|w| w.skills.first())
+            .map_or(50.0, |s| s.manifest().skill.rate_hz);
+        self.settings.decision_periods as f64 / rate_hz
+    }
+
+    /// Every world's context ground truth ([`crate::context`]), `CONTEXT_LEN` values each.
+    pub fn context_truth(&self, out: &mut [f32]) {
+        for (w, o) in self.worlds.iter().zip(out.chunks_mut(CONTEXT_LEN)) {
+            crate::context::truth(&w.body, o);
+        }
+    }
+
+    /// Open every bin of the curriculum (all commands and terrain levels: φ's data).
+    pub fn open_whole_curriculum(&mut self) {
+        self.curriculum.open_all();
+    }
+}
+
+/// Load the context estimator in `dir`: a package of kind `estimator` that reads the high
+/// level's own observation (the same terms, history and fill, so both histories agree).
+fn load_context(dir: &Path, high_level: &Manifest) -> Result<Skill, EnvError> {
+    let bad = |m: String| EnvError::Manifest(format!("{}: {m}", dir.display()));
+    let skill = Skill::load(dir).map_err(|e| bad(e.to_string()))?;
+    if skill.kind() != SkillKind::Estimator {
+        return Err(bad(format!(
+            "context_dir names a '{}' package; φ is an estimator",
+            skill.kind().name()
+        )));
+    }
+    if skill.manifest().observation != high_level.observation {
+        return Err(bad(format!(
+            "its [observation] differs from the high level's ('{}'): φ must read the same history",
+            high_level.skill.name
+        )));
+    }
+    Ok(skill)
 }
 
 impl HighLevelWorld {
@@ -287,9 +386,23 @@ impl HighLevelWorld {
             self.user_command_m_s[1] as f32,
             0.0,
         ];
-        self.plan.step(&self.body.signals);
+        if let Some(context) = &mut self.context {
+            context.reset();
+        }
+        self.observe();
         self.fill_critic(config);
         Ok(())
+    }
+
+    /// Push the newest frame into the history and φ's estimate of it.
+    fn observe(&mut self) {
+        self.plan.step(&self.body.signals);
+        if let Some(context) = &mut self.context {
+            // A non-finite estimate keeps the previous one, as a failed skill step does.
+            if let Ok(SkillOutput::Estimate(z)) = context.step(&self.body.signals) {
+                self.z.copy_from_slice(z);
+            }
+        }
     }
 
     /// Run one decision: `skill` with `command` for `periods` skill periods of `period_ns`.
@@ -349,7 +462,7 @@ impl HighLevelWorld {
             self.user_command_m_s[1] as f32,
             0.0,
         ];
-        self.plan.step(&self.body.signals);
+        self.observe();
         let ball = self
             .body
             .ball_truth(c.kicking_point_m, self.user_command_m_s)
@@ -482,7 +595,7 @@ impl Rollout for HighLevelEnv {
     }
 
     fn actor_obs_len(&self) -> usize {
-        self.contract.plan.frame_len() * self.contract.plan.history_len()
+        self.contract.plan.frame_len() * self.contract.plan.history_len() + self.context_len
     }
 
     fn critic_obs_len(&self) -> usize {
@@ -496,7 +609,9 @@ impl Rollout for HighLevelEnv {
     fn observe(&self, actor: &mut [f32], critic: &mut [f32]) {
         let (a, c) = (self.actor_obs_len(), self.critic_obs_len());
         for (i, w) in self.worlds.iter().enumerate() {
-            actor[i * a..(i + 1) * a].copy_from_slice(w.plan.history());
+            let history = w.plan.history();
+            actor[i * a..i * a + history.len()].copy_from_slice(history);
+            actor[i * a + history.len()..(i + 1) * a].copy_from_slice(&w.z);
             critic[i * c..(i + 1) * c].copy_from_slice(&w.critic);
         }
     }

@@ -19,9 +19,7 @@ use crate::export::{ExportError, high_level_graph};
 use crate::model::{Mlp, Result};
 use crate::ppo::{Loss, Minibatch, Ppo, Storage, UpdateStats, scalar, value_loss};
 use crate::rollout::{Rollout, StepBatch};
-use crate::trainer::{
-    CheckpointMeta, CurveRow, Learner, read_checkpoint, resumed_seed, write_checkpoint,
-};
+use crate::trainer::{CurveRow, Learner, RunRecord, resumed_seed};
 use candle_core::{D, DType, Device, Tensor, Var};
 use dribble_onnx::author::OnnxGraph;
 use rand::{RngExt, SeedableRng};
@@ -219,13 +217,9 @@ pub struct HighLevelTrainer<R: Rollout> {
     batch: StepBatch,
     gamma: f32,
     lam: f32,
-    /// Environment steps (decisions) so far.
-    pub env_steps: u64,
     seed: u64,
-    iteration: usize,
-    curves: Vec<CurveRow>,
-    wall_offset_s: f64,
-    started: Instant,
+    /// Iterations, decisions, curves and clock.
+    pub record: RunRecord,
 }
 
 impl<R: Rollout> HighLevelTrainer<R> {
@@ -267,12 +261,8 @@ impl<R: Rollout> HighLevelTrainer<R> {
             gamma: ppo.gamma as f32,
             lam: ppo.lam as f32,
             env,
-            env_steps: 0,
             seed,
-            iteration: 0,
-            curves: Vec::new(),
-            wall_offset_s: 0.0,
-            started: Instant::now(),
+            record: RunRecord::default(),
         })
     }
 
@@ -370,7 +360,7 @@ impl<R: Rollout> HighLevelTrainer<R> {
             .storage
             .compute_returns(&last, self.gamma, self.lam);
         let n = w * self.storage.storage.steps;
-        self.env_steps += n as u64;
+        self.record.env_steps += n as u64;
         Ok(reward_sum / n as f64)
     }
 
@@ -402,13 +392,13 @@ impl<R: Rollout> Learner for HighLevelTrainer<R> {
         let t1 = Instant::now();
         let update = self.learn()?;
         let learn_s = t1.elapsed().as_secs_f64();
-        self.iteration += 1;
+        self.record.iteration += 1;
         let std: Vec<f32> = self.model.log_std.as_tensor().exp()?.to_vec1()?;
         let transitions = self.env.worlds() * self.storage.storage.steps;
         let row = CurveRow {
-            iteration: self.iteration,
-            env_steps: self.env_steps,
-            wall_s: self.wall_s(),
+            iteration: self.record.iteration,
+            env_steps: self.record.env_steps,
+            wall_s: self.record.wall_s(),
             steps_per_s: transitions as f64 / collect_s.max(1e-9),
             mean_step_reward,
             update,
@@ -418,46 +408,23 @@ impl<R: Rollout> Learner for HighLevelTrainer<R> {
             ..CurveRow::default()
         }
         .with_episodes(self.env.take_episode_stats());
-        self.curves.push(row);
-        Ok(self.curves.last().expect("just pushed"))
+        Ok(self.record.push(row))
     }
 
-    fn iteration(&self) -> usize {
-        self.iteration
-    }
-
-    fn env_steps(&self) -> u64 {
-        self.env_steps
-    }
-
-    fn wall_s(&self) -> f64 {
-        self.wall_offset_s + self.started.elapsed().as_secs_f64()
-    }
-
-    fn curves(&self) -> &[CurveRow] {
-        &self.curves
+    fn record(&self) -> &RunRecord {
+        &self.record
     }
 
     fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()> {
-        let meta = CheckpointMeta::of(
-            self.iteration,
-            self.env_steps,
-            self.wall_s(),
-            &self.ppo.adam,
-            &self.curves,
-        );
-        write_checkpoint(dir, self.model.named_vars(), &self.ppo.adam, &meta)
+        self.record
+            .save(dir, self.model.named_vars(), &self.ppo.adam)
     }
 
     fn resume(&mut self, dir: &Path) -> std::io::Result<()> {
-        let meta = read_checkpoint(dir, self.model.named_vars(), &mut self.ppo.adam)?;
-        self.ppo.reseed(resumed_seed(self.seed, 2, meta.iteration));
-        self.noise = ChaCha8Rng::seed_from_u64(resumed_seed(self.seed, 3, meta.iteration));
-        self.iteration = meta.iteration;
-        self.env_steps = meta.env_steps;
-        self.wall_offset_s = meta.wall_s;
-        self.started = Instant::now();
-        self.curves = meta.curves;
+        let vars = self.model.named_vars();
+        let iteration = self.record.resume(dir, vars, &mut self.ppo.adam)?;
+        self.ppo.reseed(resumed_seed(self.seed, 2, iteration));
+        self.noise = ChaCha8Rng::seed_from_u64(resumed_seed(self.seed, 3, iteration));
         Ok(())
     }
 

@@ -19,7 +19,8 @@
 //!   delay, push schedule); episodes end on timeouts (bootstrapped), on a fall (base below
 //!   `termination_height_m`, tilt beyond `termination_tilt_rad`) or at the terrain's edge.
 //!   Domain randomisation: ground friction, added base mass, motor strength, kp/kd factors,
-//!   action delay (whole physics steps), pushes, sensor noise. Terrain curriculum over levels as
+//!   action delay (whole physics steps), pushes, sensor noise, and legged_gym's randomised
+//!   start (joint angles scaled from the default pose, a moving base). Terrain curriculum over levels as
 //!   legged_gym ([`curriculum`]: promote by distance from the start, demote on a fall or on a
 //!   walked path below half the commanded path).
 //! - [`dribbling`]: the dribbling task in the same worlds (`[env] kind = "dribbling"`): the
@@ -34,6 +35,10 @@
 //!   the same update loop as the skills, and `dribble-train` runs it like a skill (curves,
 //!   checkpoints, `--resume`, the package with `actor.onnx` giving `skill_probs` and
 //!   `command`). [`trainer::Learner`] is what the loop drives.
+//! - [`context`]: the context estimator φ, trained supervised on simulator ground truth in the
+//!   high level's worlds (a `[context]` section); its `estimator` package is frozen into the
+//!   high level's run (`[env.high_level] context_dir`), which appends its estimate z to the
+//!   actor's input and copies `phi.onnx` into the high level's package.
 //! - [`reward`]: legged_gym / walk-these-ways terms (exponential tracking kernels; penalties on
 //!   vertical velocity, roll/pitch rates, orientation, torques, joint accelerations, action
 //!   rate, joint limits, standing still; feet air time), per-term episode sums logged.
@@ -85,6 +90,7 @@
 mod body;
 pub mod box_curriculum;
 pub mod config;
+pub mod context;
 pub mod curriculum;
 pub mod curves;
 pub mod dribbling;

@@ -2,6 +2,7 @@
 //! checkpoints, curves and the exported package.
 
 use crate::config::{EnvKind, HighLevelUpdate, TrainConfig};
+use crate::context::ContextTrainer;
 use crate::curves;
 use crate::env::{Contract, RobotEnv};
 use crate::export;
@@ -89,9 +90,14 @@ pub fn load_config(options: &RunOptions) -> Result<(TrainConfig, String), RunErr
     Ok((config, text))
 }
 
-/// Build the configured high-level environment's worlds.
+/// Build the configured high-level environment's worlds (from the package's manifest, or
+/// for a context run from the high level's that φ reads).
 pub fn build_high_level_env(config: &TrainConfig) -> Result<HighLevelEnv, RunError> {
-    let manifest = Manifest::load(&config.package.manifest)?;
+    let path = config
+        .context
+        .as_ref()
+        .map_or(&config.package.manifest, |c| &c.high_level_manifest);
+    let manifest = Manifest::load(path)?;
     let contract = HighLevelContract::compile(&manifest)?;
     Ok(HighLevelEnv::new(
         contract,
@@ -157,9 +163,29 @@ pub fn train(options: &RunOptions) -> Result<String, RunError> {
             let skill = env.contract().manifest.skill.name.clone();
             run_skill(env, &config, &text, options, &skill)
         }
+        EnvKind::HighLevel if config.context.is_some() => {
+            let env = build_high_level_env(&config)?;
+            let estimator = Manifest::load(&config.package.manifest)?;
+            if estimator.observation != env.contract().manifest.observation {
+                return Err(RunError::Env(crate::env::EnvError::Manifest(format!(
+                    "{}: [observation] differs from {}'s: φ reads the high level's history",
+                    config.package.manifest.display(),
+                    env.contract().manifest.skill.name
+                ))));
+            }
+            let skill = estimator.skill.name;
+            let trainer = ContextTrainer::new(env, &config)?;
+            let export = Export {
+                skill: &skill,
+                frozen: &[],
+            };
+            run_loop(trainer, &config, &text, options, &export)
+        }
         EnvKind::HighLevel => {
             let env = build_high_level_env(&config)?;
             let skill = env.contract().manifest.skill.name.clone();
+            env.check_actor_input()?;
+            let frozen: Vec<PathBuf> = env.context_model().into_iter().collect();
             let groups = env.command_groups();
             let groups: Vec<&[usize]> = groups.iter().map(Vec::as_slice).collect();
             let h = config.env.high_level.as_ref().expect("validated");
@@ -170,7 +196,11 @@ pub fn train(options: &RunOptions) -> Result<String, RunError> {
                 HighLevelUpdate::Ppo => Update::Ppo,
             };
             let trainer = HighLevelTrainer::new(env, &groups, &config, update)?;
-            run_loop(trainer, &config, &text, options, &skill)
+            let export = Export {
+                skill: &skill,
+                frozen: &frozen,
+            };
+            run_loop(trainer, &config, &text, options, &export)
         }
         EnvKind::PointMass => {
             let env = PointMassEnv::new(config.run.worlds, config.run.seed);
@@ -194,7 +224,13 @@ pub fn progress_line(row: &CurveRow, iterations: usize, eta_s: f64) -> String {
             .find(|t| t.0 == name)
             .map_or(f64::NAN, |t| t.1)
     };
-    let tracking = if row.terms.iter().any(|t| t.0 == "ball_velocity_error_m_s") {
+    let tracking = if row.terms.iter().any(|t| t.0 == "validation_mse") {
+        let r2: Vec<String> = crate::context::CONTEXT_GROUPS
+            .iter()
+            .map(|(g, _)| format!("{g} {:.2}", term(&format!("r2_{g}"))))
+            .collect();
+        format!("val mse {:.4}  R² {}", term("validation_mse"), r2.join(" "))
+    } else if row.terms.iter().any(|t| t.0 == "ball_velocity_error_m_s") {
         format!(
             "ball err {:.3} m/s  ball dist {:.2} m",
             term("ball_velocity_error_m_s"),
@@ -228,12 +264,19 @@ fn format_duration(s: f64) -> String {
     format!("{}:{:02}:{:02}", s / 3600, (s / 60) % 60, s % 60)
 }
 
+/// What a run exports: the package's skill name and the trained model files it carries
+/// unchanged (the high level's φ).
+struct Export<'a> {
+    skill: &'a str,
+    frozen: &'a [PathBuf],
+}
+
 fn write_outputs<L: Learner>(
     learner: &L,
     config: &TrainConfig,
     text: &str,
     options: &RunOptions,
-    skill: &str,
+    Export { skill, frozen }: &Export<'_>,
 ) -> Result<(), RunError> {
     let out = &options.out;
     learner.save_checkpoint(out).map_err(io_at(out))?;
@@ -254,6 +297,7 @@ fn write_outputs<L: Learner>(
         export::write_package(
             &out.join("package").join(skill),
             (&graph, file),
+            frozen,
             config,
             text,
             &provenance,
@@ -269,7 +313,7 @@ fn run_loop<L: Learner>(
     config: &TrainConfig,
     text: &str,
     options: &RunOptions,
-    skill: &str,
+    export: &Export<'_>,
 ) -> Result<String, RunError> {
     if options.resume {
         learner.resume(&options.out).map_err(io_at(&options.out))?;
@@ -310,13 +354,13 @@ fn run_loop<L: Learner>(
             .iteration()
             .is_multiple_of(config.run.checkpoint_every)
         {
-            write_outputs(&learner, config, text, options, skill)?;
+            write_outputs(&learner, config, text, options, export)?;
         }
     }
     if terminal {
         println!();
     }
-    write_outputs(&learner, config, text, options, skill)?;
+    write_outputs(&learner, config, text, options, export)?;
     let last = learner.curves().last().cloned().unwrap_or_default();
     Ok(format!(
         "done: {} iterations, {} env steps, {} wall; last return {:.3}; outputs in {}",
@@ -343,7 +387,8 @@ fn run_skill<R: Rollout>(
         trainer.warm_start(dir, &manifest).map_err(io_at(dir))?;
         println!("actor initialised from {}", dir.display());
     }
-    run_loop(trainer, config, text, options, skill)
+    let export = Export { skill, frozen: &[] };
+    run_loop(trainer, config, text, options, &export)
 }
 
 /// `dribble-train --compare NAME=DIR,DIR… [--compare …] --out FIG.png`: each method's runs

@@ -122,6 +122,80 @@ impl CheckpointMeta {
     }
 }
 
+/// A run's iteration count, environment steps, curves and clock: what every learner records
+/// and checkpoints beside its weights and optimiser.
+#[derive(Debug)]
+pub struct RunRecord {
+    /// Iterations done.
+    pub iteration: usize,
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// The curves.
+    pub curves: Vec<CurveRow>,
+    /// Wall time of earlier sessions of this run (resume), s.
+    wall_offset_s: f64,
+    started: Instant,
+}
+
+impl Default for RunRecord {
+    fn default() -> Self {
+        Self {
+            iteration: 0,
+            env_steps: 0,
+            curves: Vec::new(),
+            wall_offset_s: 0.0,
+            started: Instant::now(),
+        }
+    }
+}
+
+impl RunRecord {
+    /// Wall time of the run so far (earlier sessions included), s.
+    pub fn wall_s(&self) -> f64 {
+        self.wall_offset_s + self.started.elapsed().as_secs_f64()
+    }
+
+    /// Keep the row of the iteration just done.
+    pub(crate) fn push(&mut self, row: CurveRow) -> &CurveRow {
+        self.curves.push(row);
+        self.curves.last().expect("just pushed")
+    }
+
+    /// Write `vars`, `adam` and this record to `dir`'s checkpoint.
+    pub(crate) fn save(
+        &self,
+        dir: &Path,
+        vars: Vec<(String, Var)>,
+        adam: &Adam,
+    ) -> std::io::Result<()> {
+        let meta = CheckpointMeta::of(
+            self.iteration,
+            self.env_steps,
+            self.wall_s(),
+            adam,
+            &self.curves,
+        );
+        write_checkpoint(dir, vars, adam, &meta)
+    }
+
+    /// Read `dir`'s checkpoint into `vars`, `adam` and this record; returns the iteration the
+    /// learner's random streams continue from ([`resumed_seed`]).
+    pub(crate) fn resume(
+        &mut self,
+        dir: &Path,
+        vars: Vec<(String, Var)>,
+        adam: &mut Adam,
+    ) -> std::io::Result<usize> {
+        let meta = read_checkpoint(dir, vars, adam)?;
+        self.iteration = meta.iteration;
+        self.env_steps = meta.env_steps;
+        self.wall_offset_s = meta.wall_s;
+        self.started = Instant::now();
+        self.curves = meta.curves;
+        Ok(self.iteration)
+    }
+}
+
 /// A training run over a rollout.
 pub struct Trainer<R: Rollout> {
     /// The worlds.
@@ -136,15 +210,8 @@ pub struct Trainer<R: Rollout> {
     batch: StepBatch,
     actor_obs: Vec<f32>,
     critic_obs: Vec<f32>,
-    /// Iterations done.
-    pub iteration: usize,
-    /// Environment steps so far.
-    pub env_steps: u64,
-    /// Wall time of earlier sessions of this run (resume), s.
-    pub wall_offset_s: f64,
-    /// The curves.
-    pub curves: Vec<CurveRow>,
-    started: Instant,
+    /// Iterations, steps, curves and clock.
+    pub record: RunRecord,
 }
 
 pub(crate) fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
@@ -186,17 +253,8 @@ impl<R: Rollout> Trainer<R> {
             config: config.clone(),
             storage,
             noise: ChaCha8Rng::seed_from_u64(seed.wrapping_add(3)),
-            iteration: 0,
-            env_steps: 0,
-            wall_offset_s: 0.0,
-            curves: Vec::new(),
-            started: Instant::now(),
+            record: RunRecord::default(),
         })
-    }
-
-    /// Wall time of the run so far (earlier sessions included), s.
-    pub fn wall_s(&self) -> f64 {
-        self.wall_offset_s + self.started.elapsed().as_secs_f64()
     }
 
     /// Mean actions of the actor for `obs` (rows of actor observations).
@@ -275,7 +333,7 @@ impl<R: Rollout> Trainer<R> {
             .to_vec1()?;
         self.storage
             .compute_returns(&last, gamma, self.config.ppo.lam as f32);
-        self.env_steps += (w * self.storage.steps) as u64;
+        self.record.env_steps += (w * self.storage.steps) as u64;
         Ok(reward_sum / (w * self.storage.steps) as f64)
     }
 
@@ -287,12 +345,12 @@ impl<R: Rollout> Trainer<R> {
         let t1 = Instant::now();
         let stats = self.ppo.update(&self.model, &self.storage)?;
         let learn_s = t1.elapsed().as_secs_f64();
-        self.iteration += 1;
+        self.record.iteration += 1;
         let std = self.model.std()?;
         let row = CurveRow {
-            iteration: self.iteration,
-            env_steps: self.env_steps,
-            wall_s: self.wall_s(),
+            iteration: self.record.iteration,
+            env_steps: self.record.env_steps,
+            wall_s: self.record.wall_s(),
             steps_per_s: (self.env.worlds() * self.storage.steps) as f64 / collect_s.max(1e-9),
             mean_step_reward,
             update: stats,
@@ -302,8 +360,7 @@ impl<R: Rollout> Trainer<R> {
             ..CurveRow::default()
         }
         .with_episodes(self.env.take_episode_stats());
-        self.curves.push(row);
-        Ok(self.curves.last().expect("just pushed"))
+        Ok(self.record.push(row))
     }
 
     /// Initialise the actor from the trained package `dir` (`policy.onnx` and its manifest)
@@ -371,14 +428,24 @@ impl<R: Rollout> Trainer<R> {
 pub trait Learner {
     /// One iteration: collect, update, record a curve row.
     fn iterate(&mut self) -> Result<&CurveRow>;
+    /// The run's counters, curves and clock.
+    fn record(&self) -> &RunRecord;
     /// Iterations done.
-    fn iteration(&self) -> usize;
+    fn iteration(&self) -> usize {
+        self.record().iteration
+    }
     /// Environment steps so far.
-    fn env_steps(&self) -> u64;
+    fn env_steps(&self) -> u64 {
+        self.record().env_steps
+    }
     /// Wall time of the run so far (earlier sessions included), s.
-    fn wall_s(&self) -> f64;
+    fn wall_s(&self) -> f64 {
+        self.record().wall_s()
+    }
     /// The curves so far.
-    fn curves(&self) -> &[CurveRow];
+    fn curves(&self) -> &[CurveRow] {
+        &self.record().curves
+    }
     /// Write the weights, optimiser state and curves to `dir/checkpoint.*`.
     fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()>;
     /// Continue from `dir`'s checkpoint.
@@ -452,45 +519,23 @@ impl<R: Rollout> Learner for Trainer<R> {
         Trainer::iterate(self)
     }
 
-    fn iteration(&self) -> usize {
-        self.iteration
-    }
-
-    fn env_steps(&self) -> u64 {
-        self.env_steps
-    }
-
-    fn wall_s(&self) -> f64 {
-        Trainer::wall_s(self)
-    }
-
-    fn curves(&self) -> &[CurveRow] {
-        &self.curves
+    fn record(&self) -> &RunRecord {
+        &self.record
     }
 
     fn save_checkpoint(&self, dir: &Path) -> std::io::Result<()> {
-        let meta = CheckpointMeta::of(
-            self.iteration,
-            self.env_steps,
-            self.wall_s(),
-            &self.ppo.adam,
-            &self.curves,
-        );
-        write_checkpoint(dir, self.model.named_vars(), &self.ppo.adam, &meta)
+        self.record
+            .save(dir, self.model.named_vars(), &self.ppo.adam)
     }
 
     /// Weights, optimiser, counters and curves; the worlds start new episodes and the
     /// minibatch shuffle and the action noise continue from the seed moved on by the iteration.
     fn resume(&mut self, dir: &Path) -> std::io::Result<()> {
-        let meta = read_checkpoint(dir, self.model.named_vars(), &mut self.ppo.adam)?;
+        let vars = self.model.named_vars();
+        let iteration = self.record.resume(dir, vars, &mut self.ppo.adam)?;
         let seed = self.config.run.seed;
-        self.ppo.reseed(resumed_seed(seed, 2, meta.iteration));
-        self.noise = ChaCha8Rng::seed_from_u64(resumed_seed(seed, 3, meta.iteration));
-        self.iteration = meta.iteration;
-        self.env_steps = meta.env_steps;
-        self.wall_offset_s = meta.wall_s;
-        self.started = Instant::now();
-        self.curves = meta.curves;
+        self.ppo.reseed(resumed_seed(seed, 2, iteration));
+        self.noise = ChaCha8Rng::seed_from_u64(resumed_seed(seed, 3, iteration));
         Ok(())
     }
 

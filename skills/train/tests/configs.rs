@@ -24,6 +24,10 @@ fn every_configuration_builds_its_worlds() {
             EnvKind::HighLevel => {
                 let env = build_high_level_env(&config).unwrap_or_else(|e| panic!("{name}: {e}"));
                 assert_eq!((env.worlds(), env.action_len()), (2, 6), "{name}");
+                if config.context.is_none() {
+                    env.check_actor_input()
+                        .unwrap_or_else(|e| panic!("{name}: {e}"));
+                }
             }
             EnvKind::Locomotion | EnvKind::Dribbling => {
                 let env = build_robot_env(&config).unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -36,6 +40,7 @@ fn every_configuration_builds_its_worlds() {
     assert_eq!(
         built,
         [
+            "context.toml",
             "dribble_1.toml",
             "dribble_2.toml",
             "high_level.toml",

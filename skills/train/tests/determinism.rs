@@ -6,7 +6,7 @@ mod common;
 use dribble_train::point_mass::PointMassEnv;
 use dribble_train::rollout::Rollout;
 use dribble_train::run::build_robot_env;
-use dribble_train::trainer::Trainer;
+use dribble_train::trainer::{Learner, Trainer};
 use dribble_train::worker::ProcessRollout;
 
 fn weights<R: Rollout>(t: &Trainer<R>) -> Vec<f32> {
@@ -85,7 +85,7 @@ fn locomotion_on_two_rollout_processes_equals_one_process() {
     );
     // The episode statistics: merged from the two processes' weighted means, equal to the
     // one process's means but for rounding.
-    let (x, y) = (one.curves.last().unwrap(), two.curves.last().unwrap());
+    let (x, y) = (one.curves().last().unwrap(), two.curves().last().unwrap());
     assert!(
         x.episodes > 0 && x.episodes == y.episodes,
         "{} vs {}",

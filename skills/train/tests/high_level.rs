@@ -7,7 +7,6 @@ mod common;
 
 use dribble_skills::{Signals, Skill, SkillOutput};
 use dribble_train::config::TrainConfig;
-use dribble_train::export;
 use dribble_train::high_level::HighLevelEnv;
 use dribble_train::high_level_ppo::{HighLevelTrainer, Update};
 use dribble_train::rollout::{Rollout, StepBatch};
@@ -39,7 +38,7 @@ fn config(dir: &Path, worlds: usize, episode_s: f64) -> TrainConfig {
     c.env.terrain.kinds = vec!["flat".into()];
     c.env.randomisation.push_interval_s = 0.0;
     let h = c.env.high_level.as_mut().unwrap();
-    h.skills_dir = dir.to_path_buf();
+    h.skills_dirs = vec![dir.to_path_buf()];
     c
 }
 
@@ -164,7 +163,7 @@ fn a_dsf_po_iteration_runs_on_the_worlds() {
     let row = t.iterate().unwrap().clone();
     assert!(row.mean_step_reward.is_finite() && row.update.value.is_finite());
     assert!(row.update.kl >= 0.0);
-    assert_eq!(t.env_steps, 8);
+    assert_eq!(t.env_steps(), 8);
     let (_, _, seconds) = t.env.world_state(0);
     assert!(
         (seconds - 0.4).abs() < 1e-6,
@@ -176,29 +175,33 @@ fn a_dsf_po_iteration_runs_on_the_worlds() {
 fn the_exported_high_level_package_decides_in_the_runtime_as_in_training() {
     let dir = dribble_test_support::scratch("train-high-level-export");
     skill_set(&dir);
+    let (_, context) = common::context_package(&common::context(2, 4, 1), &dir);
     let mut c = config(&dir, 2, 20.0);
     c.run.steps_per_iteration = 4;
     c.ppo.mini_batches = 2;
+    c.env.high_level.as_mut().unwrap().context_dir = Some(context.clone());
     let env = build_high_level_env(&c).unwrap();
+    env.check_actor_input().unwrap();
     let plan = env.contract().plan.clone();
     let scale = env.contract().command_scale;
+    let frozen: Vec<_> = env.context_model().into_iter().collect();
     let groups = env.command_groups();
     let groups: Vec<&[usize]> = groups.iter().map(Vec::as_slice).collect();
     let update = Update::Ppo;
     let mut t = HighLevelTrainer::new(env, &groups, &c, update).unwrap();
     t.iterate().unwrap();
-    let provenance = export::provenance(&c, "high_level", t.curves().last(), 1.0, 8, "test");
-    let (graph, file) = t.policy_graph("high_level").unwrap();
-    let package = export::write_package(
-        &dir.join("package/high_level"),
-        (&graph, file),
-        &c,
-        "# test\n",
-        &provenance,
-    )
-    .unwrap();
+    let package = common::export_package(&t, &c, "high_level", &frozen, &dir.join("package"));
+    // The package chains φ (copied in, its sha256 filled) to the actor.
     let mut skill = Skill::load(&package).unwrap();
     assert!(!skill.manifest().skill.placeholder);
+    let models: Vec<&str> = skill
+        .manifest()
+        .model
+        .iter()
+        .map(|m| m.name.as_str())
+        .collect();
+    assert_eq!(models, ["phi", "actor"]);
+    let mut phi = Skill::load(&context).unwrap();
     let mut plan = plan;
     let mut rng = ChaCha8Rng::seed_from_u64(6);
     let mut signals = Signals::ZERO;
@@ -214,7 +217,11 @@ fn the_exported_high_level_package_decides_in_the_runtime_as_in_training() {
             0.0,
         ];
         plan.step(&signals);
-        let (probs, mean) = t.act(plan.history()).unwrap();
+        let SkillOutput::Estimate(z) = phi.step(&signals).unwrap() else {
+            panic!("φ estimates");
+        };
+        let obs: Vec<f32> = plan.history().iter().chain(z).copied().collect();
+        let (probs, mean) = t.act(&obs).unwrap();
         let SkillOutput::HighLevel(decision) = skill.step(&signals).unwrap() else {
             panic!("the high level decides");
         };

@@ -9,17 +9,9 @@ use rand_chacha::ChaCha8Rng;
 
 fn ppo_config() -> PpoConfig {
     PpoConfig {
-        learning_rate: 1e-3,
-        desired_kl: 0.01,
-        gamma: 0.99,
-        lam: 0.95,
-        clip_param: 0.2,
-        value_loss_coef: 1.0,
-        use_clipped_value_loss: true,
-        entropy_coef: 0.01,
         learning_epochs: 1,
         mini_batches: 1,
-        max_grad_norm: 1.0,
+        ..PpoConfig::default()
     }
 }
 

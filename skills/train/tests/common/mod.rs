@@ -4,9 +4,10 @@
 use dribble_hal::JOINT_COUNT;
 use dribble_skills::{JointAction, Signals, Skill, SkillOutput};
 use dribble_train::config::TrainConfig;
+use dribble_train::context::ContextTrainer;
 use dribble_train::env::RobotEnv;
 use dribble_train::export;
-use dribble_train::run::build_robot_env;
+use dribble_train::run::{build_high_level_env, build_robot_env};
 use dribble_train::trainer::{Learner, Trainer};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -62,23 +63,7 @@ pub fn export_and_compare(config: &TrainConfig, dir: &Path) -> (Trainer<RobotEnv
     let skill_name = contract.manifest.skill.name.clone();
     let mut trainer = Trainer::new(env, config).unwrap();
     trainer.iterate().unwrap();
-    let provenance = export::provenance(
-        config,
-        &skill_name,
-        trainer.curves.last(),
-        1.0,
-        trainer.env_steps,
-        "test",
-    );
-    let (graph, file) = trainer.policy_graph(&skill_name).unwrap();
-    let package = export::write_package(
-        &dir.join(&skill_name),
-        (&graph, file),
-        config,
-        "# test\n",
-        &provenance,
-    )
-    .unwrap();
+    let package = export_package(&trainer, config, &skill_name, &[], dir);
     let mut skill = Skill::load(&package).unwrap();
     let mut plan = contract.plan.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(4);
@@ -110,4 +95,57 @@ pub fn export_and_compare(config: &TrainConfig, dir: &Path) -> (Trainer<RobotEnv
         signals.push_action(&expected.raw_sdk);
     }
     (trainer, package, worst)
+}
+
+/// configs/context.toml on `worlds` worlds × `steps` decisions per iteration, 2 threads,
+/// 2 minibatches.
+pub fn context(worlds: usize, steps: usize, iterations: usize) -> TrainConfig {
+    let path = crate_dir().join("configs/context.toml");
+    let mut c = TrainConfig::load(&path).expect("config");
+    c.run.worlds = worlds;
+    c.run.steps_per_iteration = steps;
+    c.run.iterations = iterations;
+    c.run.threads = 2;
+    c.context.as_mut().expect("[context]").mini_batches = 2;
+    c
+}
+
+/// φ trained for `config`'s iterations and exported to `dir/context`: the trainer and the
+/// package.
+pub fn context_package(config: &TrainConfig, dir: &Path) -> (ContextTrainer, PathBuf) {
+    let env = build_high_level_env(config).unwrap();
+    let mut trainer = ContextTrainer::new(env, config).unwrap();
+    for _ in 0..config.run.iterations {
+        trainer.iterate().unwrap();
+    }
+    let package = export_package(&trainer, config, "context", &[], dir);
+    (trainer, package)
+}
+
+/// `learner`'s package exported to `dir/<skill>`, carrying the `frozen` models it chains to.
+pub fn export_package<L: Learner>(
+    learner: &L,
+    config: &TrainConfig,
+    skill: &str,
+    frozen: &[PathBuf],
+    dir: &Path,
+) -> PathBuf {
+    let provenance = export::provenance(
+        config,
+        skill,
+        learner.curves().last(),
+        learner.wall_s(),
+        learner.env_steps(),
+        "test",
+    );
+    let (graph, file) = learner.policy_graph(skill).unwrap();
+    export::write_package(
+        &dir.join(skill),
+        (&graph, file),
+        frozen,
+        config,
+        "# test\n",
+        &provenance,
+    )
+    .unwrap()
 }
