@@ -238,6 +238,34 @@ pub fn write_package(
     Ok(dir.to_path_buf())
 }
 
+/// Export `learner`'s package `dir`: its policy, the `frozen` models it chains to, the manifest
+/// filled from the configuration's template, the provenance at its last curve row (naming
+/// `config_file`) and the configuration's text.
+pub fn write_learner_package<L: crate::trainer::Learner>(
+    learner: &L,
+    (skill, frozen): (&str, &[PathBuf]),
+    (config, config_text, config_file): (&TrainConfig, &str, &str),
+    dir: &Path,
+) -> Result<PathBuf, ExportError> {
+    let provenance = provenance(
+        config,
+        skill,
+        learner.curves().last(),
+        learner.wall_s(),
+        learner.env_steps(),
+        config_file,
+    );
+    let (graph, file) = learner.policy_graph(skill)?;
+    write_package(
+        dir,
+        (&graph, file),
+        frozen,
+        config,
+        config_text,
+        &provenance,
+    )
+}
+
 /// The provenance of a run at its last curve row.
 pub fn provenance(
     config: &TrainConfig,

@@ -285,22 +285,11 @@ fn write_outputs<L: Learner>(
     // A figure failure (no font, odd data) must not stop the run; the CSV holds the numbers.
     let _ = curves::draw(&out.join("curves.png"), learner.curves());
     if config.env.kind != EnvKind::PointMass {
-        let provenance = export::provenance(
-            config,
-            skill,
-            learner.curves().last(),
-            learner.wall_s(),
-            learner.env_steps(),
-            &options.config.display().to_string(),
-        );
-        let (graph, file) = learner.policy_graph(skill)?;
-        export::write_package(
+        export::write_learner_package(
+            learner,
+            (skill, frozen),
+            (config, text, &options.config.display().to_string()),
             &out.join("package").join(skill),
-            (&graph, file),
-            frozen,
-            config,
-            text,
-            &provenance,
         )?;
     }
     Ok(())

@@ -7,6 +7,7 @@ mod common;
 
 use dribble_skills::{Signals, Skill, SkillOutput};
 use dribble_train::config::TrainConfig;
+use dribble_train::context::CONTEXT_LEN;
 use dribble_train::high_level::HighLevelEnv;
 use dribble_train::high_level_ppo::{HighLevelTrainer, Update};
 use dribble_train::rollout::{Rollout, StepBatch};
@@ -57,7 +58,11 @@ fn a_decision_is_five_skill_periods_and_loco_fast_walks_when_commanded() {
     let dir = dribble_test_support::scratch("train-high-level-walk");
     skill_set(&dir);
     let mut env = build_high_level_env(&config(&dir, 2, 20.0)).unwrap();
-    assert_eq!(env.actor_obs_len(), env.contract().plan.frame_len() * 5);
+    // Five frames of history, then phi's estimate z.
+    assert_eq!(
+        env.actor_obs_len(),
+        env.contract().plan.frame_len() * 5 + CONTEXT_LEN
+    );
     let (start, _, t0) = env.world_state(0);
     // loco_fast (skill 2) at body vx = 0.667 × 1.5 = 1.0 m/s for 3 s.
     run(&mut env, [2.0, 0.0, 0.0, 0.667, 0.0, 0.0], 30);

@@ -130,22 +130,11 @@ pub fn export_package<L: Learner>(
     frozen: &[PathBuf],
     dir: &Path,
 ) -> PathBuf {
-    let provenance = export::provenance(
-        config,
-        skill,
-        learner.curves().last(),
-        learner.wall_s(),
-        learner.env_steps(),
-        "test",
-    );
-    let (graph, file) = learner.policy_graph(skill).unwrap();
-    export::write_package(
+    export::write_learner_package(
+        learner,
+        (skill, frozen),
+        (config, "# test\n", "test"),
         &dir.join(skill),
-        (&graph, file),
-        frozen,
-        config,
-        "# test\n",
-        &provenance,
     )
     .unwrap()
 }
