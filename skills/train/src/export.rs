@@ -56,7 +56,8 @@ pub struct Provenance {
     pub seed: u64,
     /// Worker threads.
     pub threads: usize,
-    /// Git commit of the training code (`git rev-parse HEAD`, "unknown" outside a checkout).
+    /// Git commit the training binary was built from, `-dirty` when its sources differed from
+    /// it ([`git_commit`]).
     pub commit: String,
     /// Iterations trained.
     pub iterations: usize,
@@ -131,15 +132,10 @@ pub fn mlp_graph(mlp: &Mlp, name: &str, output: &str) -> Result<OnnxGraph, Expor
     Ok(g)
 }
 
-/// The git commit of the working directory, or "unknown".
-pub fn git_commit() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .map_or_else(|| "unknown".to_string(), |s| s.trim().to_string())
+/// The commit this binary was built from, `-dirty` if its sources differed from it, or
+/// "unknown" outside a git checkout (build.rs).
+pub fn git_commit() -> &'static str {
+    env!("DRIBBLE_TRAIN_COMMIT")
 }
 
 /// Fill a manifest template: each model's hash (`shas`: file name and sha256; the placeholder
@@ -280,7 +276,7 @@ pub fn provenance(
         version: config.package.version.clone(),
         seed: config.run.seed,
         threads: config.run.threads,
-        commit: git_commit(),
+        commit: git_commit().to_string(),
         iterations: last.map_or(0, |r| r.iteration),
         env_steps,
         wall_time_s: wall_s,

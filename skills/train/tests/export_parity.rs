@@ -29,6 +29,14 @@ fn exported_package_reproduces_training_actions() {
     ] {
         assert!(prov.contains(key), "provenance lacks {key}:\n{prov}");
     }
+    // The commit the binary was built from: a full hash, `-dirty` if its sources differed.
+    let commit = dribble_train::export::git_commit();
+    let sha = commit.strip_suffix("-dirty").unwrap_or(commit);
+    assert!(
+        commit == "unknown" || (sha.len() == 40 && sha.bytes().all(|b| b.is_ascii_hexdigit())),
+        "commit {commit:?}"
+    );
+    assert!(prov.contains(&format!("commit = \"{commit}\"")), "{prov}");
     println!("largest action difference tract vs training: {worst:e}");
     assert!(worst <= 1e-5, "largest difference {worst}");
 
