@@ -677,6 +677,14 @@ impl Manifest {
                 "'command_slice' needs a [command] section".into(),
             ));
         }
+        if id == SignalId::CommandSliceHeading
+            && self.command.as_ref().is_none_or(|c| c.dims.len() != 2)
+        {
+            return Err((
+                format!("{field}.signal"),
+                "'command_slice_heading' needs a [command] section of two dims (a planar world-frame vector)".into(),
+            ));
+        }
         Ok(())
     }
 

@@ -16,6 +16,9 @@ enum Source {
     JointRelative(usize, f32),
     /// High-level command element.
     Command(usize),
+    /// Element `axis` (0 forward, 1 left) of the world-frame planar command in high-level
+    /// dims `dims`, turned into the heading frame by −yaw.
+    CommandHeading { dims: [usize; 2], axis: usize },
     /// Gait clock output for foot `index` (policy leg order).
     Clock(usize),
     /// The gait clock phase.
@@ -104,6 +107,14 @@ impl ObservationPlan {
                     }
                     SignalId::CommandSlice => {
                         Source::Command(manifest.command.as_ref().map_or(0, |c| c.dims[index]))
+                    }
+                    SignalId::CommandSliceHeading => {
+                        let dims = manifest
+                            .command
+                            .as_ref()
+                            .and_then(|c| <[usize; 2]>::try_from(c.dims.as_slice()).ok())
+                            .ok_or("command_slice_heading needs a [command] of two dims")?;
+                        Source::CommandHeading { dims, axis: index }
                     }
                     SignalId::ClockPhases => Source::Clock(index),
                     SignalId::GaitTimingIndex => Source::GaitIndex,
@@ -262,6 +273,14 @@ impl ObservationPlan {
                 Source::Signal(id, i) => signals.values(id)[i],
                 Source::JointRelative(i, default) => signals.joint_position_rad[i] - default,
                 Source::Command(i) => signals.high_level_command[i],
+                Source::CommandHeading { dims, axis } => {
+                    let c = dims.map(|d| signals.high_level_command[d]);
+                    let (sin, cos) = signals.yaw_rad[0].sin_cos();
+                    match axis {
+                        0 => cos * c[0] + sin * c[1],
+                        _ => -sin * c[0] + cos * c[1],
+                    }
+                }
                 Source::Clock(foot) => self.clock.as_ref().map_or(0.0, |c| c.foot_signal(foot)),
                 Source::GaitIndex => self.clock.as_ref().map_or(0.0, |c| c.phase as f32),
                 Source::Constant(v) => v,

@@ -4,7 +4,8 @@
 //! runtime fills before a skill steps (joint arrays in the robot's SDK order; the observation
 //! plan maps them to the policy's order by joint name). A few signals are not filled by the
 //! runtime but computed per skill when its observation is built: the joint positions relative
-//! to the skill's default pose, the skill's slice of the high-level command, its gait clock, and
+//! to the skill's default pose, the skill's slice of the high-level command (as given, or turned
+//! into the heading frame), its gait clock, and
 //! constants written in the manifest. [`SIGNALS`] lists them all, with their source.
 
 use dribble_hal::{JOINT_COUNT, LowState};
@@ -48,6 +49,10 @@ pub enum SignalId {
     HighLevelCommand,
     /// This skill's slice of the high-level command (`[command] dims`).
     CommandSlice,
+    /// A two-dim slice that is a planar world-frame vector (the dribbling skills' ball
+    /// velocity), turned into the heading frame by −yaw: the command as the body sees it, so a
+    /// policy need not learn the rotation from a raw, wrapping yaw.
+    CommandSliceHeading,
     /// sin(2π · foot phase) per foot, from the skill's gait clock.
     ClockPhases,
     /// The gait clock's phase in [0, 1) (walk-these-ways `gait_indices`).
@@ -103,7 +108,7 @@ const fn row(
 }
 
 /// The signal table.
-pub const SIGNALS: [SignalInfo; 17] = {
+pub const SIGNALS: [SignalInfo; 18] = {
     use SignalId as S;
     use SignalSource::{Manifest, Runtime, Skill};
     const J: Option<usize> = Some(JOINT_COUNT);
@@ -198,6 +203,14 @@ pub const SIGNALS: [SignalInfo; 17] = {
             false,
             Skill,
             "physical",
+        ),
+        row(
+            S::CommandSliceHeading,
+            "command_slice_heading",
+            Some(2),
+            false,
+            Skill,
+            "physical, heading frame",
         ),
         row(
             S::ClockPhases,
@@ -318,7 +331,9 @@ impl Signals {
             SignalId::BallPosition => &self.ball_position_m,
             SignalId::BallVelocity => &self.ball_velocity_m_s,
             SignalId::UserCommand => &self.user_command,
-            SignalId::HighLevelCommand | SignalId::CommandSlice => &self.high_level_command,
+            SignalId::HighLevelCommand | SignalId::CommandSlice | SignalId::CommandSliceHeading => {
+                &self.high_level_command
+            }
             SignalId::ClockPhases | SignalId::GaitTimingIndex | SignalId::Constant => &[],
         }
     }

@@ -414,3 +414,58 @@ fn bundled_packages_are_reproducible_and_load_together() {
     assert_eq!(registry.get("dribble_2").unwrap().command_dims(), [0, 1]);
     assert_eq!(registry.get("loco_fast").unwrap().command_dims(), [2, 3, 4]);
 }
+
+/// `command_slice_heading` turns the world-frame ball command into the heading frame by −yaw:
+/// the bundled dribble_1 manifest with its command term switched over, at yaw 0.7 and π/2, and
+/// refused with a command of other than two dims.
+#[test]
+fn command_slice_heading_is_the_command_turned_by_minus_yaw() {
+    let path = package("dribble_1").join("skill.toml");
+    let text = std::fs::read_to_string(&path).unwrap().replace(
+        "signal = \"command_slice\"",
+        "signal = \"command_slice_heading\"",
+    );
+    let manifest = Manifest::parse(&path, &text).unwrap();
+    let map = JointMap::by_name(
+        &manifest.joints.as_ref().unwrap().policy_order,
+        dribble_hal::RobotKind::Go2.spec(),
+    )
+    .unwrap();
+    let mut plan = ObservationPlan::compile(&manifest, Some(&map)).unwrap();
+    let (_, mut original) = plan_for("dribble_1");
+    assert_eq!(plan.frame_len(), original.frame_len());
+    for yaw in [0.7f32, PI / 2.0] {
+        let mut s = known_state();
+        s.yaw_rad = [yaw];
+        plan.step(&s);
+        original.step(&s);
+        let [vx, vy] = [s.high_level_command[0], s.high_level_command[1]];
+        // The command sits after the ball (3) and gravity (3), scaled by 2.
+        let want = [
+            2.0 * (yaw.cos() * vx + yaw.sin() * vy),
+            2.0 * (-yaw.sin() * vx + yaw.cos() * vy),
+        ];
+        assert_elements(&plan.frame()[6..8], &want, "heading-frame command");
+        // Everything else is the original layout's.
+        assert_elements(
+            &plan.frame()[..6],
+            &original.frame()[..6],
+            "before the command",
+        );
+        assert_elements(
+            &plan.frame()[8..],
+            &original.frame()[8..],
+            "after the command",
+        );
+    }
+    // At yaw π/2 a command along world +x is the body's right: (0, −1) before scaling.
+    let mut s = known_state();
+    s.yaw_rad = [PI / 2.0];
+    s.high_level_command[..2].copy_from_slice(&[1.0, 0.0]);
+    plan.step(&s);
+    assert_elements(&plan.frame()[6..8], &[0.0, -2.0], "world +x at yaw π/2");
+
+    let three = text.replace("dims = [0, 1]", "dims = [0, 1, 2]");
+    let err = Manifest::parse(&path, &three).unwrap_err().to_string();
+    assert!(err.contains("command_slice_heading"), "{err}");
+}
