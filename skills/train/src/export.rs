@@ -181,6 +181,29 @@ pub fn fill_template(
     Ok(out)
 }
 
+/// A run's inputs as read when it started. Every package the run writes is filled from these,
+/// not from the files on disk at export time: a template edited during a long run must not
+/// describe a network the run did not build.
+#[derive(Clone, Copy, Debug)]
+pub struct RunInputs<'a> {
+    /// The parsed configuration.
+    pub config: &'a TrainConfig,
+    /// Its text, copied as `train.toml`.
+    pub config_text: &'a str,
+    /// Its path as given, named in the provenance.
+    pub config_file: &'a str,
+    /// The text of its `[package] manifest` template.
+    pub template: &'a str,
+}
+
+impl RunInputs<'_> {
+    /// Read the template `config` names.
+    pub fn read_template(config: &TrainConfig) -> Result<String, ExportError> {
+        let path = &config.package.manifest;
+        std::fs::read_to_string(path).map_err(io(path))
+    }
+}
+
 /// Write the package `dir`: the policy `graph` as `model_file` (the file its manifest
 /// template names), copies of the `frozen` model files it chains to (the high level's φ),
 /// `skill.toml`, `provenance.toml`, `train.toml`.
@@ -188,13 +211,11 @@ pub fn write_package(
     dir: &Path,
     (graph, model_file): (&OnnxGraph, &str),
     frozen: &[PathBuf],
-    config: &TrainConfig,
-    config_text: &str,
+    inputs: &RunInputs<'_>,
     provenance: &Provenance,
 ) -> Result<PathBuf, ExportError> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let template_path = &config.package.manifest;
-    let template = std::fs::read_to_string(template_path).map_err(io(template_path))?;
+    let template_path = &inputs.config.package.manifest;
     let model_path = dir.join(model_file);
     graph
         .write(&model_path, WeightStorage::Embedded)
@@ -208,7 +229,8 @@ pub fn write_package(
         std::fs::write(&copy, &bytes).map_err(io(&copy))?;
         shas.push((name, sha256_hex(&bytes)));
     }
-    let manifest = fill_template(&template, &shas, &config.package.version).map_err(|message| {
+    let version = &inputs.config.package.version;
+    let manifest = fill_template(inputs.template, &shas, version).map_err(|message| {
         ExportError::Template {
             path: template_path.clone(),
             message,
@@ -230,36 +252,30 @@ pub fn write_package(
         message: e.to_string(),
     })?;
     std::fs::write(dir.join(PROVENANCE_FILE), prov).map_err(io(&dir.join(PROVENANCE_FILE)))?;
-    std::fs::write(dir.join(CONFIG_FILE), config_text).map_err(io(&dir.join(CONFIG_FILE)))?;
+    let config_path = dir.join(CONFIG_FILE);
+    std::fs::write(&config_path, inputs.config_text).map_err(io(&config_path))?;
     Ok(dir.to_path_buf())
 }
 
 /// Export `learner`'s package `dir`: its policy, the `frozen` models it chains to, the manifest
-/// filled from the configuration's template, the provenance at its last curve row (naming
-/// `config_file`) and the configuration's text.
+/// filled from the run's template, the provenance at its last curve row and the
+/// configuration's text.
 pub fn write_learner_package<L: crate::trainer::Learner>(
     learner: &L,
     (skill, frozen): (&str, &[PathBuf]),
-    (config, config_text, config_file): (&TrainConfig, &str, &str),
+    inputs: &RunInputs<'_>,
     dir: &Path,
 ) -> Result<PathBuf, ExportError> {
     let provenance = provenance(
-        config,
+        inputs.config,
         skill,
         learner.curves().last(),
         learner.wall_s(),
         learner.env_steps(),
-        config_file,
+        inputs.config_file,
     );
     let (graph, file) = learner.policy_graph(skill)?;
-    write_package(
-        dir,
-        (&graph, file),
-        frozen,
-        config,
-        config_text,
-        &provenance,
-    )
+    write_package(dir, (&graph, file), frozen, inputs, &provenance)
 }
 
 /// The provenance of a run at its last curve row.

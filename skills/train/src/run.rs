@@ -144,6 +144,11 @@ fn override_args(options: &RunOptions) -> Vec<String> {
 /// Train per `options`; returns a closing summary.
 pub fn train(options: &RunOptions) -> Result<String, RunError> {
     let (config, text) = load_config(options)?;
+    // Read once: every checkpoint's package is filled from the template the run started with.
+    let template = match config.env.kind {
+        EnvKind::PointMass => String::new(),
+        _ => export::RunInputs::read_template(&config)?,
+    };
     match config.env.kind {
         EnvKind::Locomotion | EnvKind::Dribbling if config.run.processes > 1 => {
             let skill = Manifest::load(&config.package.manifest)?.skill.name;
@@ -156,12 +161,12 @@ pub fn train(options: &RunOptions) -> Result<String, RunError> {
                 &override_args(options),
             )
             .map_err(io_at(&exe))?;
-            run_skill(env, &config, &text, options, &skill)
+            run_skill(env, &config, (&text, &template), options, &skill)
         }
         EnvKind::Locomotion | EnvKind::Dribbling => {
             let env = build_robot_env(&config)?;
             let skill = env.contract().manifest.skill.name.clone();
-            run_skill(env, &config, &text, options, &skill)
+            run_skill(env, &config, (&text, &template), options, &skill)
         }
         EnvKind::HighLevel if config.context.is_some() => {
             let env = build_high_level_env(&config)?;
@@ -178,6 +183,7 @@ pub fn train(options: &RunOptions) -> Result<String, RunError> {
             let export = Export {
                 skill: &skill,
                 frozen: &[],
+                template: &template,
             };
             run_loop(trainer, &config, &text, options, &export)
         }
@@ -199,12 +205,13 @@ pub fn train(options: &RunOptions) -> Result<String, RunError> {
             let export = Export {
                 skill: &skill,
                 frozen: &frozen,
+                template: &template,
             };
             run_loop(trainer, &config, &text, options, &export)
         }
         EnvKind::PointMass => {
             let env = PointMassEnv::new(config.run.worlds, config.run.seed);
-            run_skill(env, &config, &text, options, "point_mass")
+            run_skill(env, &config, (&text, &template), options, "point_mass")
         }
     }
 }
@@ -264,11 +271,12 @@ fn format_duration(s: f64) -> String {
     format!("{}:{:02}:{:02}", s / 3600, (s / 60) % 60, s % 60)
 }
 
-/// What a run exports: the package's skill name and the trained model files it carries
-/// unchanged (the high level's φ).
+/// What a run exports: the package's skill name, the trained model files it carries
+/// unchanged (the high level's φ) and its manifest template as read at the start.
 struct Export<'a> {
     skill: &'a str,
     frozen: &'a [PathBuf],
+    template: &'a str,
 }
 
 fn write_outputs<L: Learner>(
@@ -276,7 +284,11 @@ fn write_outputs<L: Learner>(
     config: &TrainConfig,
     text: &str,
     options: &RunOptions,
-    Export { skill, frozen }: &Export<'_>,
+    Export {
+        skill,
+        frozen,
+        template,
+    }: &Export<'_>,
 ) -> Result<(), RunError> {
     let out = &options.out;
     learner.save_checkpoint(out).map_err(io_at(out))?;
@@ -285,10 +297,16 @@ fn write_outputs<L: Learner>(
     // A figure failure (no font, odd data) must not stop the run; the CSV holds the numbers.
     let _ = curves::draw(&out.join("curves.png"), learner.curves());
     if config.env.kind != EnvKind::PointMass {
+        let inputs = export::RunInputs {
+            config,
+            config_text: text,
+            config_file: &options.config.display().to_string(),
+            template,
+        };
         export::write_learner_package(
             learner,
             (skill, frozen),
-            (config, text, &options.config.display().to_string()),
+            &inputs,
             &out.join("package").join(skill),
         )?;
     }
@@ -366,7 +384,7 @@ fn run_loop<L: Learner>(
 fn run_skill<R: Rollout>(
     env: R,
     config: &TrainConfig,
-    text: &str,
+    (text, template): (&str, &str),
     options: &RunOptions,
     skill: &str,
 ) -> Result<String, RunError> {
@@ -376,7 +394,11 @@ fn run_skill<R: Rollout>(
         trainer.warm_start(dir, &manifest).map_err(io_at(dir))?;
         println!("actor initialised from {}", dir.display());
     }
-    let export = Export { skill, frozen: &[] };
+    let export = Export {
+        skill,
+        frozen: &[],
+        template,
+    };
     run_loop(trainer, config, text, options, &export)
 }
 

@@ -6,7 +6,7 @@
 mod common;
 
 use dribble_skills::Skill;
-use dribble_train::export::{POLICY_FILE, PROVENANCE_FILE};
+use dribble_train::export::{POLICY_FILE, PROVENANCE_FILE, RunInputs, write_learner_package};
 use dribble_train::run::build_robot_env;
 use dribble_train::trainer::Trainer;
 
@@ -66,4 +66,35 @@ fn exported_package_reproduces_training_actions() {
         "{err}"
     );
     assert!(err.contains(POLICY_FILE), "{err}");
+}
+
+/// A package is filled from the template the run read at its start: the template file edited
+/// on disk mid-run (as a dribbling template was during a 115-minute run) changes nothing.
+#[test]
+fn the_package_is_filled_from_the_template_read_at_the_start() {
+    let mut config = common::loco_fast(2, 4, 1);
+    let dir = dribble_test_support::scratch("train-export-template");
+    let copy = dir.join("template.skill.toml");
+    std::fs::copy(&config.package.manifest, &copy).unwrap();
+    config.package.manifest = copy.clone();
+    let template = RunInputs::read_template(&config).unwrap();
+    let mut trainer = Trainer::new(build_robot_env(&config).unwrap(), &config).unwrap();
+    trainer.iterate().unwrap();
+    std::fs::write(&copy, "# edited during the run\n").unwrap();
+    let inputs = RunInputs {
+        config: &config,
+        config_text: "# test\n",
+        config_file: "test",
+        template: &template,
+    };
+    let package = write_learner_package(
+        &trainer,
+        ("loco_fast", &[]),
+        &inputs,
+        &dir.join("loco_fast"),
+    )
+    .unwrap();
+    let skill = Skill::load(&package).unwrap();
+    assert_eq!(skill.manifest().skill.name, "loco_fast");
+    assert!(!skill.manifest().skill.placeholder);
 }

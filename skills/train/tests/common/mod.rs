@@ -130,11 +130,12 @@ pub fn export_package<L: Learner>(
     frozen: &[PathBuf],
     dir: &Path,
 ) -> PathBuf {
-    export::write_learner_package(
-        learner,
-        (skill, frozen),
-        (config, "# test\n", "test"),
-        &dir.join(skill),
-    )
-    .unwrap()
+    let template = export::RunInputs::read_template(config).unwrap();
+    let inputs = export::RunInputs {
+        config,
+        config_text: "# test\n",
+        config_file: "test",
+        template: &template,
+    };
+    export::write_learner_package(learner, (skill, frozen), &inputs, &dir.join(skill)).unwrap()
 }
