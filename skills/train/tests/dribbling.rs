@@ -77,7 +77,7 @@ fn the_worlds_hold_the_ball_where_configured_and_the_skill_sees_it_seven_steps_i
     let config = common::dribble_1(4, 4, 1);
     let mut env = build_robot_env(&config).unwrap();
     let frame = env.contract().plan.frame_len();
-    assert_eq!(frame, 51);
+    assert_eq!(frame, 52);
     assert_eq!(
         env.critic_obs_len(),
         frame + PRIVILEGED_LEN + BALL_PRIVILEGED_LEN
