@@ -90,6 +90,11 @@ pub const COURSE_START_X_M: f64 = -1.0;
 /// Grid spacing of the ramp height fields, m (DribbleBot's `horizontal_scale`).
 const RAMP_CELL_M: f64 = 0.05;
 
+/// Most points per side of the ramp height field: MuJoCo's XML reader rejects the elevation
+/// attribute of an 801 × 801 field (a 40 m tile at 5 cm); 201 (the 10 m tile at 5 cm) loads,
+/// so larger tiles get coarser cells.
+const RAMP_MAX_POINTS: usize = 201;
+
 /// Terrain parameters; the defaults are the paper's.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -397,7 +402,9 @@ impl Terrain {
         }
         if let Some((tile, rise)) = self.centred_ramp() {
             let half = 0.5 * self.params.tile_size_m;
-            let n = (self.params.tile_size_m / RAMP_CELL_M).round() as usize + 1;
+            let n =
+                ((self.params.tile_size_m / RAMP_CELL_M).round() as usize + 1).min(RAMP_MAX_POINTS);
+            let cell_m = self.params.tile_size_m / (n - 1) as f64;
             let low = tile.z_start_m.min(tile.z_end_m);
             let _ = write!(
                 out,
@@ -406,8 +413,8 @@ impl Terrain {
             );
             for row in 0..n {
                 for col in 0..n {
-                    let x = -half + col as f64 * RAMP_CELL_M;
-                    let y = half - row as f64 * RAMP_CELL_M;
+                    let x = -half + col as f64 * cell_m;
+                    let y = half - row as f64 * cell_m;
                     let e = (self.height_at(x, y) - low) / rise.abs();
                     let sep = if row == 0 && col == 0 { "" } else { " " };
                     let _ = write!(out, "{sep}{e:.6}");

@@ -420,3 +420,21 @@ fn a_randomised_start_puts_the_lowest_foot_a_centimetre_above_the_ground() {
     let h = robot.base_height_m();
     assert!((0.2..0.4).contains(&h), "standing at {h} m after the start");
 }
+
+/// A 40 m ramp tile builds: its height field is capped at 201 points a side (MuJoCo's XML
+/// reader rejected the 801 × 801 field of 5 cm cells), and its slope is still the configured one.
+#[test]
+fn a_forty_metre_ramp_tile_loads_with_a_coarser_height_field() {
+    let params = dribble_hal_sim::terrain::TerrainParams {
+        tile_size_m: 40.0,
+        ..Default::default()
+    };
+    let mut robot = SimRobot::new(SimConfig {
+        terrain: TerrainKind::RampUp,
+        terrain_params: params,
+        ..SimConfig::default()
+    })
+    .expect("a 40 m ramp tile builds");
+    let slope = measured_slope(&mut robot, [4.0, 0.0], [16.0, 0.0]);
+    assert!((slope - params.ramp_slope).abs() < 0.01, "slope {slope}");
+}
