@@ -236,6 +236,11 @@ pub struct DribblingConfig {
     pub receive_probability: f64,
     /// Uniform noise on each received reading, ± m per axis (DribbleBot: 0.05).
     pub ball_noise_m: f64,
+    /// Commanded ball direction relative to the robot's heading when the command is drawn, rad
+    /// (an easier task: the ball mostly pushed ahead). Absent: a uniform world-frame direction,
+    /// DribbleBot's.
+    #[serde(default)]
+    pub command_bearing_rad: Option<[f64; 2]>,
 }
 
 /// Terrain curriculum (legged_gym's): each world has a level; a world that walked far enough in

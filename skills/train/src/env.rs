@@ -185,14 +185,23 @@ fn tracking_errors(truth: &StepTruth) -> (f64, f64) {
     }
 }
 
-/// A ball-velocity command (world frame): a uniform direction, a speed from the range, or
-/// zero with the configured probability.
-fn draw_ball_command(rng: &mut ChaCha8Rng, config: &EnvConfig, d: &DribblingConfig) -> [f64; 3] {
+/// A ball-velocity command (world frame): a speed from the range in a uniform world direction,
+/// or, with `command_bearing_rad`, in a direction drawn relative to the robot's heading; or zero
+/// with the configured probability.
+fn draw_ball_command(
+    rng: &mut ChaCha8Rng,
+    config: &EnvConfig,
+    d: &DribblingConfig,
+    heading_rad: f64,
+) -> [f64; 3] {
     if rng.random_bool(config.command_zero_probability.clamp(0.0, 1.0)) {
         return [0.0; 3];
     }
     let speed = uniform(rng, d.ball_speed_m_s);
-    let direction: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+    let direction: f64 = match d.command_bearing_rad {
+        Some(bearing) => heading_rad + uniform(rng, bearing),
+        None => rng.random_range(0.0..std::f64::consts::TAU),
+    };
     [speed * direction.cos(), speed * direction.sin(), 0.0]
 }
 
@@ -337,7 +346,8 @@ impl World {
 
     fn draw_command(&mut self, config: &EnvConfig) {
         if let Some(d) = &config.dribbling {
-            self.command = draw_ball_command(&mut self.body.rng, config, d);
+            let heading_rad = self.body.heading_rad();
+            self.command = draw_ball_command(&mut self.body.rng, config, d, heading_rad);
             self.command_age_s = 0.0;
             return;
         }
@@ -682,5 +692,55 @@ impl Rollout for RobotEnv {
         };
         self.finished.clear();
         stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::TrainConfig;
+
+    fn dribble_1() -> EnvConfig {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/dribble_1.toml");
+        let mut env = TrainConfig::load(&path).unwrap().env;
+        env.command_zero_probability = 0.0;
+        env
+    }
+
+    #[test]
+    fn a_command_bearing_is_drawn_about_the_robots_heading() {
+        let mut config = dribble_1();
+        let d = config.dribbling.as_mut().unwrap();
+        d.command_bearing_rad = Some([-0.5, 0.5]);
+        let d = config.dribbling.clone().unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let heading_rad = 2.5;
+        let (mut lowest, mut highest) = (f64::MAX, f64::MIN);
+        for _ in 0..500 {
+            let c = draw_ball_command(&mut rng, &config, &d, heading_rad);
+            let speed = c[0].hypot(c[1]);
+            assert!(speed >= d.ball_speed_m_s[0] - 1e-12 && speed <= d.ball_speed_m_s[1] + 1e-12);
+            let bearing = c[1].atan2(c[0]) - heading_rad;
+            let bearing = (bearing + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            lowest = lowest.min(bearing);
+            highest = highest.max(bearing);
+        }
+        assert!(lowest >= -0.5 - 1e-9 && highest <= 0.5 + 1e-9);
+        assert!(lowest < -0.45 && highest > 0.45, "{lowest}..{highest}");
+    }
+
+    #[test]
+    fn without_a_bearing_the_direction_is_uniform_in_the_world_whatever_the_heading() {
+        let config = dribble_1();
+        let d = config.dribbling.clone().unwrap();
+        assert_eq!(d.command_bearing_rad, None);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut quadrants = [0usize; 4];
+        for _ in 0..400 {
+            let c = draw_ball_command(&mut rng, &config, &d, 2.5);
+            quadrants[usize::from(c[0] < 0.0) + 2 * usize::from(c[1] < 0.0)] += 1;
+        }
+        assert!(quadrants.iter().all(|&n| n > 70), "{quadrants:?}");
     }
 }
