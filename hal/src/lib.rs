@@ -25,7 +25,7 @@ pub mod types;
 pub use robot::{RobotKind, RobotSpec};
 pub use types::{
     BallDetection, CameraId, HalError, ImuSample, JOINT_COUNT, JointArray, LinkFault, LowCommand,
-    LowState, RemoteInput, StateField,
+    LowState, RemoteInput, StateField, roll_pitch_yaw_rad,
 };
 
 /// Joint state in, joint commands out: the one capability every backend has.

@@ -44,12 +44,17 @@ impl ImuSample {
 
     /// Roll, pitch, yaw (rad), ZYX convention.
     pub fn roll_pitch_yaw(&self) -> [f64; 3] {
-        let [w, x, y, z] = self.quaternion_wxyz;
-        let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
-        let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
-        let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-        [roll, pitch, yaw]
+        roll_pitch_yaw_rad(self.quaternion_wxyz)
     }
+}
+
+/// Roll, pitch, yaw (rad, ZYX convention) of the unit quaternion `q` (w, x, y, z).
+pub fn roll_pitch_yaw_rad(q: [f64; 4]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    [roll, pitch, yaw]
 }
 
 /// The robot's state at one instant.

@@ -40,9 +40,7 @@ pub(crate) fn font(size: u32) -> TextStyle<'static> {
 /// The base velocity in the heading frame (forward, left), m/s, from the ground truth.
 fn heading_velocity(r: &TelemetryRecord) -> Option<[f64; 2]> {
     let t = truth_of(r)?;
-    let [w, x, y, z] = t.base_quaternion_wxyz;
-    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-    let (s, c) = yaw.sin_cos();
+    let (s, c) = dribble_hal::roll_pitch_yaw_rad(t.base_quaternion_wxyz)[2].sin_cos();
     let v = t.base_linear_velocity_m_s;
     Some([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
 }

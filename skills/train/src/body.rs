@@ -5,7 +5,10 @@
 
 use crate::config::{EnvConfig, Randomisation};
 use crate::dribbling::{BallTruth, BallView};
-use dribble_hal::{HalError, JOINT_COUNT, JointArray, LowCommand, RobotIo, RobotKind, RobotSpec};
+use dribble_hal::{
+    HalError, JOINT_COUNT, JointArray, LowCommand, RobotIo, RobotKind, RobotSpec,
+    roll_pitch_yaw_rad,
+};
 use dribble_hal_sim::faults::{FaultPlan, Push, SensorNoise};
 use dribble_hal_sim::terrain::{TerrainKind, TerrainParams};
 use dribble_hal_sim::{BallPlacement, SimConfig, SimRobot, rotate};
@@ -222,7 +225,7 @@ impl Body {
             ball_position_m: ball.position_m,
             ball_velocity_m_s: ball.linear_velocity_m_s,
             base_position_m: base.position_m,
-            base_yaw_rad: yaw_rad(q),
+            base_yaw_rad: roll_pitch_yaw_rad(q)[2],
             shoulder_position_m: core::array::from_fn(|k| base.position_m[k] + offset[k]),
             shoulder_velocity_m_s: core::array::from_fn(|k| base.linear_velocity_m_s[k] + spin[k]),
         })
@@ -230,7 +233,7 @@ impl Body {
 
     /// The base's heading (yaw about world z), rad.
     pub(crate) fn heading_rad(&self) -> f64 {
-        yaw_rad(self.robot.base_state().quaternion_wxyz)
+        roll_pitch_yaw_rad(self.robot.base_state().quaternion_wxyz)[2]
     }
 
     /// A new episode's signals: all zero, the ball view's first reading received.
@@ -243,11 +246,6 @@ impl Body {
 }
 
 /// One episode's randomised parameters.
-/// The yaw of a base orientation quaternion (w, x, y, z), rad.
-fn yaw_rad(q: [f64; 4]) -> f64 {
-    (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
-}
-
 fn draw_parameters(rng: &mut ChaCha8Rng, r: &Randomisation) -> Draw {
     Draw {
         friction: uniform(rng, r.friction),

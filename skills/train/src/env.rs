@@ -720,9 +720,7 @@ mod tests {
             let c = draw_ball_command(&mut rng, &config, &d, heading_rad);
             let speed = c[0].hypot(c[1]);
             assert!(speed >= d.ball_speed_m_s[0] - 1e-12 && speed <= d.ball_speed_m_s[1] + 1e-12);
-            let bearing = c[1].atan2(c[0]) - heading_rad;
-            let bearing = (bearing + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                - std::f64::consts::PI;
+            let bearing = crate::dribbling::wrap_pi(c[1].atan2(c[0]) - heading_rad);
             lowest = lowest.min(bearing);
             highest = highest.max(bearing);
         }
