@@ -337,3 +337,23 @@ pub enum HalError {
     #[error("simulator: {0}")]
     Simulator(String),
 }
+
+#[cfg(test)]
+mod tests {
+    use super::roll_pitch_yaw_rad;
+
+    #[test]
+    fn each_axis_of_a_known_rotation_comes_out_alone() {
+        let (c, s) = (0.15f64.cos(), 0.15f64.sin());
+        for (axis, q) in [[c, s, 0.0, 0.0], [c, 0.0, s, 0.0], [c, 0.0, 0.0, s]]
+            .into_iter()
+            .enumerate()
+        {
+            let rpy = roll_pitch_yaw_rad(q);
+            for (k, angle) in rpy.iter().enumerate() {
+                let want = if k == axis { 0.3 } else { 0.0 };
+                assert!((angle - want).abs() < 1e-12, "axis {axis}: {rpy:?}");
+            }
+        }
+    }
+}

@@ -221,6 +221,48 @@ pub enum HighLevelUpdate {
     Ppo,
 }
 
+impl EnvConfig {
+    /// Every drawn range with its field name and the lowest value it may reach (a friction, a
+    /// delay or a force below zero means nothing). A reversed range would silently draw its
+    /// low end only (`body::uniform`), so validation rejects it instead.
+    fn ranges(&self) -> Vec<(&'static str, [f64; 2], Option<f64>)> {
+        let r = &self.randomisation;
+        let mut ranges = vec![
+            ("env.command_vx_m_s", self.command_vx_m_s, None),
+            ("env.command_vy_m_s", self.command_vy_m_s, None),
+            ("env.command_yaw_rad_s", self.command_yaw_rad_s, None),
+            ("env.randomisation.friction", r.friction, Some(0.0)),
+            ("env.randomisation.added_mass_kg", r.added_mass_kg, None),
+            (
+                "env.randomisation.motor_strength",
+                r.motor_strength,
+                Some(0.0),
+            ),
+            ("env.randomisation.kp_factor", r.kp_factor, Some(0.0)),
+            ("env.randomisation.kd_factor", r.kd_factor, Some(0.0)),
+            (
+                "env.randomisation.action_delay_s",
+                r.action_delay_s,
+                Some(0.0),
+            ),
+            ("env.randomisation.push_force_n", r.push_force_n, Some(0.0)),
+            (
+                "env.randomisation.start_joint_scale",
+                r.start_joint_scale,
+                Some(0.0),
+            ),
+        ];
+        if let Some(d) = &self.dribbling {
+            ranges.push(("env.dribbling.ball_speed_m_s", d.ball_speed_m_s, Some(0.0)));
+            ranges.push(("env.dribbling.ball_bearing_rad", d.ball_bearing_rad, None));
+            if let Some(bearing) = d.command_bearing_rad {
+                ranges.push(("env.dribbling.command_bearing_rad", bearing, None));
+            }
+        }
+        ranges
+    }
+}
+
 /// The dribbling task: commands are the ball's velocity in the world frame, drawn with a
 /// uniform direction; the body-velocity command ranges above are not used.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -487,6 +529,20 @@ impl TrainConfig {
                 ));
             }
         }
+        for (field, range, floor) in self.env.ranges() {
+            if !(range[0].is_finite() && range[1].is_finite() && range[0] <= range[1]) {
+                return Err(invalid(
+                    field,
+                    format!("{range:?} is not a range [low, high] with low ≤ high"),
+                ));
+            }
+            if floor.is_some_and(|f| range[0] < f) {
+                return Err(invalid(
+                    field,
+                    format!("{range:?} reaches below {}", floor.unwrap_or_default()),
+                ));
+            }
+        }
         if self.env.terrain.start_level >= self.env.terrain.levels {
             return Err(invalid(
                 "env.terrain.start_level",
@@ -549,6 +605,12 @@ impl TrainConfig {
                     return Err(invalid(
                         "env.dribbling.receive_probability",
                         format!("{} is not a probability", d.receive_probability),
+                    ));
+                }
+                if d.ball_noise_m.is_nan() || d.ball_noise_m < 0.0 {
+                    return Err(invalid(
+                        "env.dribbling.ball_noise_m",
+                        format!("{} is not a noise amplitude (≥ 0 m)", d.ball_noise_m),
                     ));
                 }
                 if d.ball_distance_m[0] <= 0.0 || d.ball_distance_m[1] < d.ball_distance_m[0] {

@@ -29,6 +29,7 @@ use crate::ppo::{Loss, Ppo, UpdateStats, scalar};
 use crate::rollout::{Rollout, StepBatch};
 use crate::trainer::{CurveRow, Learner, RunRecord, resumed_seed};
 use candle_core::{Device, Tensor, Var};
+use dribble_hal::roll_pitch_yaw_rad;
 use dribble_hal_sim::terrain::TerrainKind;
 use dribble_hal_sim::{rotate, rotate_inverse};
 use dribble_onnx::author::OnnxGraph;
@@ -72,7 +73,7 @@ pub(crate) fn truth(body: &Body, out: &mut [f32]) {
     let yaw = forward[1].atan2(forward[0]);
     let ahead = terrain.height_at(p[0] + 0.3 * yaw.cos(), p[1] + 0.3 * yaw.sin());
     let rise_m = ahead - terrain.height_at(p[0], p[1]);
-    let (roll, pitch) = roll_pitch(q);
+    let [roll, pitch, _] = roll_pitch_yaw_rad(q);
     let v = rotate_inverse(q, base.linear_velocity_m_s);
     let (ball_p, ball_v) = robot.ball_state().map_or(([0.0; 3], [0.0; 3]), |b| {
         (
@@ -94,14 +95,6 @@ pub(crate) fn truth(body: &Body, out: &mut [f32]) {
     for (o, x) in out.iter_mut().zip(values) {
         *o = x as f32;
     }
-}
-
-/// Roll and pitch of the unit quaternion `q` (w, x, y, z), rad.
-fn roll_pitch(q: [f64; 4]) -> (f64, f64) {
-    let [w, x, y, z] = q;
-    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
-    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
-    (roll, pitch)
 }
 
 /// One iteration's samples: observation histories and their context.
@@ -342,19 +335,6 @@ impl Learner for ContextTrainer {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn roll_and_pitch_of_known_rotations() {
-        let half = |a: f64| ((a / 2.0).cos(), (a / 2.0).sin());
-        let (c, s) = half(0.3);
-        let (roll, pitch) = roll_pitch([c, s, 0.0, 0.0]);
-        assert!((roll - 0.3).abs() < 1e-12 && pitch.abs() < 1e-12);
-        let (roll, pitch) = roll_pitch([c, 0.0, s, 0.0]);
-        assert!(roll.abs() < 1e-12 && (pitch - 0.3).abs() < 1e-12);
-        // A yaw leaves both at zero.
-        let (roll, pitch) = roll_pitch([c, 0.0, 0.0, s]);
-        assert!(roll.abs() < 1e-12 && pitch.abs() < 1e-12);
-    }
 
     #[test]
     fn the_groups_fill_the_context() {

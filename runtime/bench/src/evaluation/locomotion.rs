@@ -594,7 +594,7 @@ fn draw_figure(path: &Path, r: &LocomotionResults) -> Result<(), Box<dyn std::er
     root.fill(&WHITE)?;
     let (title, body) = root.split_vertically(70);
     let mut heading = format!(
-        "{} on {}: trial 0 of {} — mean errors {:.3} m/s, {:.3} rad/s; {} falls",
+        "{} on {}: trial 0 of {} — mean errors {:.3} m/s, {:.3} rad/s; falls: {}",
         r.protocol.skill,
         r.protocol.terrain.name(),
         r.trials.len(),
