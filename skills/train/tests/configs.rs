@@ -53,37 +53,39 @@ fn every_configuration_builds_its_worlds() {
 
 #[test]
 fn a_reversed_or_negative_range_is_rejected_by_its_field() {
-    let edit = |file: &str, from: &str, to: &str| {
+    // (file, text, its replacement, the field the error names, what it says)
+    let cases = [
+        (
+            "loco_fast.toml",
+            "push_force_n = [20.0, 70.0]",
+            "push_force_n = [70.0, 20.0]",
+            "env.randomisation.push_force_n",
+            "low ≤ high",
+        ),
+        (
+            "loco_fast.toml",
+            "friction = [0.5, 1.25]",
+            "friction = [-0.5, 1.25]",
+            "env.randomisation.friction",
+            "below 0",
+        ),
+        (
+            "dribble_1_heading.toml",
+            "command_bearing_rad = [-1.05, 1.05]",
+            "command_bearing_rad = [1.05, -1.05]",
+            "env.dribbling.command_bearing_rad",
+            "low ≤ high",
+        ),
+    ];
+    for (file, from, to, field, says) in cases {
         let text = std::fs::read_to_string(common::crate_dir().join("configs").join(file)).unwrap();
         assert!(text.contains(from), "{file} has no {from}");
         let err = TrainConfig::parse(std::path::Path::new(file), &text.replace(from, to))
             .unwrap_err()
             .to_string();
-        assert!(err.starts_with(file), "{err}");
-        err
-    };
-    let err = edit(
-        "loco_fast.toml",
-        "push_force_n = [20.0, 70.0]",
-        "push_force_n = [70.0, 20.0]",
-    );
-    assert!(
-        err.contains("env.randomisation.push_force_n") && err.contains("low ≤ high"),
-        "{err}"
-    );
-    let err = edit(
-        "loco_fast.toml",
-        "friction = [0.5, 1.25]",
-        "friction = [-0.5, 1.25]",
-    );
-    assert!(
-        err.contains("env.randomisation.friction") && err.contains("below 0"),
-        "{err}"
-    );
-    let err = edit(
-        "dribble_1_heading.toml",
-        "command_bearing_rad = [-1.05, 1.05]",
-        "command_bearing_rad = [1.05, -1.05]",
-    );
-    assert!(err.contains("env.dribbling.command_bearing_rad"), "{err}");
+        assert!(
+            err.starts_with(&format!("{file}: {field}: ")) && err.contains(says),
+            "{err}"
+        );
+    }
 }
