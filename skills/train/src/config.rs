@@ -536,11 +536,10 @@ impl TrainConfig {
                     format!("{range:?} is not a range [low, high] with low ≤ high"),
                 ));
             }
-            if floor.is_some_and(|f| range[0] < f) {
-                return Err(invalid(
-                    field,
-                    format!("{range:?} reaches below {}", floor.unwrap_or_default()),
-                ));
+            if let Some(floor) = floor
+                && range[0] < floor
+            {
+                return Err(invalid(field, format!("{range:?} reaches below {floor}")));
             }
         }
         if self.env.terrain.start_level >= self.env.terrain.levels {
