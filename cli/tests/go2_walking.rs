@@ -38,8 +38,9 @@ fn walk(skill: &str, terrain: &str, vx_m_s: f64) -> (Value, TelemetryLog) {
 #[test]
 fn the_body_estimator_tracks_the_trained_go2_walking_at_half_and_full_speed() {
     // The estimator's noise levels were chosen on loco_fast run 5's 1.0 m/s walk (0.092 m/s
-    // there); the committed run 8 gives 0.100 m/s at 1.0 m/s with the same levels, run 7 gave
-    // 0.112, so the bound there leaves room for a retrained gait.
+    // there); the committed run 10 gives 0.106 m/s at 1.0 m/s with the same levels, run 8 gave
+    // 0.100 and run 7 0.112, so the bound there leaves room for a retrained gait. Run 10 walks
+    // 0.38 m/s at a commanded 0.5 (run 8: 0.52), inside the speed check's 0.2 m/s.
     for (vx, bound_m_s) in [(0.5, 0.1), (1.0, 0.12)] {
         let (summary, log) = walk("loco_fast", "flat", vx);
         assert_eq!(summary["mode_at_stop"], "Running", "{summary}");
