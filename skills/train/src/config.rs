@@ -221,6 +221,19 @@ pub enum HighLevelUpdate {
     Ppo,
 }
 
+impl std::str::FromStr for HighLevelUpdate {
+    type Err = String;
+
+    /// The configuration's spellings, `dsf_po` and `ppo`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "dsf_po" => Ok(Self::DsfPo),
+            "ppo" => Ok(Self::Ppo),
+            other => Err(format!("unknown update `{other}` (dsf_po or ppo)")),
+        }
+    }
+}
+
 impl EnvConfig {
     /// Every drawn range with its field name and the lowest value it may reach (a friction, a
     /// delay or a force below zero means nothing). A reversed range would silently draw its

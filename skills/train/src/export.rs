@@ -54,6 +54,9 @@ pub struct Provenance {
     pub version: String,
     /// Run seed.
     pub seed: u64,
+    /// A high-level run's policy update (it may be overridden on the command line).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub update: Option<crate::config::HighLevelUpdate>,
     /// Worker threads.
     pub threads: usize,
     /// Git commit the training binary was built from, `-dirty` when its sources differed from
@@ -291,6 +294,7 @@ pub fn provenance(
         skill: skill.to_string(),
         version: config.package.version.clone(),
         seed: config.run.seed,
+        update: config.env.high_level.as_ref().map(|h| h.update),
         threads: config.run.threads,
         commit: git_commit().to_string(),
         iterations: last.map_or(0, |r| r.iteration),

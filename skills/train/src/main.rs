@@ -2,6 +2,7 @@
 //! curves and the exported package under DIR.
 
 use clap::Parser;
+use dribble_train::config::HighLevelUpdate;
 use dribble_train::run::{RunOptions, compare, serve_worker, train};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,6 +34,13 @@ struct Args {
     /// Override the configuration's world count.
     #[arg(long)]
     worlds: Option<usize>,
+    /// Override the configuration's seed (the provenance records the one used).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override a high-level run's policy update, `dsf_po` or `ppo` (the provenance records
+    /// it): the baseline runs the same configuration file.
+    #[arg(long)]
+    update: Option<HighLevelUpdate>,
     /// Serve worlds FIRST:COUNT to a parent run on stdin / stdout (`[run] processes`).
     #[arg(long, hide = true)]
     worker: Option<String>,
@@ -74,6 +82,8 @@ fn main() -> ExitCode {
         iterations: args.iterations,
         threads: args.threads,
         worlds: args.worlds,
+        seed: args.seed,
+        update: args.update,
     };
     if let Some(share) = &args.worker {
         return match serve_worker(&options, share) {

@@ -32,6 +32,10 @@ pub struct RunOptions {
     pub threads: Option<usize>,
     /// World count override.
     pub worlds: Option<usize>,
+    /// Seed override.
+    pub seed: Option<u64>,
+    /// High-level update override (an error for other environments).
+    pub update: Option<HighLevelUpdate>,
 }
 
 /// Why a run failed.
@@ -87,6 +91,20 @@ pub fn load_config(options: &RunOptions) -> Result<(TrainConfig, String), RunErr
     if let Some(n) = options.worlds {
         config.run.worlds = n;
     }
+    if let Some(seed) = options.seed {
+        config.run.seed = seed;
+    }
+    if let Some(update) = options.update {
+        let Some(h) = config.env.high_level.as_mut() else {
+            return Err(crate::config::ConfigError::Invalid {
+                path: options.config.clone(),
+                field: "env.high_level".to_string(),
+                message: "--update applies to high-level runs only".to_string(),
+            }
+            .into());
+        };
+        h.update = update;
+    }
     Ok((config, text))
 }
 
@@ -137,6 +155,9 @@ fn override_args(options: &RunOptions) -> Vec<String> {
     let mut args = Vec::new();
     if let Some(n) = options.threads {
         args.extend(["--threads".to_string(), n.to_string()]);
+    }
+    if let Some(seed) = options.seed {
+        args.extend(["--seed".to_string(), seed.to_string()]);
     }
     args
 }
@@ -469,4 +490,45 @@ pub fn serve_worker(options: &RunOptions, share: &str) -> Result<(), RunError> {
     let env = build_robot_env_slice(&config, first..first + count)?;
     let (mut input, mut output) = (std::io::stdin().lock(), std::io::stdout().lock());
     crate::worker::serve(env, &mut input, &mut output).map_err(io_at(&options.config))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(config: &str) -> RunOptions {
+        RunOptions {
+            config: Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("configs")
+                .join(config),
+            out: PathBuf::new(),
+            resume: false,
+            iterations: None,
+            threads: None,
+            worlds: None,
+            seed: Some(3),
+            update: Some(HighLevelUpdate::Ppo),
+        }
+    }
+
+    #[test]
+    fn the_seed_and_update_overrides_reach_the_config_and_its_provenance() {
+        let (config, _) = load_config(&options("high_level.toml")).unwrap();
+        assert_eq!(config.run.seed, 3);
+        let h = config.env.high_level.as_ref().unwrap();
+        assert_eq!(h.update, HighLevelUpdate::Ppo);
+        let p = export::provenance(&config, "high_level", None, 0.0, 0, "high_level.toml");
+        assert_eq!((p.seed, p.update), (3, Some(HighLevelUpdate::Ppo)));
+    }
+
+    #[test]
+    fn an_update_override_on_a_skill_run_is_an_error_naming_the_field() {
+        let e = load_config(&options("loco_fast.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("loco_fast.toml") && e.contains("env.high_level"),
+            "{e}"
+        );
+    }
 }
