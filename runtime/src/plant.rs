@@ -83,6 +83,10 @@ pub struct GroundTruth {
     pub final_ball_position_m: Option<[f64; 3]>,
     /// Planar distance between the ball's start and end positions, m.
     pub ball_distance_travelled_m: Option<f64>,
+    /// On the cross-terrain course, how many of its tiles the ball has crossed at the end.
+    pub ball_course_tiles_crossed: Option<usize>,
+    /// The course's tile count (with the field above).
+    pub course_tiles: Option<usize>,
 }
 
 /// A backend as the daemon drives it: joint IO, the capabilities it has beyond that, and what

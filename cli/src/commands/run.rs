@@ -351,8 +351,13 @@ pub fn print_report(s: &RunSummary) {
                 .map_or("-".to_string(), |h| format!("{h:.3} m")),
             g.distance_travelled_m,
             g.ball_distance_travelled_m
-                .map_or("-".to_string(), |d| format!("{d:.2} m"))
-        )
+                .map_or("-".to_string(), |d| format!("{d:.2} m")),
+        ) + &g
+            .ball_course_tiles_crossed
+            .zip(g.course_tiles)
+            .map_or(String::new(), |(k, n)| {
+                format!(", the ball past {k} of the course's {n} tiles")
+            })
     });
     let terrain = s
         .terrain

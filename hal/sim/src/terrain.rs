@@ -269,6 +269,13 @@ impl Terrain {
         self.tiles[0].x_start_m + self.tiles.len() as f64 * self.params.tile_size_m
     }
 
+    /// How many of the course's tiles lie wholly behind `x_m` (the demo's "tiles the ball
+    /// crossed"); `None` on a single tile, which has no direction to cross in.
+    pub fn course_tiles_behind(&self, x_m: f64) -> Option<usize> {
+        let crossed = ((x_m - self.tiles[0].x_start_m) / self.params.tile_size_m).floor();
+        (!self.is_centred()).then(|| (crossed.max(0.0) as usize).min(self.tiles.len()))
+    }
+
     /// Ground height at the start (the apron), m.
     pub fn start_height_m(&self) -> f64 {
         self.tiles[0].z_start_m

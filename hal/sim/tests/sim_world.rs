@@ -171,6 +171,16 @@ fn course_chains_the_five_terrains() {
     );
     assert_eq!(robot.terrain().end_x_m(), 25.0);
     assert_eq!(robot.terrain().start_xy_m(), [-1.0, 0.0]);
+    // Tiles crossed: none on the apron or inside the first tile, all five on the run-out.
+    let crossed = |x| robot.terrain().course_tiles_behind(x);
+    assert_eq!(
+        [-1.0, 4.99, 5.0, 14.9, 15.0, 24.99, 30.0].map(crossed),
+        [0, 0, 1, 2, 3, 4, 5].map(Some)
+    );
+    assert_eq!(
+        sim(TerrainKind::Flat).terrain().course_tiles_behind(3.0),
+        None
+    );
     // Heights join: each tile starts where the previous one ended.
     for pair in robot.terrain().tiles.windows(2) {
         assert!((pair[0].z_end_m - pair[1].z_start_m).abs() < 1e-12);

@@ -227,6 +227,10 @@ fn ground_truth(
             .ball_start_m()
             .zip(robot.ball_state())
             .map(|(from, to)| (to.position_m[0] - from[0]).hypot(to.position_m[1] - from[1])),
+        ball_course_tiles_crossed: robot
+            .ball_state()
+            .and_then(|b| robot.terrain().course_tiles_behind(b.position_m[0])),
+        course_tiles: (!robot.terrain().is_centred()).then(|| robot.terrain().tiles.len()),
     }
 }
 

@@ -60,8 +60,9 @@ use dribble_hal_sim::{
     BALL_PLACEMENT_BEARING_RAD, BALL_PLACEMENT_DISTANCE_M, BallPlacement, SimConfig,
 };
 use dribble_runtime::config::RunLength;
-use dribble_runtime::daemon::{DaemonConfig, DaemonError};
+use dribble_runtime::daemon::{DaemonConfig, DaemonError, TransitionEntry};
 use dribble_runtime::fixed_skill::FixedSkill;
+use dribble_runtime::supervisor::{Cause, Mode};
 use outcome::{Classifier, Criteria, Geometry, Outcome, Sample};
 use serde::{Deserialize, Serialize};
 pub use shard::{Shard, merge};
@@ -750,13 +751,10 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
             return ControlFlow::Continue(());
         }
         let sample = sample_of(view);
-        if sample.mode == dribble_runtime::supervisor::Mode::Running && first_running.is_none() {
+        if sample.mode == Mode::Running && first_running.is_none() {
             first_running = Some(sample);
         }
-        if traced
-            && view.mode == dribble_runtime::supervisor::Mode::Running
-            && view.now_ns % TRACE_PERIOD_NS == 0
-        {
+        if traced && view.mode == Mode::Running && view.now_ns % TRACE_PERIOD_NS == 0 {
             trace.push(course_point(&sample));
         }
         match classifier.push(&sample) {
@@ -781,12 +779,17 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         (_, at) => (0.0, at.map_or(0.0, |s| s.ball_distance_m()), None),
     };
     let with_ball = verdict.with_ball(criteria.control_radius_m);
+    let damped = verdict.at.is_some_and(|s| s.mode == Mode::Damping);
+    let cause = match damping_cause(&summary.transitions) {
+        Some(fault) if damped => format!("supervisor entered Damping ({fault})"),
+        _ => verdict.cause,
+    };
     let record = TrialRecord {
         terrain: spec.terrain.name().to_string(),
         trial: spec.trial,
         seed,
         outcome: verdict.outcome,
-        cause: verdict.cause,
+        cause,
         time_s: round_to(verdict.time_s, 3),
         progress_m: round_to(progress_m, 3),
         ball_distance_m: round_to(ball_distance_m, 3),
@@ -802,6 +805,15 @@ fn run_trial(config: &EvalConfig, spec: TrialSpec) -> Result<TrialRun, DaemonErr
         simulated_s: summary.simulated_s,
         trace: traced.then_some(trace),
     })
+}
+
+/// The fault that first switched the supervisor to Damping, when one did: the classifier sees
+/// only the mode, the daemon's transition log says why (tilt, joint limit, torque, …).
+fn damping_cause(transitions: &[TransitionEntry]) -> Option<String> {
+    transitions
+        .iter()
+        .find(|t| t.to == Mode::Damping && matches!(t.cause, Cause::Fault(_)))
+        .map(|t| t.cause.to_string())
 }
 
 fn heat_row(trials: &[&TrialRecord], skills: usize) -> HeatRow {
