@@ -93,7 +93,10 @@ test: setup
 # (skills/go2) walking at 0.8 m/s on flat ground for 10 s (out/go2.gif, out/go2.png). Then
 # DribbleBot's public Go1 policy dribbling on flat ground for 12 s (one skill, fixed command,
 # no high level): the last line says how far the robot and the ball went; out/go1.gif is the
-# clip of that run and out/go1.png its plot.
+# clip of that run and out/go1.png its plot. Last, the trained Go2 hierarchy (skills/go2: the
+# trained high level over the trained skills, dribble_2 still the placeholder) dribbling on the
+# course for 60 s: the last line says how many of the course's five tiles the ball got past
+# (out/hierarchy.gif, out/hierarchy.png).
 demo: build
 	./target/release/dribble-rt check skills/packages
 	./target/release/dribble-rt placeholders out/swap --version 1 --only loco_rough
@@ -108,6 +111,9 @@ demo: build
 	    --skill dribblebot --command 1.0,0.0 --duration 12 --seed 1 --telemetry out/go1.log \
 	    --record out/go1.gif | tail -n 1
 	./target/release/dribble-rt plot out/go1.log --out out/go1.png
+	./target/release/dribble-rt run --skills skills/go2 --terrain course --duration 60 --seed 1 \
+	    --telemetry out/hierarchy.log --record out/hierarchy.gif | tail -n 1
+	./target/release/dribble-rt plot out/hierarchy.log --out out/hierarchy.png
 
 # The paper's evaluation, short: 10 trials per terrain and one course run with the bundled
 # skills; results.json, report.md and figures in out/eval. Full protocol: --trials 100.
