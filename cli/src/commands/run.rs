@@ -269,10 +269,11 @@ pub fn run_command(args: RunArgs) -> Result<ExitCode, Box<dyn std::error::Error>
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        print_report(&summary);
+        // The note first: the report's last line is the run's result (`make demo` prints it).
         if let Some(note) = &placeholder_note {
             println!("note: {note}");
         }
+        print_report(&summary);
     }
     Ok(ExitCode::SUCCESS)
 }
