@@ -224,13 +224,12 @@ pub enum HighLevelUpdate {
 impl std::str::FromStr for HighLevelUpdate {
     type Err = String;
 
-    /// The configuration's spellings, `dsf_po` and `ppo`.
+    /// The configuration's spellings (`dsf_po`, `ppo`), through the same serde names.
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "dsf_po" => Ok(Self::DsfPo),
-            "ppo" => Ok(Self::Ppo),
-            other => Err(format!("unknown update `{other}` (dsf_po or ppo)")),
-        }
+        use serde::de::IntoDeserializer;
+        let name: serde::de::value::StrDeserializer<'_, serde::de::value::Error> =
+            s.into_deserializer();
+        Self::deserialize(name).map_err(|e| e.to_string())
     }
 }
 
