@@ -98,7 +98,7 @@ test: setup
 # course for 60 s: the last line says how many of the course's five tiles the ball got past
 # (out/hierarchy.gif, out/hierarchy.png).
 demo: build
-	./target/release/dribble-rt check skills/packages
+	./target/release/dribble-rt check skills/placeholders
 	./target/release/dribble-rt placeholders out/swap --version 1 --only loco_rough
 	./target/release/dribble-rt run --config runtime/config/demo.toml --record out/course.gif
 	./target/release/dribble-rt plot out/telemetry.log --out out/course.png
@@ -115,10 +115,10 @@ demo: build
 	    --telemetry out/hierarchy.log --record out/hierarchy.gif | tail -n 1
 	./target/release/dribble-rt plot out/hierarchy.log --out out/hierarchy.png
 
-# The paper's evaluation, short: 10 trials per terrain and one course run with the bundled
+# The paper's evaluation, short: 10 trials per terrain and one course run with the trained Go2
 # skills; results.json, report.md and figures in out/eval. Full protocol: --trials 100.
 eval: build
-	./target/release/dribble-rt eval --skills skills/packages --robot go2 --terrain all \
+	./target/release/dribble-rt eval --skills skills/go2 --robot go2 --terrain all \
 	    --trials 10 --course-trials 1 --seed 1 --out out/eval
 	@echo "report: out/eval/report.md"
 

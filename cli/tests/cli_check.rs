@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn packages() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders")
 }
 
 fn check(dir: &Path, json: bool) -> Output {

@@ -251,7 +251,7 @@ fn the_control_socket_survives_abuse_while_the_daemon_keeps_its_rate_and_estops(
     std::fs::write(
         &config,
         format!(
-            "hal = \"sim\"\nskills_dir = \"skills/packages\"\nduration_s = 400.0\nforce = true\nwatch_skills = false\ncontrol_socket = \"{}\"\n[sim]\nterrain = \"flat\"\nseed = 6\n",
+            "hal = \"sim\"\nskills_dir = \"skills/placeholders\"\nduration_s = 400.0\nforce = true\nwatch_skills = false\ncontrol_socket = \"{}\"\n[sim]\nterrain = \"flat\"\nseed = 6\n",
             socket.display()
         ),
     )
@@ -302,7 +302,7 @@ fn realtime_config(dir: &Path, name: &str, socket: Option<&Path>) -> PathBuf {
     std::fs::write(
         &path,
         format!(
-            "hal = \"sim\"\nskills_dir = \"skills/packages\"\nduration_s = 16.0\nrealtime = true\nforce = true\nwatch_skills = false\n{socket}[sim]\nterrain = \"flat\"\nseed = 8\n"
+            "hal = \"sim\"\nskills_dir = \"skills/placeholders\"\nduration_s = 16.0\nrealtime = true\nforce = true\nwatch_skills = false\n{socket}[sim]\nterrain = \"flat\"\nseed = 8\n"
         ),
     )
     .unwrap();

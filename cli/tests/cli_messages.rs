@@ -30,6 +30,8 @@ fn run_announces_placeholder_skills_and_leaves_the_cold_job_out() {
     let log = dir.join("run.tlm");
     let out = dribble_rt(&[
         "run",
+        "--skills",
+        "skills/placeholders",
         "--terrain",
         "flat",
         "--duration",
@@ -55,6 +57,31 @@ fn run_announces_placeholder_skills_and_leaves_the_cold_job_out() {
         ),
         "{stdout}"
     );
+}
+
+#[test]
+fn the_default_skill_set_is_the_trained_one() {
+    let dir = scratch("run-default");
+    let out = dribble_rt(&[
+        "run",
+        "--terrain",
+        "flat",
+        "--duration",
+        "1",
+        "--force",
+        "--telemetry",
+        dir.join("run.tlm").to_str().unwrap(),
+    ]);
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // skills/go2: trained, but for a skill still linked to its placeholder (named if so).
+    let note = stderr
+        .lines()
+        .find(|l| l.contains("note: placeholder skills"))
+        .unwrap_or("");
+    for trained in ["high_level", "loco_fast", "loco_rough", "dribble_1"] {
+        assert!(!note.contains(trained), "{trained} in {note}");
+    }
 }
 
 #[test]
@@ -143,7 +170,7 @@ fn run_help_shows_the_defaults() {
     for default in [
         "[default: go2]",
         "[default: course]",
-        "[default: skills/packages]",
+        "[default: skills/go2]",
         "[default: out/telemetry.log",
         "[default: 0]",
         "[default: 30 s on the simulator",
@@ -182,7 +209,7 @@ fn makefile_and_readme_agree_on_the_physics_step_and_the_debian_packages() {
 fn the_lcm_daemon_without_a_bridge_warns_after_a_second() {
     let dir = scratch("lcm");
     let config = dir.join("lcm.toml");
-    let skills = root().join("skills/packages");
+    let skills = root().join("skills/placeholders");
     let [target, bind] = dribble_test_support::free_loopback_ports::<2>();
     std::fs::write(
         &config,

@@ -91,7 +91,7 @@ fn sigterm_in_the_longest_start_up_is_honoured_at_once() {
     // The most timed calls the configuration allows: start-up takes many seconds here.
     std::fs::write(
         &config,
-        "hal = \"sim\"\nskills_dir = \"skills/packages\"\nmeasure_calls = 100000\nforce = true\nwatch_skills = false\n[sim]\nterrain = \"flat\"\nphysics_dt_s = 0.0001\n",
+        "hal = \"sim\"\nskills_dir = \"skills/placeholders\"\nmeasure_calls = 100000\nforce = true\nwatch_skills = false\n[sim]\nterrain = \"flat\"\nphysics_dt_s = 0.0001\n",
     )
     .unwrap();
     let child = binary()

@@ -18,7 +18,7 @@ fn eval(out: &Path, jobs: usize) {
 /// `dribble-rt eval` with the bundled Go2 packages, one trial per terrain, 3 s per tile, seed
 /// 7, and `args`.
 fn eval_with(out: &Path, args: &[&str]) -> String {
-    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders");
     let output = Command::new(env!("CARGO_BIN_EXE_dribble-rt"))
         .args(["eval", "--skills"])
         .arg(&packages)
@@ -350,7 +350,7 @@ fn bad_arguments_fail_clearly_before_any_trial() {
 #[test]
 fn locomotion_task_tracks_the_protocols_commands_and_reports_what_it_measured() {
     let out = scratch("eval-locomotion");
-    let stdout = locomotion_eval(&["--task", "locomotion"], "packages", "3", &out);
+    let stdout = locomotion_eval(&["--task", "locomotion"], "placeholders", "3", &out);
     let r = json_file(&out.join("locomotion.json"));
     let trials = r["trials"].as_array().unwrap();
     assert_eq!(trials.len(), 2);

@@ -40,7 +40,7 @@ fn run_against_the_bridge(binary: &Path, dir: &Path) -> (Value, BridgeEmulator<S
         .spawn()
         .unwrap();
     let config = dir.join("onboard.toml");
-    let skills = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    let skills = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders");
     std::fs::write(
         &config,
         format!(
@@ -265,7 +265,7 @@ fn the_onboard_daemon_releases_sport_mode_and_stands_the_go2_up_on_the_unitree_b
     emulator.select_motion_service(Some("normal"));
     let emulator = emulator.spawn().unwrap();
     let config = dir.join("onboard-unitree.toml");
-    let skills = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    let skills = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders");
     std::fs::write(
         &config,
         format!(

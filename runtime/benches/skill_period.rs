@@ -231,7 +231,7 @@ fn measure(bench: &mut Bench, rounds_n: usize, calls: usize) -> Rounds {
 }
 
 fn main() {
-    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders");
     let (rounds_n, calls) = rounds_and_calls();
     println!(
         "one skill period (observation + inference + decode + supervisor) vs bare inference of the same models"

@@ -9,7 +9,7 @@
 //! ```toml
 //! robot = "go2"               # "go2" | "go1"
 //! hal = "sim"                 # "sim" | "lcm" | "can" | "unitree"
-//! skills_dir = "skills/packages"
+//! skills_dir = "skills/go2"
 //! telemetry_path = "out/telemetry.log"
 //! duration_s = 30.0           # or "until_stopped"
 //! passive_s = 0.5             # or "operator"
@@ -498,7 +498,7 @@ impl Default for DaemonConfig {
         Self {
             robot: RobotKind::Go2,
             hal: HalKind::Sim,
-            skills_dir: PathBuf::from("skills/packages"),
+            skills_dir: PathBuf::from("skills/go2"),
             telemetry_path: None,
             duration_s: None,
             passive_s: None,

@@ -1001,7 +1001,7 @@ fn with_a_hundred_idle_connections_estop_reaches_damping_within_one_io_period() 
     use std::ops::ControlFlow;
     let path = socket_path("daemon-estop");
     let config = DaemonConfig {
-        skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
+        skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders"),
         duration_s: Some(20.0.into()),
         passive_s: Some(0.2.into()),
         control_socket: Some(path.to_path_buf()),

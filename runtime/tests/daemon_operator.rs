@@ -40,7 +40,8 @@ fn lcm_toml_stays_passive_until_the_operator_stands_it_up() {
     let mut config = DaemonConfig::load(&shipped).unwrap();
     assert_eq!(config.run_length(), RunLength::UntilStopped);
     assert_eq!(config.stand_up(), StandUpTrigger::Operator);
-    config.skills_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages");
+    config.skills_dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders");
     config.lcm.bridge = BridgeKind::Emulated;
     config.telemetry_path = Some(dir.join("lcm.tlm"));
     let socket = dir.join("control.sock");

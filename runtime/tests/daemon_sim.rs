@@ -11,7 +11,7 @@ use dribble_test_support::scratch;
 use std::path::{Path, PathBuf};
 
 fn packages() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders")
 }
 
 fn config(terrain: TerrainKind, seed: u64, duration_s: f64, log: PathBuf) -> DaemonConfig {

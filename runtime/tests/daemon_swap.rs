@@ -20,7 +20,8 @@ use dribble_skills::sha256_hex;
 use dribble_skills::staging::SwapState;
 use std::path::Path;
 use swap_support::{
-    bundled, config, copy_package, edit_manifest, graph_bytes, replace_file, scratch, zero_misses,
+    config, copy_package, edit_manifest, graph_bytes, placeholder_set, replace_file, scratch,
+    zero_misses,
 };
 
 /// A bad candidate: its name, how a copy of loco_rough is spoiled, what the rejection names.
@@ -80,7 +81,7 @@ fn bad_candidates_are_rejected_and_the_robot_runs_exactly_as_without_them() {
     ];
     let mut swaps = Vec::new();
     for (k, (name, spoil, _)) in cases.iter().enumerate() {
-        let candidate = copy_package(&bundled(), "loco_rough", &bad.join(name));
+        let candidate = copy_package(&placeholder_set(), "loco_rough", &bad.join(name));
         spoil(&candidate);
         swaps.push(ScheduledSwap {
             at_s: 3.0 + 0.2 * k as f64,
@@ -116,7 +117,7 @@ fn bad_candidates_are_rejected_and_the_robot_runs_exactly_as_without_them() {
 #[test]
 fn the_high_level_actor_and_its_context_estimator_swap_mid_run() {
     let dir = scratch("high-level");
-    // A new actor and estimator (version 1 of the bundled package)...
+    // A new actor and estimator (version 1 of the placeholder package)...
     let v1 = write_go2_package_versions(&dir.join("v1"), 1, Some("high_level")).unwrap();
     // ... then, on top of it, only a new context estimator.
     let estimator_only = copy_package(&dir.join("v1"), "high_level", &dir.join("estimator"));

@@ -15,7 +15,7 @@ use dribble_skills::bundled::write_go2_package_versions;
 use dribble_skills::sha256_hex;
 use dribble_skills::staging::SwapState;
 use dribble_test_support::{CountingAllocator, live_heap_bytes};
-use swap_support::{bundled, config, copy_package, resident_bytes, scratch, zero_misses};
+use swap_support::{config, copy_package, placeholder_set, resident_bytes, scratch, zero_misses};
 
 /// Live heap bytes of the whole process: what resident memory would be without the
 /// allocator's own arenas and fragmentation, so a leak shows here and nowhere else.
@@ -25,9 +25,9 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 #[test]
 fn a_hundred_swaps_of_the_active_skill_cost_no_deadline_and_no_memory() {
     let dir = scratch("hundred");
-    // The bundled actor's argmax always picks loco_rough: the active skill.
+    // The placeholder actor's argmax always picks loco_rough: the active skill.
     let v1 = write_go2_package_versions(&dir.join("v1"), 1, Some("loco_rough")).unwrap();
-    let v0 = copy_package(&bundled(), "loco_rough", &dir.join("v0"));
+    let v0 = copy_package(&placeholder_set(), "loco_rough", &dir.join("v0"));
     let mut cfg = config(13.5, &dir.join("swaps.tlm"));
     cfg.bench.swaps = (0..100)
         .map(|k| ScheduledSwap {

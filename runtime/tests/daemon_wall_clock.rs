@@ -13,7 +13,7 @@ use std::path::Path;
 #[test]
 fn a_stalled_io_task_is_counted_skipped_and_damped_on_the_wall_clock() {
     let mut config = DaemonConfig {
-        skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
+        skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders"),
         duration_s: Some(10.0.into()),
         realtime: true,
         measure_calls: 50,

@@ -145,7 +145,7 @@ fn fuzz_file<T, E: std::fmt::Display>(
 }
 
 fn fuzz_manifests(n: u64) -> u64 {
-    let seeds = seed_files(&workspace().join("skills/packages"), Some("skill.toml"));
+    let seeds = seed_files(&workspace().join("skills/placeholders"), Some("skill.toml"));
     fuzz_file(n, "manifest", 12, &seeds, Manifest::parse)
 }
 

@@ -150,7 +150,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let library = onnxruntime_library()
         .ok_or("libonnxruntime.so not found: set ORT_DYLIB_PATH or pip install onnxruntime==1.23.2 into .venv")?;
     let environment = ort::init_from(&library)?.build()?;
-    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("packages");
+    let packages = Path::new(env!("CARGO_MANIFEST_DIR")).join("placeholders");
     let signals = signals();
     println!("observation build + inference per step, medians over {CALLS} calls, one thread");
     println!("onnxruntime: {}", library.display());

@@ -12,7 +12,7 @@
 //! [`staging`] swaps a skill while the robot runs (validated, warmed up, handed over at a
 //! skill-period boundary, the old version dropped off the real-time threads).
 //!
-//! [`bundled`] writes the Go2 placeholder packages in `skills/packages/`.
+//! [`bundled`] writes the Go2 placeholder packages in `skills/placeholders/`.
 
 pub mod bundled;
 pub mod decode;

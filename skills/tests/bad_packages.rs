@@ -4,16 +4,16 @@ use dribble_skills::{Skill, SkillError, sha256_hex};
 use dribble_test_support::{Scratch, scratch};
 use std::path::{Path, PathBuf};
 
-fn bundled(name: &str) -> PathBuf {
+fn placeholder_set(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("packages")
+        .join("placeholders")
         .join(name)
 }
 
-/// A copy of the bundled `dribble_1` package in a fresh folder.
+/// A copy of the placeholder `dribble_1` package in a fresh folder.
 fn copy_of_dribble(case: &str) -> Scratch {
     let dir = scratch(&format!("skills-bad-{case}"));
-    for entry in std::fs::read_dir(bundled("dribble_1")).unwrap() {
+    for entry in std::fs::read_dir(placeholder_set("dribble_1")).unwrap() {
         let path = entry.unwrap().path();
         std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
     }

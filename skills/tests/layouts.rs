@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 fn package(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("packages")
+        .join("placeholders")
         .join(name)
 }
 
@@ -377,14 +377,14 @@ fn bundled_packages_are_reproducible_and_load_together() {
                 .unwrap_or_else(|_| panic!("{} is not generated", path.display()));
             assert!(
                 std::fs::read(&path).unwrap() == regenerated,
-                "{} differs from the generator: rerun `dribble-rt placeholders skills/packages`",
+                "{} differs from the generator: rerun `dribble-rt placeholders skills/placeholders`",
                 path.display()
             );
         }
     }
     let registry = dribble_skills::Registry::load(
         Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("packages")
+            .join("placeholders")
             .as_path(),
         dribble_hal::RobotKind::Go2,
     )

@@ -12,7 +12,7 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 fn load(name: &str) -> Skill {
     Skill::load(
         &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("packages")
+            .join("placeholders")
             .join(name),
     )
     .unwrap()

@@ -21,9 +21,9 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 /// The fixed clock of these tests: every `staged_ns` reads 5 ms.
 const STAGED_NS: u64 = 5_000_000;
 
-fn bundled(name: &str) -> PathBuf {
+fn placeholder_set(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("packages")
+        .join("placeholders")
         .join(name)
 }
 
@@ -32,11 +32,11 @@ fn case_root(case: &str) -> Scratch {
     scratch(&format!("skills-staging-{case}"))
 }
 
-/// A copy of bundled package `name` at `root/folder`.
+/// A copy of placeholder package `name` at `root/folder`.
 fn copy_package(name: &str, root: &Path, folder: &str) -> PathBuf {
     let dir = root.join(folder);
     std::fs::create_dir_all(&dir).unwrap();
-    for entry in std::fs::read_dir(bundled(name)).unwrap() {
+    for entry in std::fs::read_dir(placeholder_set(name)).unwrap() {
         let path = entry.unwrap().path();
         std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
     }

@@ -32,7 +32,7 @@ pub struct EvalArgs {
     #[arg(long, default_value = "dribbling", value_parser = ["dribbling", "locomotion", "crossing"])]
     pub task: String,
     /// Directory of skill packages.
-    #[arg(long, default_value = "skills/packages")]
+    #[arg(long, default_value = "skills/go2")]
     pub skills: PathBuf,
     /// Robot: go2 or go1.
     #[arg(long, default_value = "go2", value_parser = super::parse_robot)]

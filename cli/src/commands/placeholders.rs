@@ -1,5 +1,5 @@
 //! `dribble-rt placeholders DIR [--version N] [--only NAME]`: write the bundled Go2 placeholder
-//! skill packages (version 0, what `skills/packages` holds) or another version of them — the
+//! skill packages (version 0, what `skills/placeholders` holds) or another version of them — the
 //! same manifests and layouts with weights from other seeds, i.e. valid hot-swap candidates
 //! for the bundled packages (swap drills, `make demo`'s live swap).
 

@@ -26,7 +26,7 @@ pub struct RunArgs {
     /// Robot: go2 or go1 [default: go2].
     #[arg(long, value_parser = super::parse_robot)]
     pub robot: Option<RobotKind>,
-    /// Directory of skill packages [default: skills/packages].
+    /// Directory of skill packages [default: skills/go2].
     #[arg(long)]
     pub skills: Option<PathBuf>,
     /// Telemetry log to write [default: out/telemetry.log without --config, none with one

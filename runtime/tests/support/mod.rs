@@ -11,7 +11,7 @@ use std::path::Path;
 pub fn config(hal: HalKind, duration_s: f64, log: &Path) -> DaemonConfig {
     let mut config = DaemonConfig {
         hal,
-        skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages"),
+        skills_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders"),
         telemetry_path: Some(log.to_path_buf()),
         duration_s: Some(duration_s.into()),
         // Hardware backends wait for the operator by default; these runs stand up by themselves.

@@ -1,4 +1,4 @@
-//! What the hot-swap tests share: a daemon configuration on the bundled packages, package
+//! What the hot-swap tests share: a daemon configuration on the placeholder packages, package
 //! copies and edits, and the checks.
 
 #![allow(dead_code)]
@@ -10,13 +10,13 @@ use dribble_skills::sha256_hex;
 pub use dribble_test_support::scratch;
 use std::path::{Path, PathBuf};
 
-pub fn bundled() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/packages")
+pub fn placeholder_set() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../skills/placeholders")
 }
 
 pub fn config(duration_s: f64, log: &Path) -> DaemonConfig {
     let mut config = DaemonConfig {
-        skills_dir: bundled(),
+        skills_dir: placeholder_set(),
         telemetry_path: Some(log.to_path_buf()),
         duration_s: Some(duration_s.into()),
         measure_calls: 50,

@@ -21,8 +21,8 @@ use std::path::Path;
 fn skill_set(dir: &Path) {
     let skills = common::crate_dir().join("..");
     for (name, from) in [
-        ("dribble_1", "packages"),
-        ("dribble_2", "packages"),
+        ("dribble_1", "placeholders"),
+        ("dribble_2", "placeholders"),
         ("loco_fast", "go2"),
         ("loco_rough", "go2"),
     ] {

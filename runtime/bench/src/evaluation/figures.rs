@@ -566,10 +566,10 @@ mod tests {
         }
     }
 
-    /// The bundled Go2 skills on `terrains`, `trials` each, one course trial, seed 0.
+    /// The placeholder Go2 skills on `terrains`, `trials` each, one course trial, seed 0.
     fn test_config(terrains: Vec<TerrainKind>, trials: usize) -> EvalConfig {
         EvalConfig {
-            skills_dir: "skills/packages".into(),
+            skills_dir: "skills/placeholders".into(),
             robot: RobotKind::Go2,
             terrains,
             trials,
