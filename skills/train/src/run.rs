@@ -105,7 +105,53 @@ pub fn load_config(options: &RunOptions) -> Result<(TrainConfig, String), RunErr
         };
         h.update = update;
     }
+    let text = text_with_overrides(&text, options, &config).map_err(|message| {
+        crate::config::ConfigError::Invalid {
+            path: options.config.clone(),
+            field: "(the file)".to_string(),
+            message,
+        }
+    })?;
     Ok((config, text))
+}
+
+/// The configuration's text with the command-line overrides written into their keys, so a
+/// package's `train.toml` alone reproduces its run (comments and layout kept); `--threads`
+/// is left out: the same seed gives the same run on any thread count.
+fn text_with_overrides(
+    text: &str,
+    options: &RunOptions,
+    config: &TrainConfig,
+) -> Result<String, String> {
+    let mut flags = Vec::new();
+    let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e| format!("{e}"))?;
+    if options.iterations.is_some() {
+        doc["run"]["iterations"] = toml_edit::value(config.run.iterations as i64);
+        flags.push(format!("--iterations {}", config.run.iterations));
+    }
+    if options.worlds.is_some() {
+        doc["run"]["worlds"] = toml_edit::value(config.run.worlds as i64);
+        flags.push(format!("--worlds {}", config.run.worlds));
+    }
+    if options.seed.is_some() {
+        let seed = i64::try_from(config.run.seed)
+            .map_err(|_| format!("--seed {} is beyond a TOML integer", config.run.seed))?;
+        doc["run"]["seed"] = toml_edit::value(seed);
+        flags.push(format!("--seed {}", config.run.seed));
+    }
+    if let (Some(update), Some(_)) = (options.update, &config.env.high_level) {
+        let name = toml::Value::try_from(update).map_err(|e| e.to_string())?;
+        let name = name.as_str().unwrap_or_default().to_string();
+        doc["env"]["high_level"]["update"] = toml_edit::value(name.as_str());
+        flags.push(format!("--update {name}"));
+    }
+    if flags.is_empty() {
+        return Ok(text.to_string());
+    }
+    Ok(format!(
+        "# The run's configuration file with its command-line overrides ({}) written in.\n{doc}",
+        flags.join(" ")
+    ))
 }
 
 /// Build the configured high-level environment's worlds (from the package's manifest, or
@@ -519,6 +565,28 @@ mod tests {
         assert_eq!(h.update, HighLevelUpdate::Ppo);
         let p = export::provenance(&config, "high_level", None, 0.0, 0, "high_level.toml");
         assert_eq!((p.seed, p.update), (3, Some(HighLevelUpdate::Ppo)));
+    }
+
+    #[test]
+    fn the_packages_config_text_carries_the_overrides_and_reloads_to_the_same_config() {
+        let (_, text) = load_config(&options("high_level.toml")).unwrap();
+        assert!(text.starts_with("# The run's configuration file with its command-line overrides (--seed 3 --update ppo)"), "{text}");
+        // The file's own comments are kept.
+        assert!(text.contains("# DSF-PO (the paper) or ppo"), "{text}");
+        let reloaded: TrainConfig = toml::from_str(&text).unwrap();
+        assert_eq!(reloaded.run.seed, 3);
+        assert_eq!(
+            reloaded.env.high_level.unwrap().update,
+            HighLevelUpdate::Ppo
+        );
+        // Without overrides the text is the file's, byte for byte.
+        let plain = RunOptions {
+            seed: None,
+            update: None,
+            ..options("high_level.toml")
+        };
+        let file = std::fs::read_to_string(&plain.config).unwrap();
+        assert_eq!(load_config(&plain).unwrap().1, file);
     }
 
     #[test]
