@@ -317,14 +317,22 @@ pub fn progress_line(row: &CurveRow, iterations: usize, eta_s: f64) -> String {
             term("tracking_error_yaw_rad_s")
         )
     };
+    // Episode statistics exist only where episodes ended (a context run's R² every iteration).
+    let episodes = if row.episodes > 0 || tracking.starts_with("val mse") {
+        format!(
+            "return {:>8.3}  ep len {:>6.1}  {tracking}  falls {:.2}",
+            row.mean_return,
+            row.mean_episode_length,
+            term("fall_fraction")
+        )
+    } else {
+        "no episode ended".to_string()
+    };
     format!(
-        "it {:>5}/{iterations}  steps {:>6.2} M  {:>6.0} steps/s  return {:>8.3}  ep len {:>6.1}  {tracking}  falls {:.2}  std {:.3}  lr {:.1e}  collect {:.1} s  learn {:.1} s  ETA {}",
+        "it {:>5}/{iterations}  steps {:>6.2} M  {:>6.0} steps/s  {episodes}  std {:.3}  lr {:.1e}  collect {:.1} s  learn {:.1} s  ETA {}",
         row.iteration,
         row.env_steps as f64 / 1e6,
         row.steps_per_s,
-        row.mean_return,
-        row.mean_episode_length,
-        term("fall_fraction"),
         row.mean_std,
         row.update.learning_rate,
         row.collect_s,
@@ -587,6 +595,20 @@ mod tests {
         };
         let file = std::fs::read_to_string(&plain.config).unwrap();
         assert_eq!(load_config(&plain).unwrap().1, file);
+    }
+
+    #[test]
+    fn a_progress_line_without_finished_episodes_says_so_instead_of_printing_nan() {
+        let row = CurveRow {
+            iteration: 7,
+            ..CurveRow::default()
+        }
+        .with_episodes(crate::rollout::EpisodeStats::default());
+        let line = progress_line(&row, 10, 0.0);
+        assert!(
+            line.contains("no episode ended") && !line.contains("NaN"),
+            "{line}"
+        );
     }
 
     #[test]
