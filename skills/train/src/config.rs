@@ -129,6 +129,16 @@ pub struct PackageConfig {
     /// from the flat one. Relative paths are relative to the configuration file.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warm_start: Option<PathBuf>,
+    /// With `warm_start`: the run's first N iterations update the critic alone, the actor and σ
+    /// held as the warm start left them. A fresh critic's advantages are noise, and PPO steps
+    /// on them undo what the actor knew (dribble_1 run 3's first attempt, from run 1's actor:
+    /// the robot–ball term fell from 1.9 to 0.3 per episode in 100 iterations).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub critic_warmup_iterations: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// Which environment.
@@ -513,6 +523,14 @@ impl TrainConfig {
             if v == 0 {
                 return Err(invalid(field, "must be at least 1".into()));
             }
+        }
+        if self.package.critic_warmup_iterations > 0
+            && (self.package.warm_start.is_none() || self.env.kind == EnvKind::HighLevel)
+        {
+            return Err(invalid(
+                "package.critic_warmup_iterations",
+                "warms up the critic of a skill's warm start (package.warm_start)".into(),
+            ));
         }
         let (field, mini_batches) = match &self.context {
             Some(c) => ("context.mini_batches", c.mini_batches),

@@ -209,9 +209,7 @@ pub fn ppo_loss(model: &ActorCritic, mb: &Minibatch, cfg: &PpoConfig) -> Result<
         .neg()?;
     let surrogate_loss = surrogate.maximum(&clipped)?.mean_all()?;
     let value_loss = value_loss(&model.critic, mb, cfg)?;
-    let entropy = log_std
-        .affine(1.0, 0.5 + 0.5 * (2.0 * std::f64::consts::PI).ln())?
-        .sum_all()?;
+    let entropy = gaussian_entropy(log_std)?;
     let total = ((&surrogate_loss + (&value_loss * cfg.value_loss_coef)?)?
         - (&entropy * cfg.entropy_coef)?)?;
     let kl = kl_divergence(&mb.old_mean, &mb.old_std, &mean.detach(), &log_std.detach())?;
@@ -222,6 +220,22 @@ pub fn ppo_loss(model: &ActorCritic, mb: &Minibatch, cfg: &PpoConfig) -> Result<
         entropy: scalar(&entropy)?,
         kl,
     })
+}
+
+/// The entropy of the diagonal Gaussian with log standard deviations `log_std`, nats.
+fn gaussian_entropy(log_std: &Tensor) -> Result<Tensor> {
+    log_std
+        .affine(1.0, 0.5 + 0.5 * (2.0 * std::f64::consts::PI).ln())?
+        .sum_all()
+}
+
+/// The critic's variables of `model`, in [`ActorCritic::named_vars`]' order.
+pub fn critic_vars(model: &ActorCritic) -> Vec<(String, Var)> {
+    model
+        .named_vars()
+        .into_iter()
+        .filter(|(name, _)| name.starts_with("critic."))
+        .collect()
 }
 
 /// rsl_rl's value loss: squared error to the returns, optionally clipped like the surrogate
@@ -314,6 +328,24 @@ impl Ppo {
         let config = self.config.clone();
         self.epochs(&vars, storage.steps * storage.worlds, |chunk| {
             ppo_loss(model, &storage.minibatch(chunk)?, &config)
+        })
+    }
+
+    /// One update of the critic alone, for a `Ppo` built [`Ppo::over`] [`critic_vars`]: the
+    /// value loss over the same epochs and minibatches; the actor and σ are not touched.
+    pub fn update_critic(&mut self, model: &ActorCritic, storage: &Storage) -> Result<UpdateStats> {
+        let vars: Vec<Var> = critic_vars(model).into_iter().map(|(_, v)| v).collect();
+        let config = self.config.clone();
+        let entropy = scalar(&gaussian_entropy(model.log_std.as_tensor())?)?;
+        self.epochs(&vars, storage.steps * storage.worlds, |chunk| {
+            let value = value_loss(&model.critic, &storage.minibatch(chunk)?, &config)?;
+            Ok(Loss {
+                total: (&value * config.value_loss_coef)?,
+                surrogate: 0.0,
+                value: scalar(&value)?,
+                entropy,
+                kl: 0.0,
+            })
         })
     }
 

@@ -7,7 +7,7 @@ use crate::config::TrainConfig;
 use crate::env::Contract;
 use crate::export::{ExportError, POLICY_FILE, actor_graph};
 use crate::model::{ActorCritic, Adam, Result};
-use crate::ppo::{Ppo, Storage, UpdateStats};
+use crate::ppo::{Ppo, Storage, UpdateStats, critic_vars};
 use crate::rollout::{Rollout, StepBatch};
 use candle_core::{Device, Tensor, Var};
 use dribble_onnx::author::OnnxGraph;
@@ -204,6 +204,9 @@ pub struct Trainer<R: Rollout> {
     pub model: ActorCritic,
     /// The optimiser.
     pub ppo: Ppo,
+    /// The critic's own optimiser while a warm start's critic warms up
+    /// (`package.critic_warmup_iterations`); `ppo` then starts fresh on the whole network.
+    critic_warmup: Option<Ppo>,
     config: TrainConfig,
     storage: Storage,
     noise: ChaCha8Rng,
@@ -236,6 +239,25 @@ impl<R: Rollout> Trainer<R> {
             seed.wrapping_add(1),
         )?;
         let ppo = Ppo::new(&model, &config.ppo, seed.wrapping_add(2))?;
+        let critic_warmup = match (
+            &config.package.warm_start,
+            config.package.critic_warmup_iterations,
+        ) {
+            (Some(_), n) if n > 0 => {
+                // A fixed rate: with the actor held the KL is 0, and the adaptive rule would
+                // only ever raise it.
+                let fixed = crate::config::PpoConfig {
+                    desired_kl: 0.0,
+                    ..config.ppo.clone()
+                };
+                Some(Ppo::over(
+                    critic_vars(&model),
+                    &fixed,
+                    seed.wrapping_add(4),
+                )?)
+            }
+            _ => None,
+        };
         let storage = Storage::new(
             config.run.steps_per_iteration,
             env.worlds(),
@@ -250,6 +272,7 @@ impl<R: Rollout> Trainer<R> {
             env,
             model,
             ppo,
+            critic_warmup,
             config: config.clone(),
             storage,
             noise: ChaCha8Rng::seed_from_u64(seed.wrapping_add(3)),
@@ -343,7 +366,14 @@ impl<R: Rollout> Trainer<R> {
         let mean_step_reward = self.collect()?;
         let collect_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let stats = self.ppo.update(&self.model, &self.storage)?;
+        let warming_up = self.record.iteration < self.config.package.critic_warmup_iterations;
+        let stats = match self.critic_warmup.as_mut() {
+            Some(critic) if warming_up => critic.update_critic(&self.model, &self.storage)?,
+            _ => {
+                self.critic_warmup = None;
+                self.ppo.update(&self.model, &self.storage)?
+            }
+        };
         let learn_s = t1.elapsed().as_secs_f64();
         self.record.iteration += 1;
         let std = self.model.std()?;

@@ -52,7 +52,7 @@ fn every_configuration_builds_its_worlds() {
 }
 
 #[test]
-fn a_reversed_or_negative_range_is_rejected_by_its_field() {
+fn a_reversed_or_negative_range_or_a_warmup_without_warm_start_is_rejected_by_its_field() {
     // (file, text, its replacement, the field the error names, what it says)
     let cases = [
         (
@@ -75,6 +75,13 @@ fn a_reversed_or_negative_range_is_rejected_by_its_field() {
             "command_bearing_rad = [1.05, -1.05]",
             "env.dribbling.command_bearing_rad",
             "low ≤ high",
+        ),
+        (
+            "loco_fast.toml",
+            "version = \"1.0.0\"",
+            "version = \"1.0.0\"\ncritic_warmup_iterations = 10",
+            "package.critic_warmup_iterations",
+            "warm start",
         ),
     ];
     for (file, from, to, field, says) in cases {
