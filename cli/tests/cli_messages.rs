@@ -24,22 +24,18 @@ fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
+/// `dribble-rt run` for 1 s on flat ground with `extra` flags, logging into scratch `name`.
+fn run_one_second_on_flat(name: &str, extra: &[&str]) -> Output {
+    let log = scratch(name).join("run.tlm");
+    let mut args = vec!["run", "--terrain", "flat", "--duration", "1", "--force"];
+    args.extend(extra);
+    args.extend(["--telemetry", log.to_str().unwrap()]);
+    dribble_rt(&args)
+}
+
 #[test]
 fn run_announces_placeholder_skills_and_leaves_the_cold_job_out() {
-    let dir = scratch("run");
-    let log = dir.join("run.tlm");
-    let out = dribble_rt(&[
-        "run",
-        "--skills",
-        "skills/placeholders",
-        "--terrain",
-        "flat",
-        "--duration",
-        "1",
-        "--force",
-        "--telemetry",
-        log.to_str().unwrap(),
-    ]);
+    let out = run_one_second_on_flat("run", &["--skills", "skills/placeholders"]);
     let (stdout, stderr) = (text(&out.stdout), text(&out.stderr));
     assert!(out.status.success(), "{stderr}");
     let note = "placeholder skills (untrained weights, `placeholder = true` in their manifests): dribble_1, dribble_2, high_level, loco_fast, loco_rough; the robot is not expected to walk or dribble";
@@ -61,17 +57,7 @@ fn run_announces_placeholder_skills_and_leaves_the_cold_job_out() {
 
 #[test]
 fn the_default_skill_set_is_the_trained_one() {
-    let dir = scratch("run-default");
-    let out = dribble_rt(&[
-        "run",
-        "--terrain",
-        "flat",
-        "--duration",
-        "1",
-        "--force",
-        "--telemetry",
-        dir.join("run.tlm").to_str().unwrap(),
-    ]);
+    let out = run_one_second_on_flat("run-default", &[]);
     let stderr = text(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     // skills/go2: trained, but for a skill still linked to its placeholder (named if so).

@@ -9,20 +9,6 @@ use dribble_train::run::build_robot_env;
 use dribble_train::trainer::{Learner, Trainer};
 use dribble_train::worker::ProcessRollout;
 
-fn weights<R: Rollout>(t: &Trainer<R>) -> Vec<f32> {
-    t.model
-        .named_vars()
-        .iter()
-        .flat_map(|(_, v)| {
-            v.as_tensor()
-                .flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()
-        })
-        .collect()
-}
-
 fn returns<R: Rollout>(t: &mut Trainer<R>, iterations: usize) -> Vec<(f64, f64)> {
     (0..iterations)
         .map(|_| {
@@ -39,7 +25,7 @@ fn point_mass_runs_repeat_exactly() {
         let env = PointMassEnv::new(config.run.worlds, config.run.seed);
         let mut t = Trainer::new(env, &config).unwrap();
         let r = returns(&mut t, 3);
-        (r, weights(&t))
+        (r, common::weights(&t, ""))
     };
     let (a, b) = (run(), run());
     assert_eq!(a, b);
@@ -57,7 +43,7 @@ fn locomotion_runs_repeat_exactly() {
         let mut t = Trainer::new(env, &config).unwrap();
         let r = returns(&mut t, 2);
         let steps = t.env.physics_steps();
-        (r, weights(&t), steps)
+        (r, common::weights(&t, ""), steps)
     };
     let (a, b) = (run(), run());
     assert!(a.2 >= 6 * 8 * 2 * 10, "physics steps {}", a.2);
@@ -74,11 +60,11 @@ fn locomotion_on_two_rollout_processes_equals_one_process() {
     std::fs::write(&path, toml::to_string(&config).unwrap()).unwrap();
     let env = build_robot_env(&config).unwrap();
     let mut one = Trainer::new(env, &config).unwrap();
-    let a = (returns(&mut one, 2), weights(&one));
+    let a = (returns(&mut one, 2), common::weights(&one, ""));
     let exe = std::path::Path::new(env!("CARGO_BIN_EXE_dribble-train"));
     let env = ProcessRollout::spawn(exe, &path, 6, 2, &[]).unwrap();
     let mut two = Trainer::new(env, &config).unwrap();
-    let b = (returns(&mut two, 2), weights(&two));
+    let b = (returns(&mut two, 2), common::weights(&two, ""));
     assert_eq!(
         a, b,
         "worlds 0..3 and 3..6 in two processes are the same six worlds"

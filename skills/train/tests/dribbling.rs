@@ -69,23 +69,6 @@ fn a_dribbling_skill_warm_started_from_loco_fast_first_acts_as_it_did() {
     assert!(worst < 1e-5, "largest action difference {worst}");
 }
 
-/// The values of `model`'s variables whose names start with `prefix`, flattened.
-fn weights(trainer: &Trainer<dribble_train::env::RobotEnv>, prefix: &str) -> Vec<f32> {
-    trainer
-        .model
-        .named_vars()
-        .iter()
-        .filter(|(name, _)| name.starts_with(prefix))
-        .flat_map(|(_, v)| {
-            v.as_tensor()
-                .flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()
-        })
-        .collect()
-}
-
 #[test]
 fn a_warm_started_critic_warms_up_alone_and_then_the_actor_learns() {
     let mut config = common::dribble_1(4, 8, 3);
@@ -96,28 +79,28 @@ fn a_warm_started_critic_warms_up_alone_and_then_the_actor_learns() {
     let dir = config.package.warm_start.clone().unwrap();
     trainer.warm_start(&dir, &manifest).unwrap();
     let (actor, sigma, critic) = (
-        weights(&trainer, "actor."),
-        weights(&trainer, "log_std"),
-        weights(&trainer, "critic."),
+        common::weights(&trainer, "actor."),
+        common::weights(&trainer, "log_std"),
+        common::weights(&trainer, "critic."),
     );
     for _ in 0..2 {
         let row = trainer.iterate().unwrap();
         assert_eq!(row.update.kl, 0.0);
     }
     assert_eq!(
-        weights(&trainer, "actor."),
+        common::weights(&trainer, "actor."),
         actor,
         "the actor moved while the critic warmed up"
     );
-    assert_eq!(weights(&trainer, "log_std"), sigma);
+    assert_eq!(common::weights(&trainer, "log_std"), sigma);
     assert_ne!(
-        weights(&trainer, "critic."),
+        common::weights(&trainer, "critic."),
         critic,
         "the critic did not learn"
     );
     trainer.iterate().unwrap();
     assert_ne!(
-        weights(&trainer, "actor."),
+        common::weights(&trainer, "actor."),
         actor,
         "the actor did not learn after the warm-up"
     );

@@ -13,6 +13,23 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 
+/// The values of `trainer`'s variables whose names start with `prefix` ("" for all), flattened.
+pub fn weights<R: dribble_train::rollout::Rollout>(trainer: &Trainer<R>, prefix: &str) -> Vec<f32> {
+    trainer
+        .model
+        .named_vars()
+        .iter()
+        .filter(|(name, _)| name.starts_with(prefix))
+        .flat_map(|(_, v)| {
+            v.as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        })
+        .collect()
+}
+
 /// The crate's folder.
 pub fn crate_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
