@@ -22,7 +22,11 @@
 //! - `dribbling_robot_ball_vel`: exp(−max(0, ‖v_cmd‖ − v_shoulder · d)²), d the horizontal unit
 //!   vector from the shoulder to the ball (approach at the commanded speed);
 //! - `dribbling_robot_ball_yaw`: exp(−2 [(1 − d̂ · ĉ) + (1 − d̂ · ĥ)]), d̂ from the base to the
-//!   ball, ĉ the command's direction, ĥ the body's heading (ball ahead, command behind it).
+//!   ball, ĉ the command's direction, ĥ the body's heading (ball ahead, command behind it);
+//! - `dribbling_ball_vel_angle_moving` (not DribbleBot's): the angle term times
+//!   min(1, ‖v_ball‖ / ‖v_cmd‖). DribbleBot's angle term pays 2/3 of its maximum on average for
+//!   a ball at rest whose velocity jitters in any direction; this one pays for direction only
+//!   as far as the ball moves (1 under a zero command, where direction means nothing).
 
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -47,13 +51,14 @@ pub struct BallTruth {
 }
 
 /// The ball term names, in [`ball_terms`]' order.
-pub const BALL_TERMS: [&str; 6] = [
+pub const BALL_TERMS: [&str; 7] = [
     "dribbling_ball_vel",
     "dribbling_ball_vel_norm",
     "dribbling_ball_vel_angle",
     "dribbling_robot_ball_pos",
     "dribbling_robot_ball_vel",
     "dribbling_robot_ball_yaw",
+    "dribbling_ball_vel_angle_moving",
 ];
 
 fn unit(v: [f64; 2]) -> Option<[f64; 2]> {
@@ -77,6 +82,13 @@ pub fn ball_terms(t: &BallTruth, sigma: f64) -> [f64; BALL_TERMS.len()] {
     let cmd_speed = cmd[0].hypot(cmd[1]);
     let velocity_error = (cmd[0] - ball_v[0]).powi(2) + (cmd[1] - ball_v[1]).powi(2);
     let angle = wrap_pi(cmd[1].atan2(cmd[0]) - ball_v[1].atan2(ball_v[0]));
+    let angle_term = 1.0 - angle * angle / (std::f64::consts::PI * std::f64::consts::PI);
+    let ball_speed = ball_v[0].hypot(ball_v[1]);
+    let moving = if cmd_speed > 1e-6 {
+        (ball_speed / cmd_speed).min(1.0)
+    } else {
+        1.0
+    };
     let to_ball = |from: [f64; 3]| {
         [
             t.ball_position_m[0] - from[0],
@@ -96,11 +108,12 @@ pub fn ball_terms(t: &BallTruth, sigma: f64) -> [f64; BALL_TERMS.len()] {
     });
     [
         (-velocity_error / (2.0 * sigma)).exp(),
-        (-2.0 * (cmd_speed - ball_v[0].hypot(ball_v[1])).powi(2)).exp(),
-        1.0 - angle * angle / (std::f64::consts::PI * std::f64::consts::PI),
+        (-2.0 * (cmd_speed - ball_speed).powi(2)).exp(),
+        angle_term,
         (-4.0 * shoulder_gap).exp(),
         (-(cmd_speed - approach).max(0.0).powi(2)).exp(),
         yaw,
+        angle_term * moving,
     ]
 }
 
@@ -163,7 +176,7 @@ mod tests {
         }
     }
 
-    fn term(values: &[f64; 6], name: &str) -> f64 {
+    fn term(values: &[f64; BALL_TERMS.len()], name: &str) -> f64 {
         values[BALL_TERMS.iter().position(|&t| t == name).unwrap()]
     }
 
@@ -208,6 +221,33 @@ mod tests {
         t.shoulder_velocity_m_s = [0.0; 3];
         let v = ball_terms(&t, sigma);
         assert!((term(&v, "dribbling_robot_ball_vel") - (-1.0f64).exp()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_moving_angle_term_pays_for_direction_only_as_far_as_the_ball_moves() {
+        let sigma = 0.25;
+        // Rolling as commanded: the full term, as DribbleBot's.
+        let v = ball_terms(&at_rest(), sigma);
+        assert!((term(&v, "dribbling_ball_vel_angle_moving") - 1.0).abs() < 1e-12);
+        // A ball creeping at a tenth of the command, in its direction: DribbleBot's term pays
+        // all of it, this one a tenth.
+        let mut t = at_rest();
+        t.ball_velocity_m_s = [0.1, 0.0, 0.0];
+        let v = ball_terms(&t, sigma);
+        assert!((term(&v, "dribbling_ball_vel_angle") - 1.0).abs() < 1e-12);
+        assert!((term(&v, "dribbling_ball_vel_angle_moving") - 0.1).abs() < 1e-12);
+        // Half the speed, 90° off: 0.75 × 0.5. Faster than commanded: capped at the angle term.
+        t.ball_velocity_m_s = [0.0, 0.5, 0.0];
+        let v = ball_terms(&t, sigma);
+        assert!((term(&v, "dribbling_ball_vel_angle_moving") - 0.375).abs() < 1e-12);
+        t.ball_velocity_m_s = [0.0, 3.0, 0.0];
+        let v = ball_terms(&t, sigma);
+        assert!((term(&v, "dribbling_ball_vel_angle_moving") - 0.75).abs() < 1e-12);
+        // A zero command: direction means nothing, the term is DribbleBot's.
+        t.command_m_s = [0.0, 0.0];
+        let v = ball_terms(&t, sigma);
+        let dribblebot = term(&v, "dribbling_ball_vel_angle");
+        assert!((term(&v, "dribbling_ball_vel_angle_moving") - dribblebot).abs() < 1e-12);
     }
 
     #[test]

@@ -8,7 +8,7 @@ use crate::dribbling::{BALL_TERMS, BallTruth, ball_terms};
 use dribble_hal::JOINT_COUNT;
 
 /// Every term name a configuration may weight, in the order [`Terms::values`] returns them.
-pub const TERMS: [&str; 20] = [
+pub const TERMS: [&str; 21] = [
     "tracking_lin_vel",
     "tracking_ang_vel",
     "lin_vel_z",
@@ -28,6 +28,7 @@ pub const TERMS: [&str; 20] = [
     "dribbling_robot_ball_pos",
     "dribbling_robot_ball_vel",
     "dribbling_robot_ball_yaw",
+    "dribbling_ball_vel_angle_moving",
     "termination",
 ];
 
@@ -152,6 +153,7 @@ impl Terms {
             ball[3],
             ball[4],
             ball[5],
+            ball[6],
             if s.terminated { 1.0 } else { 0.0 },
         ]
     }
