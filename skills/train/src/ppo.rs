@@ -331,8 +331,8 @@ impl Ppo {
         })
     }
 
-    /// One update of the critic alone, for a `Ppo` built [`Ppo::over`] [`critic_vars`]: the
-    /// value loss over the same epochs and minibatches; the actor and σ are not touched.
+    /// One update of the critic alone, for a `Ppo` built by [`Ppo::over`] on [`critic_vars`]:
+    /// the value loss over the same epochs and minibatches; the actor and σ are not touched.
     pub fn update_critic(&mut self, model: &ActorCritic, storage: &Storage) -> Result<UpdateStats> {
         let vars: Vec<Var> = critic_vars(model).into_iter().map(|(_, v)| v).collect();
         let config = self.config.clone();

@@ -244,8 +244,8 @@ impl<R: Rollout> Trainer<R> {
             config.package.critic_warmup_iterations,
         ) {
             (Some(_), n) if n > 0 => {
-                // A fixed rate: with the actor held the KL is 0, and the adaptive rule would
-                // only ever raise it.
+                // A fixed rate: the KL rule measures the actor, which does not move. A run
+                // resumed within the warm-up starts this optimiser's moments afresh.
                 let fixed = crate::config::PpoConfig {
                     desired_kl: 0.0,
                     ..config.ppo.clone()
