@@ -42,6 +42,7 @@ fn every_configuration_builds_its_worlds() {
         [
             "context.toml",
             "dribble_1.toml",
+            "dribble_1_control.toml",
             "dribble_1_heading.toml",
             "dribble_2.toml",
             "high_level.toml",
