@@ -307,8 +307,9 @@ pub struct DribblingConfig {
     pub command_bearing_rad: Option<[f64; 2]>,
 }
 
-/// Terrain curriculum (legged_gym's): each world has a level; a world that walked far enough in
-/// its episode moves up, one that walked less than half its commanded distance moves down.
+/// Terrains and their levels: each world has a level; under legged_gym's curriculum (the
+/// default `level_rule`) a world that walked far enough in its episode moves up, one that walked
+/// less than half its commanded distance moves down.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TerrainCurriculum {
@@ -321,6 +322,30 @@ pub struct TerrainCurriculum {
     pub start_level: usize,
     /// Distance walked in an episode that promotes a world, m.
     pub promote_distance_m: f64,
+    /// Whether levels move between episodes (the curriculum, the default) or stay fixed.
+    #[serde(default, skip_serializing_if = "LevelRule::is_curriculum")]
+    pub level_rule: LevelRule,
+}
+
+/// How a world's terrain level moves between its episodes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LevelRule {
+    /// legged_gym's curriculum ([`crate::curriculum`]): up after crossing ground, down after a
+    /// fall or a walk shorter than half the commanded path.
+    #[default]
+    Curriculum,
+    /// Each world keeps the level it drew at its start (0 to `start_level`), as DribbleBot
+    /// trains (`terrain.curriculum: false`). A dribbler walks at the ball's pace, far less than
+    /// the commanded path the curriculum measures, so the curriculum held `dribble_1` run 3 on
+    /// level 0; `start_level = levels - 1` spreads the worlds over every level.
+    Fixed,
+}
+
+impl LevelRule {
+    fn is_curriculum(&self) -> bool {
+        *self == Self::Curriculum
+    }
 }
 
 /// Domain randomisation, drawn per episode.
@@ -571,6 +596,12 @@ impl TrainConfig {
             {
                 return Err(invalid(field, format!("{range:?} reaches below {floor}")));
             }
+        }
+        if self.env.kind == EnvKind::HighLevel && self.env.terrain.level_rule == LevelRule::Fixed {
+            return Err(invalid(
+                "env.terrain.level_rule",
+                "the high level's levels come from its box curriculum; leave it out".into(),
+            ));
         }
         if self.env.terrain.start_level >= self.env.terrain.levels {
             return Err(invalid(

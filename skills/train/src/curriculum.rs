@@ -11,7 +11,8 @@
 //! every [`SAMPLE_S`]) against the commanded path. Promotion still needs net displacement, so a
 //! world moves up only when its robot really crossed ground. A fall demotes.
 
-use crate::config::TerrainCurriculum;
+use crate::config::{LevelRule, TerrainCurriculum};
+use rand::RngExt;
 
 /// Seconds between the odometer's position samples: long against the gait's sway (a trot's
 /// period is about 0.4 s), short against a turn at 1 rad/s, so the sampled path is the walked
@@ -84,6 +85,20 @@ pub enum LevelMove {
     Down,
 }
 
+impl LevelMove {
+    /// The level after this move from `level` under `rule` (the fixed rule keeps every level).
+    pub fn apply(self, level: usize, rule: &TerrainCurriculum, rng: &mut impl RngExt) -> usize {
+        match (rule.level_rule, self) {
+            (LevelRule::Fixed, _) | (LevelRule::Curriculum, LevelMove::Stay) => level,
+            (LevelRule::Curriculum, LevelMove::Up) if level + 1 >= rule.levels => {
+                rng.random_range(0..rule.levels)
+            }
+            (LevelRule::Curriculum, LevelMove::Up) => level + 1,
+            (LevelRule::Curriculum, LevelMove::Down) => level.saturating_sub(1),
+        }
+    }
+}
+
 fn distance_m(a: [f64; 2], b: [f64; 2]) -> f64 {
     (b[0] - a[0]).hypot(b[1] - a[1])
 }
@@ -98,6 +113,36 @@ mod tests {
             levels: 5,
             start_level: 1,
             promote_distance_m: 4.0,
+            level_rule: LevelRule::Curriculum,
+        }
+    }
+
+    #[test]
+    fn the_curriculum_moves_levels_and_the_fixed_rule_keeps_them() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let curriculum = TerrainCurriculum {
+            levels: 5,
+            ..rule()
+        };
+        assert_eq!(LevelMove::Up.apply(2, &curriculum, &mut rng), 3);
+        assert_eq!(LevelMove::Down.apply(2, &curriculum, &mut rng), 1);
+        assert_eq!(LevelMove::Down.apply(0, &curriculum, &mut rng), 0);
+        assert_eq!(LevelMove::Stay.apply(2, &curriculum, &mut rng), 2);
+        // Past the top: a random level, and over many draws every one of them.
+        let mut seen = [false; 5];
+        for _ in 0..200 {
+            seen[LevelMove::Up.apply(4, &curriculum, &mut rng)] = true;
+        }
+        assert_eq!(seen, [true; 5]);
+        let fixed = TerrainCurriculum {
+            level_rule: LevelRule::Fixed,
+            ..curriculum
+        };
+        for level in 0..5 {
+            for judged in [LevelMove::Up, LevelMove::Down, LevelMove::Stay] {
+                assert_eq!(judged.apply(level, &fixed, &mut rng), level);
+            }
         }
     }
 

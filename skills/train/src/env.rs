@@ -10,7 +10,7 @@
 
 use crate::body::{Body, uniform};
 use crate::config::{DribblingConfig, EnvConfig, EnvKind, RewardConfig};
-use crate::curriculum::{LevelMove, Odometer};
+use crate::curriculum::Odometer;
 use crate::dribbling::{BallTruth, BallView};
 use crate::reward::{StepTruth, TERMS, Terms, desired_stance};
 use crate::rollout::{EpisodeStats, Rollout, StepBatch};
@@ -448,17 +448,10 @@ impl World {
     fn finish(&mut self, config: &EnvConfig, period_s: f64, fell: bool) {
         let base = self.body.robot.base_state();
         let c = &config.terrain;
-        match self
+        let judged = self
             .odometer
-            .judge([base.position_m[0], base.position_m[1]], fell, c)
-        {
-            LevelMove::Up if self.body.level + 1 >= c.levels => {
-                self.body.level = self.body.rng.random_range(0..c.levels)
-            }
-            LevelMove::Up => self.body.level += 1,
-            LevelMove::Down => self.body.level = self.body.level.saturating_sub(1),
-            LevelMove::Stay => {}
-        }
+            .judge([base.position_m[0], base.position_m[1]], fell, c);
+        self.body.level = judged.apply(self.body.level, c, &mut self.body.rng);
         let n = self.tracking.2.max(1) as f64;
         self.finished = Some(Episode {
             ret: self.ret,

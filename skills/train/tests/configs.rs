@@ -44,6 +44,7 @@ fn every_configuration_builds_its_worlds() {
             "dribble_1.toml",
             "dribble_1_control.toml",
             "dribble_1_heading.toml",
+            "dribble_1_terrains.toml",
             "dribble_2.toml",
             "high_level.toml",
             "loco_fast.toml",
@@ -53,7 +54,7 @@ fn every_configuration_builds_its_worlds() {
 }
 
 #[test]
-fn a_reversed_or_negative_range_or_a_warmup_without_warm_start_is_rejected_by_its_field() {
+fn a_config_that_cannot_run_is_rejected_by_the_field_at_fault() {
     // (file, text, its replacement, the field the error names, what it says)
     let cases = [
         (
@@ -83,6 +84,13 @@ fn a_reversed_or_negative_range_or_a_warmup_without_warm_start_is_rejected_by_it
             "version = \"1.0.0\"\ncritic_warmup_iterations = 10",
             "package.critic_warmup_iterations",
             "warm start",
+        ),
+        (
+            "high_level.toml",
+            "promote_distance_m = 4.0",
+            "promote_distance_m = 4.0\nlevel_rule = \"fixed\"",
+            "env.terrain.level_rule",
+            "box curriculum",
         ),
     ];
     for (file, from, to, field, says) in cases {
